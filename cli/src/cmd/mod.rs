@@ -1,0 +1,3 @@
+//! One module per `pegmarl` subcommand.
+
+pub mod config;

@@ -1,0 +1,38 @@
+//! `pegmarl`: the user-facing command line of the PegMARL service.
+//!
+//! Only argument parsing and dispatch live here; every subcommand is a module of [`cmd`] that
+//! calls into the libraries.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// PegMARL: multi-agent reinforcement learning from personalized demonstrations.
+///
+/// Actors step vectorised environments and stream trajectories over shared memory to a MAPPO
+/// learner; a gRPC discriminator service reshapes rewards with behavior and transition
+/// discriminators trained on each agent's own demonstrations.
+#[derive(Debug, Parser)]
+#[command(name = "pegmarl", version, about, long_about)]
+struct Cli {
+    /// Log JSON lines instead of human-readable ones (stderr; filter with RUST_LOG).
+    #[arg(long, global = true)]
+    log_json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Inspect, check and generate run configurations.
+    #[command(subcommand)]
+    Config(cmd::config::ConfigCommand),
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    pegmarl_core::process::init_tracing(cli.log_json);
+    match cli.command {
+        Command::Config(c) => cmd::config::run(c),
+    }
+}

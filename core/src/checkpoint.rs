@@ -1,0 +1,1 @@
+//! Versioned, checksummed checkpoint files written atomically.

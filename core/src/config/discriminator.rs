@@ -1,0 +1,183 @@
+//! Discriminators and reward shaping (DESIGN §3).
+
+use super::error::Validator;
+use crate::mode::{Mode, RewardForm};
+use crate::nn::Activation;
+use serde::{Deserialize, Serialize};
+
+/// How η changes with the iteration k (`{η_k}` in the paper).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum EtaSchedule {
+    /// `η_k = η`.
+    #[default]
+    Constant,
+    /// `η_k = η · max(final_fraction, 1 − k / iterations · (1 − final_fraction))`: linear decay to
+    /// `final_fraction · η` over `iterations` updates.
+    Linear {
+        /// Fraction of η reached at the end of the decay, in `[0, 1]`.
+        final_fraction: f64,
+        /// Number of updates over which η decays.
+        iterations: u64,
+    },
+    /// `η_k = η · rate^k`.
+    Exponential {
+        /// Per-update factor, in `(0, 1]`.
+        rate: f64,
+    },
+}
+
+impl EtaSchedule {
+    /// η at iteration `k` for base value `eta`.
+    pub fn eta_at(self, eta: f64, k: u64) -> f64 {
+        match self {
+            EtaSchedule::Constant => eta,
+            EtaSchedule::Linear {
+                final_fraction,
+                iterations,
+            } => {
+                let progress = (k as f64 / iterations.max(1) as f64).min(1.0);
+                eta * (1.0 - progress * (1.0 - final_fraction))
+            }
+            EtaSchedule::Exponential { rate } => eta * rate.powf(k as f64),
+        }
+    }
+}
+
+/// Behavior and transition discriminators of every agent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DiscriminatorConfig {
+    /// Hidden layer sizes. Default `[64, 64]`.
+    pub hidden: Vec<usize>,
+    /// Hidden activation. Default `tanh`.
+    pub activation: Activation,
+    /// Adam learning rate. Default `1e-4`.
+    pub lr: f64,
+    /// Adam β₁, β₂, ε.
+    pub adam: super::AdamSettings,
+    /// Passes over the policy rows per `Update`. Default `1`.
+    pub epochs: u32,
+    /// Policy rows per gradient step (with as many demonstration rows). Default `512`.
+    pub batch_size: u32,
+    /// Weight of the gradient penalty on the expert/policy interpolates; `0` disables it.
+    /// Default `0.0`.
+    pub gradient_penalty: f64,
+    /// Reward form of the discriminator term. Default `neg_log_one_minus_d`.
+    pub reward_form: RewardForm,
+    /// Base η. Default per scenario family and mode: gridworld 0.05 (pegmarl) / 0.02 (dm2),
+    /// coopnav 0.2 / 0.1; 1.0 for magail and mappo (unused). The plain default is the gridworld
+    /// pegmarl value `0.05`.
+    pub eta: f64,
+    /// Schedule of η over iterations. Default `constant`.
+    pub eta_schedule: EtaSchedule,
+    /// D is clamped to `[d_clamp, 1 − d_clamp]` before taking logs so rewards stay finite.
+    /// Default `1e-6`.
+    pub d_clamp: f64,
+}
+
+impl Default for DiscriminatorConfig {
+    fn default() -> Self {
+        DiscriminatorConfig {
+            hidden: vec![64, 64],
+            activation: Activation::Tanh,
+            lr: 1e-4,
+            adam: super::AdamSettings::default(),
+            epochs: 1,
+            batch_size: 512,
+            gradient_penalty: 0.0,
+            reward_form: RewardForm::NegLogOneMinusD,
+            eta: 0.05,
+            eta_schedule: EtaSchedule::Constant,
+            d_clamp: 1e-6,
+        }
+    }
+}
+
+impl DiscriminatorConfig {
+    /// The paper's η for a scenario family and mode.
+    pub fn default_eta(scenario: &str, mode: Mode) -> f64 {
+        let continuous = scenario.starts_with("coopnav");
+        match (mode, continuous) {
+            (Mode::Pegmarl, false) => 0.05,
+            (Mode::Pegmarl, true) => 0.2,
+            (Mode::Dm2, false) => 0.02,
+            (Mode::Dm2, true) => 0.1,
+            (Mode::Magail | Mode::Mappo, _) => 1.0,
+        }
+    }
+
+    pub(crate) fn validate(&self, v: &mut Validator) {
+        v.layer_sizes(&self.hidden, "discriminator.hidden");
+        v.positive(self.lr, "discriminator.lr");
+        self.adam.validate(v, "discriminator");
+        v.check(self.epochs >= 1, "discriminator.epochs", "must be >= 1");
+        v.check(
+            self.batch_size >= 1,
+            "discriminator.batch_size",
+            "must be >= 1",
+        );
+        v.non_negative(self.gradient_penalty, "discriminator.gradient_penalty");
+        v.non_negative(self.eta, "discriminator.eta");
+        v.in_open(self.d_clamp, 0.0, 0.5, "discriminator.d_clamp");
+        match self.eta_schedule {
+            EtaSchedule::Constant => {}
+            EtaSchedule::Linear {
+                final_fraction,
+                iterations,
+            } => {
+                v.in_closed(
+                    final_fraction,
+                    0.0,
+                    1.0,
+                    "discriminator.eta_schedule.final_fraction",
+                );
+                v.check(
+                    iterations >= 1,
+                    "discriminator.eta_schedule.iterations",
+                    "must be >= 1",
+                );
+            }
+            EtaSchedule::Exponential { rate } => {
+                v.check(
+                    rate.is_finite() && rate > 0.0 && rate <= 1.0,
+                    "discriminator.eta_schedule.rate",
+                    format!("must be in (0, 1], got {rate}"),
+                );
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eta_schedules() {
+        assert_eq!(EtaSchedule::Constant.eta_at(0.05, 1000), 0.05);
+        let lin = EtaSchedule::Linear {
+            final_fraction: 0.0,
+            iterations: 10,
+        };
+        assert!((lin.eta_at(1.0, 5) - 0.5).abs() < 1e-12);
+        assert_eq!(lin.eta_at(1.0, 50), 0.0);
+        let exp = EtaSchedule::Exponential { rate: 0.5 };
+        assert!((exp.eta_at(1.0, 3) - 0.125).abs() < 1e-12);
+    }
+
+    #[test]
+    fn schedule_parses_from_toml() {
+        let c: DiscriminatorConfig = toml::from_str(
+            "eta_schedule = { kind = \"linear\", final_fraction = 0.1, iterations = 100 }",
+        )
+        .unwrap();
+        assert_eq!(
+            c.eta_schedule,
+            EtaSchedule::Linear {
+                final_fraction: 0.1,
+                iterations: 100
+            }
+        );
+    }
+}

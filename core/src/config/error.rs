@@ -1,0 +1,121 @@
+//! Configuration errors: every one names the file and, where it applies, the field.
+
+use std::path::{Path, PathBuf};
+
+/// Why a config could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {}: {source}", file.display())]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The TOML did not parse or did not fit the schema (unknown key, wrong type). The message
+    /// from the TOML parser names the key and the line.
+    #[error("invalid config {file}: {message}")]
+    Parse {
+        /// The file (or `<inline config>`).
+        file: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("invalid config {file}: field `{field}` {reason}")]
+    Invalid {
+        /// The file (or `<inline config>`).
+        file: String,
+        /// Dotted path of the field, e.g. `ppo.clip`.
+        field: String,
+        /// What is wrong, e.g. `must be in (0, 1), got 1.5`.
+        reason: String,
+    },
+}
+
+impl ConfigError {
+    /// Attaches the file name to an error produced by validation.
+    pub fn in_file(self, path: Option<&Path>) -> Self {
+        match self {
+            ConfigError::Invalid { field, reason, .. } => ConfigError::Invalid {
+                file: super::source_name(path),
+                field,
+                reason,
+            },
+            other => other,
+        }
+    }
+}
+
+/// Collects the first range violation while each section checks its fields.
+#[derive(Debug, Default)]
+pub struct Validator {
+    first: Option<(String, String)>,
+}
+
+impl Validator {
+    /// Records `field` as invalid with `reason` unless `ok`.
+    pub fn check(&mut self, ok: bool, field: &str, reason: impl Into<String>) {
+        if !ok && self.first.is_none() {
+            self.first = Some((field.to_owned(), reason.into()));
+        }
+    }
+
+    /// `value` must be finite and strictly positive.
+    pub fn positive(&mut self, value: f64, field: &str) {
+        self.check(
+            value.is_finite() && value > 0.0,
+            field,
+            format!("must be finite and > 0, got {value}"),
+        );
+    }
+
+    /// `value` must be finite and `>= 0`.
+    pub fn non_negative(&mut self, value: f64, field: &str) {
+        self.check(
+            value.is_finite() && value >= 0.0,
+            field,
+            format!("must be finite and >= 0, got {value}"),
+        );
+    }
+
+    /// `value` must lie in `[lo, hi]`.
+    pub fn in_closed(&mut self, value: f64, lo: f64, hi: f64, field: &str) {
+        self.check(
+            value.is_finite() && (lo..=hi).contains(&value),
+            field,
+            format!("must be in [{lo}, {hi}], got {value}"),
+        );
+    }
+
+    /// `value` must lie in `(lo, hi)`.
+    pub fn in_open(&mut self, value: f64, lo: f64, hi: f64, field: &str) {
+        self.check(
+            value.is_finite() && value > lo && value < hi,
+            field,
+            format!("must be in ({lo}, {hi}), got {value}"),
+        );
+    }
+
+    /// Every hidden layer size must be in `[1, 4096]` (an empty list is a linear model).
+    pub fn layer_sizes(&mut self, sizes: &[usize], field: &str) {
+        self.check(
+            sizes.iter().all(|&s| s > 0 && s <= 4096),
+            field,
+            format!("every hidden size must be in [1, 4096], got {sizes:?}"),
+        );
+    }
+
+    /// The first violation, as a [`ConfigError::Invalid`] without a file.
+    pub fn finish(&mut self) -> Result<(), ConfigError> {
+        match self.first.take() {
+            None => Ok(()),
+            Some((field, reason)) => Err(ConfigError::Invalid {
+                file: String::new(),
+                field,
+                reason,
+            }),
+        }
+    }
+}

@@ -1,0 +1,245 @@
+//! TOML configuration of a run, with every default documented and validated once at load.
+//!
+//! One struct per component ([`PpoConfig`], [`DiscriminatorConfig`], [`ServiceConfig`],
+//! [`TransportConfig`], [`ActorConfig`]) gathered in [`RunConfig`]. Every struct rejects unknown
+//! keys (`deny_unknown_fields`) and every field has a default, so a config file only lists what it
+//! changes. [`RunConfig::load`] parses and validates; its errors name the file and the field.
+
+mod actor;
+mod discriminator;
+mod error;
+mod ppo;
+mod service;
+mod transport;
+
+pub use actor::ActorConfig;
+pub use discriminator::{DiscriminatorConfig, EtaSchedule};
+pub use error::ConfigError;
+pub use ppo::{AdamSettings, PpoConfig};
+pub use service::ServiceConfig;
+pub use transport::TransportConfig;
+
+use crate::mode::Mode;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Everything a training run needs. Defaults follow DESIGN §3 (the paper's Appendix).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Scenario name from the environment registry. Default `"lava-2"`.
+    pub scenario: String,
+    /// Algorithm mode. Default `pegmarl`.
+    pub mode: Mode,
+    /// Master seed; actors, envs and networks derive their seeds from it. Default `1`.
+    pub seed: u64,
+    /// Total environment steps to train for. Default `2_000_000`.
+    pub total_env_steps: u64,
+    /// Directory of personalized demonstrations; `None` generates BFS-expert demonstrations for
+    /// gridworld scenarios. Default `None`.
+    pub demos: Option<PathBuf>,
+    /// Write a checkpoint every this many iterations (and at the end). Default `10`.
+    pub checkpoint_every: u64,
+    /// MAPPO hyperparameters.
+    pub ppo: PpoConfig,
+    /// Discriminators and reward shaping.
+    pub discriminator: DiscriminatorConfig,
+    /// The discriminator service's network settings.
+    pub service: ServiceConfig,
+    /// iceoryx2 transport between actors and learner.
+    pub transport: TransportConfig,
+    /// Rollout actors.
+    pub actors: ActorConfig,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            scenario: "lava-2".to_owned(),
+            mode: Mode::Pegmarl,
+            seed: 1,
+            total_env_steps: 2_000_000,
+            demos: None,
+            checkpoint_every: 10,
+            ppo: PpoConfig::default(),
+            discriminator: DiscriminatorConfig::default(),
+            service: ServiceConfig::default(),
+            transport: TransportConfig::default(),
+            actors: ActorConfig::default(),
+        }
+    }
+}
+
+/// Where a config came from, for error messages.
+pub(crate) fn source_name(path: Option<&Path>) -> String {
+    path.map_or_else(|| "<inline config>".to_owned(), |p| p.display().to_string())
+}
+
+impl RunConfig {
+    /// Reads, parses and validates a TOML config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, Some(path))
+    }
+
+    /// Parses and validates TOML text; `path` (if any) is only used in error messages.
+    pub fn from_toml_str(text: &str, path: Option<&Path>) -> Result<Self, ConfigError> {
+        let config: RunConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: source_name(path),
+            message: e.to_string(),
+        })?;
+        config.validate().map_err(|e| e.in_file(path))?;
+        Ok(config)
+    }
+
+    /// The config as TOML text (the resolved config written into a run directory).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string_pretty(self).expect("a RunConfig always serialises to TOML")
+    }
+
+    /// The preset for a paper scenario and mode: the defaults with the scenario's η and
+    /// discriminator settings. Validation of the scenario name happens where the registry is
+    /// consulted.
+    pub fn preset(scenario: &str, mode: Mode) -> Self {
+        let mut config = RunConfig {
+            scenario: scenario.to_owned(),
+            mode,
+            ..RunConfig::default()
+        };
+        config.discriminator.eta = DiscriminatorConfig::default_eta(scenario, mode);
+        config
+    }
+
+    /// Checks every field's range. The error names the field (`ppo.clip`), not the file; use
+    /// [`ConfigError::in_file`] to add the file.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let v = &mut error::Validator::default();
+        v.check(!self.scenario.is_empty(), "scenario", "must not be empty");
+        v.check(self.total_env_steps > 0, "total_env_steps", "must be > 0");
+        v.check(self.checkpoint_every > 0, "checkpoint_every", "must be > 0");
+        self.ppo.validate(v);
+        self.discriminator.validate(v);
+        self.service.validate(v);
+        self.transport.validate(v);
+        self.actors.validate(v);
+        v.finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_follow_the_design() {
+        let c = RunConfig::default();
+        assert_eq!(c.ppo.clip, 0.2);
+        assert_eq!(c.ppo.epochs, 4);
+        assert_eq!(c.ppo.buffer_steps, 4096);
+        assert_eq!(c.ppo.lr, 1e-4);
+        assert_eq!(c.ppo.gamma, 0.99);
+        assert_eq!(c.ppo.gae_lambda, 0.95);
+        assert_eq!(c.ppo.entropy_coef, 0.01);
+        assert_eq!(c.ppo.value_coef, 0.5);
+        assert_eq!(c.ppo.max_grad_norm, 0.5);
+        assert_eq!(c.ppo.minibatches, 4);
+        assert_eq!(c.ppo.hidden, vec![64]);
+        assert_eq!(c.discriminator.hidden, vec![64, 64]);
+        assert_eq!(c.discriminator.lr, 1e-4);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn empty_file_gives_defaults_and_round_trips() {
+        let c = RunConfig::from_toml_str("", None).unwrap();
+        assert_eq!(c, RunConfig::default());
+        let text = c.to_toml_string();
+        assert_eq!(RunConfig::from_toml_str(&text, None).unwrap(), c);
+    }
+
+    #[test]
+    fn presets_set_the_paper_eta() {
+        assert_eq!(
+            RunConfig::preset("lava-2", Mode::Pegmarl).discriminator.eta,
+            0.05
+        );
+        assert_eq!(
+            RunConfig::preset("door-hard", Mode::Dm2).discriminator.eta,
+            0.02
+        );
+        assert_eq!(
+            RunConfig::preset("coopnav-wall", Mode::Pegmarl)
+                .discriminator
+                .eta,
+            0.2
+        );
+        assert_eq!(
+            RunConfig::preset("coopnav-wall", Mode::Dm2)
+                .discriminator
+                .eta,
+            0.1
+        );
+    }
+
+    #[test]
+    fn unknown_key_names_file_and_key() {
+        let err = RunConfig::from_toml_str("[ppo]\nclipp = 0.3\n", Some(Path::new("run.toml")))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("run.toml"), "{err}");
+        assert!(err.contains("clipp"), "{err}");
+    }
+
+    #[test]
+    fn unknown_top_level_key_is_rejected() {
+        let err = RunConfig::from_toml_str("sead = 3\n", Some(Path::new("a.toml")))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("a.toml") && err.contains("sead"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_file_and_field() {
+        let err = RunConfig::from_toml_str("[ppo]\nclip = -0.1\n", Some(Path::new("bad.toml")))
+            .unwrap_err();
+        match &err {
+            ConfigError::Invalid { file, field, .. } => {
+                assert_eq!(file, "bad.toml");
+                assert_eq!(field, "ppo.clip");
+            }
+            other => panic!("expected Invalid, got {other:?}"),
+        }
+        let text = err.to_string();
+        assert!(
+            text.contains("bad.toml") && text.contains("ppo.clip"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn wrong_type_is_a_parse_error_naming_the_key() {
+        let err = RunConfig::from_toml_str("seed = \"one\"\n", Some(Path::new("t.toml")))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("t.toml") && err.contains("seed"), "{err}");
+    }
+
+    #[test]
+    fn missing_file_names_the_file() {
+        let err = RunConfig::load(Path::new("/nonexistent/run.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("/nonexistent/run.toml"), "{err}");
+    }
+
+    #[test]
+    fn nan_values_are_rejected() {
+        let err = RunConfig::from_toml_str("[ppo]\nlr = nan\n", None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("ppo.lr"), "{err}");
+    }
+}

@@ -1,0 +1,119 @@
+//! MAPPO hyperparameters (paper Appendix; DESIGN §3).
+
+use super::error::Validator;
+use crate::nn::Activation;
+use serde::{Deserialize, Serialize};
+
+/// Adam settings shared by every optimiser in the system.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AdamSettings {
+    /// First-moment decay β₁. Default `0.9`.
+    pub beta1: f64,
+    /// Second-moment decay β₂. Default `0.999`.
+    pub beta2: f64,
+    /// Denominator ε. Default `1e-5` (the MAPPO reference implementation's value).
+    pub eps: f64,
+}
+
+impl Default for AdamSettings {
+    fn default() -> Self {
+        AdamSettings {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-5,
+        }
+    }
+}
+
+impl AdamSettings {
+    pub(crate) fn validate(&self, v: &mut Validator, section: &str) {
+        v.in_open(self.beta1, 0.0, 1.0, &format!("{section}.adam.beta1"));
+        v.in_open(self.beta2, 0.0, 1.0, &format!("{section}.adam.beta2"));
+        v.positive(self.eps, &format!("{section}.adam.eps"));
+    }
+}
+
+/// Per-agent actor and centralised critic, trained with PPO.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Hidden layer sizes of policy and critic. Default `[64]`.
+    pub hidden: Vec<usize>,
+    /// Hidden activation. Default `tanh`.
+    pub activation: Activation,
+    /// Orthogonal-init gain of the policy head (small, so the initial policy is near uniform).
+    /// Default `0.01`.
+    pub policy_head_gain: f64,
+    /// PPO ratio clip ε. Default `0.2`.
+    pub clip: f64,
+    /// Passes over the buffer per iteration. Default `4`.
+    pub epochs: u32,
+    /// Minibatches per epoch. Default `4`.
+    pub minibatches: u32,
+    /// Environment steps per iteration, summed over all actors and envs. Default `4096`.
+    pub buffer_steps: u64,
+    /// Adam learning rate. Default `1e-4`.
+    pub lr: f64,
+    /// Adam β₁, β₂, ε.
+    pub adam: AdamSettings,
+    /// Discount γ. Default `0.99`.
+    pub gamma: f64,
+    /// GAE λ. Default `0.95`.
+    pub gae_lambda: f64,
+    /// Entropy bonus coefficient. Default `0.01`.
+    pub entropy_coef: f64,
+    /// Value-loss coefficient. Default `0.5`.
+    pub value_coef: f64,
+    /// Global gradient-norm clip. Default `0.5`.
+    pub max_grad_norm: f64,
+    /// Normalise advantages per agent (per minibatch). Default `true`.
+    pub normalize_advantages: bool,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            hidden: vec![64],
+            activation: Activation::Tanh,
+            policy_head_gain: 0.01,
+            clip: 0.2,
+            epochs: 4,
+            minibatches: 4,
+            buffer_steps: 4096,
+            lr: 1e-4,
+            adam: AdamSettings::default(),
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            entropy_coef: 0.01,
+            value_coef: 0.5,
+            max_grad_norm: 0.5,
+            normalize_advantages: true,
+        }
+    }
+}
+
+impl PpoConfig {
+    pub(crate) fn validate(&self, v: &mut Validator) {
+        v.layer_sizes(&self.hidden, "ppo.hidden");
+        v.positive(self.policy_head_gain, "ppo.policy_head_gain");
+        v.in_open(self.clip, 0.0, 1.0, "ppo.clip");
+        v.check(self.epochs >= 1, "ppo.epochs", "must be >= 1");
+        v.check(self.minibatches >= 1, "ppo.minibatches", "must be >= 1");
+        v.check(
+            self.buffer_steps >= u64::from(self.minibatches),
+            "ppo.buffer_steps",
+            format!(
+                "must be >= ppo.minibatches ({}), got {}",
+                self.minibatches, self.buffer_steps
+            ),
+        );
+        v.positive(self.lr, "ppo.lr");
+        self.adam.validate(v, "ppo");
+        v.in_closed(self.gamma, 0.0, 1.0, "ppo.gamma");
+        v.in_closed(self.gae_lambda, 0.0, 1.0, "ppo.gae_lambda");
+        v.non_negative(self.entropy_coef, "ppo.entropy_coef");
+        v.non_negative(self.value_coef, "ppo.value_coef");
+        v.positive(self.max_grad_norm, "ppo.max_grad_norm");
+    }
+}

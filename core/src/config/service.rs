@@ -1,0 +1,77 @@
+//! Network settings of the discriminator service (DESIGN §5, §8).
+
+use super::error::Validator;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// How the discriminator service listens and what it accepts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// Listen address. Default `"127.0.0.1:50051"` (loopback only).
+    pub bind: String,
+    /// Allow a non-loopback bind address without TLS. Default `false`.
+    pub allow_insecure_bind: bool,
+    /// Optional bearer token every request must carry (`authorization: Bearer <token>`).
+    /// Default `None`.
+    pub token: Option<String>,
+    /// Largest encoded gRPC message accepted or sent, in bytes. Default `64 MiB`.
+    pub max_message_bytes: usize,
+    /// Largest number of rows in one request (per batch). Default `65536`.
+    pub max_rows_per_request: u32,
+    /// Directory of the service's checkpoints; `None` disables checkpoints. Default `None`.
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Seconds between metric log lines. Default `10`.
+    pub metrics_interval_s: u64,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        ServiceConfig {
+            bind: "127.0.0.1:50051".to_owned(),
+            allow_insecure_bind: false,
+            token: None,
+            max_message_bytes: 64 << 20,
+            max_rows_per_request: 65_536,
+            checkpoint_dir: None,
+            metrics_interval_s: 10,
+        }
+    }
+}
+
+impl ServiceConfig {
+    pub(crate) fn validate(&self, v: &mut Validator) {
+        match self.bind.parse::<std::net::SocketAddr>() {
+            Ok(addr) => v.check(
+                addr.ip().is_loopback() || self.allow_insecure_bind,
+                "service.bind",
+                format!(
+                    "`{}` is not a loopback address; set service.allow_insecure_bind = true to \
+                     expose the service without TLS",
+                    self.bind
+                ),
+            ),
+            Err(e) => v.check(false, "service.bind", format!("`{}`: {e}", self.bind)),
+        }
+        v.check(
+            (1024..=(1 << 30)).contains(&self.max_message_bytes),
+            "service.max_message_bytes",
+            format!("must be in [1024, 2^30], got {}", self.max_message_bytes),
+        );
+        v.check(
+            self.max_rows_per_request >= 1,
+            "service.max_rows_per_request",
+            "must be >= 1",
+        );
+        v.check(
+            self.token.as_ref().is_none_or(|t| !t.is_empty()),
+            "service.token",
+            "must not be empty when set",
+        );
+        v.check(
+            self.metrics_interval_s >= 1,
+            "service.metrics_interval_s",
+            "must be >= 1",
+        );
+    }
+}

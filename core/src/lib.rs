@@ -1,0 +1,18 @@
+//! Shared library of the PegMARL service.
+//!
+//! Everything the three processes (actors, learner, discriminator service) have in common lives
+//! here, one module per concept:
+//!
+//! - [`nn`]: small MLPs on nalgebra (batched forward/backward, orthogonal init, Adam, clipping,
+//!   categorical distribution, BCE with logits, flat parameter vectors);
+//! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
+//! - [`config`]: TOML configuration with documented defaults, validated once at load;
+//! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
+//! - [`process`]: tracing set-up and shutdown signals shared by every binary.
+#![deny(missing_docs)]
+
+pub mod checkpoint;
+pub mod config;
+pub mod mode;
+pub mod nn;
+pub mod process;

@@ -1,0 +1,1 @@
+//! PegMARL discriminator service.

@@ -1,0 +1,1 @@
+//! Cross-process integration tests of the PegMARL service.
