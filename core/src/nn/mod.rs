@@ -1,4 +1,25 @@
-//! Small neural networks on nalgebra, f32.
+//! Small neural networks on flat f32 parameter vectors: batched MLP forward/backward, orthogonal
+//! init, Adam, gradient clipping, the categorical policy head and BCE with logits.
+//!
+//! Every network keeps its parameters in one flat `Vec<f32>` so optimisers, clipping, weight
+//! broadcast and checkpoints all work on plain slices.
+
+mod adam;
+pub mod categorical;
+mod clip;
+mod error;
+pub mod fastmath;
+mod gemm;
+mod init;
+mod loss;
+mod mlp;
+
+pub use adam::{Adam, AdamConfig};
+pub use clip::clip_grad_norm;
+pub use error::NnError;
+pub use init::orthogonal;
+pub use loss::{bce_with_logits, sigmoid};
+pub use mlp::{Mlp, MlpSpec, MlpWorkspace};
 
 use serde::{Deserialize, Serialize};
 
