@@ -4,6 +4,8 @@
 //! and signals, and calls [`run`] with a shutdown future.
 #![deny(missing_docs)]
 
+pub mod ppo;
+
 use pegmarl_core::config::RunConfig;
 use std::future::Future;
 

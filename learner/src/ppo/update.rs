@@ -1,0 +1,388 @@
+//! One agent's PPO update: epochs × shuffled minibatches over the iteration's rows, the clipped
+//! policy loss on the agent's actor, the value loss on its centralised critic, global-norm
+//! gradient clipping and Adam — in that order, readable top to bottom.
+
+use super::loss::{PolicyBatch, PolicyLossParams, normalize_advantages, policy_loss, value_loss};
+use pegmarl_core::config::PpoConfig;
+use pegmarl_core::nn::{Adam, AdamConfig, Mlp, MlpSpec, MlpWorkspace, clip_grad_norm};
+use rand::Rng;
+use rand::seq::SliceRandom;
+
+/// An agent's actor (policy over its observation) and centralised critic (value of the global
+/// state), each with its own Adam state.
+#[derive(Debug, Clone)]
+pub struct AgentNets {
+    /// Policy network: observation → action logits.
+    pub policy: Mlp,
+    /// Critic network: global state → value.
+    pub critic: Mlp,
+    /// Adam state of the policy.
+    pub policy_opt: Adam,
+    /// Adam state of the critic.
+    pub critic_opt: Adam,
+}
+
+impl AgentNets {
+    /// Fresh networks with the paper's initialisation: orthogonal, gain √2 on hidden layers,
+    /// `policy_head_gain` on the policy head and 1 on the value head.
+    pub fn new(
+        obs_dim: usize,
+        global_dim: usize,
+        num_actions: usize,
+        config: &PpoConfig,
+        rng: &mut impl Rng,
+    ) -> Self {
+        let hidden_gain = std::f32::consts::SQRT_2;
+        let policy = Mlp::new(
+            MlpSpec {
+                input: obs_dim,
+                hidden: config.hidden.clone(),
+                output: num_actions,
+                activation: config.activation,
+            },
+            hidden_gain,
+            config.policy_head_gain as f32,
+            rng,
+        );
+        let critic = Mlp::new(
+            MlpSpec {
+                input: global_dim,
+                hidden: config.hidden.clone(),
+                output: 1,
+                activation: config.activation,
+            },
+            hidden_gain,
+            1.0,
+            rng,
+        );
+        let adam = AdamConfig {
+            lr: config.lr as f32,
+            beta1: config.adam.beta1 as f32,
+            beta2: config.adam.beta2 as f32,
+            eps: config.adam.eps as f32,
+        };
+        AgentNets {
+            policy_opt: Adam::new(policy.num_params(), adam),
+            critic_opt: Adam::new(critic.num_params(), adam),
+            policy,
+            critic,
+        }
+    }
+}
+
+/// One agent's rows for an iteration, sample-contiguous.
+#[derive(Debug, Clone, Copy)]
+pub struct AgentRollout<'a> {
+    /// Policy inputs, `rows * obs_dim`.
+    pub obs: &'a [f32],
+    /// Critic inputs, `rows * global_dim`.
+    pub global_states: &'a [f32],
+    /// Actions taken.
+    pub actions: &'a [u8],
+    /// Behaviour log-probabilities of those actions.
+    pub old_log_probs: &'a [f32],
+    /// GAE advantages (not normalised).
+    pub advantages: &'a [f32],
+    /// Value targets.
+    pub returns: &'a [f32],
+}
+
+impl AgentRollout<'_> {
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.actions.len()
+    }
+}
+
+/// Averages over the minibatch steps of one update, plus explained variance of the critic on the
+/// whole batch before the update.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateStats {
+    /// Policy loss (surrogate − entropy bonus).
+    pub policy_loss: f32,
+    /// Value loss (including its coefficient).
+    pub value_loss: f32,
+    /// Mean policy entropy.
+    pub entropy: f32,
+    /// Approximate KL(old ‖ new).
+    pub approx_kl: f32,
+    /// Fraction of clipped ratios.
+    pub clip_fraction: f32,
+    /// Policy gradient norm before clipping.
+    pub policy_grad_norm: f32,
+    /// Critic gradient norm before clipping.
+    pub critic_grad_norm: f32,
+    /// `1 − Var(R − V) / Var(R)` of the critic before the update.
+    pub explained_variance: f32,
+}
+
+/// Reusable buffers of an update, so repeated iterations do not reallocate.
+#[derive(Debug, Default)]
+pub struct UpdateWorkspace {
+    order: Vec<usize>,
+    mb_obs: Vec<f32>,
+    mb_global: Vec<f32>,
+    mb_actions: Vec<u8>,
+    mb_old_log_probs: Vec<f32>,
+    mb_advantages: Vec<f32>,
+    mb_returns: Vec<f32>,
+    logits: Vec<f32>,
+    grad_logits: Vec<f32>,
+    values: Vec<f32>,
+    grad_values: Vec<f32>,
+    policy_grads: Vec<f32>,
+    critic_grads: Vec<f32>,
+    scratch: Vec<f32>,
+    policy_ws: MlpWorkspace,
+    critic_ws: MlpWorkspace,
+}
+
+/// Explained variance `1 − Var(R − V) / Var(R)`; 0 when the returns are constant.
+pub fn explained_variance(values: &[f32], returns: &[f32]) -> f32 {
+    let n = values.len().max(1) as f64;
+    let mean = |it: &mut dyn Iterator<Item = f64>| it.sum::<f64>() / n;
+    let r_mean = mean(&mut returns.iter().map(|&r| f64::from(r)));
+    let r_var = mean(&mut returns.iter().map(|&r| (f64::from(r) - r_mean).powi(2)));
+    let d_mean = mean(&mut values.iter().zip(returns).map(|(&v, &r)| f64::from(r - v)));
+    let d_var = mean(
+        &mut values
+            .iter()
+            .zip(returns)
+            .map(|(&v, &r)| (f64::from(r - v) - d_mean).powi(2)),
+    );
+    if r_var <= f64::EPSILON {
+        0.0
+    } else {
+        (1.0 - d_var / r_var) as f32
+    }
+}
+
+/// Runs `config.epochs × config.minibatches` PPO steps on one agent.
+pub fn ppo_update(
+    nets: &mut AgentNets,
+    rollout: AgentRollout<'_>,
+    config: &PpoConfig,
+    rng: &mut impl Rng,
+    ws: &mut UpdateWorkspace,
+) -> UpdateStats {
+    let rows = rollout.rows();
+    let obs_dim = nets.policy.input_dim();
+    let global_dim = nets.critic.input_dim();
+    let k = nets.policy.output_dim();
+    let mut stats = UpdateStats::default();
+    if rows == 0 {
+        return stats;
+    }
+    stats.explained_variance = {
+        let values = nets
+            .critic
+            .forward(rollout.global_states, rows, &mut ws.critic_ws);
+        explained_variance(values, rollout.returns)
+    };
+
+    let minibatches = (config.minibatches as usize).clamp(1, rows);
+    let mb_rows = rows / minibatches;
+    let params = PolicyLossParams {
+        clip: config.clip as f32,
+        entropy_coef: config.entropy_coef as f32,
+    };
+    ws.order.clear();
+    ws.order.extend(0..rows);
+    ws.scratch.resize(k, 0.0);
+    ws.policy_grads.resize(nets.policy.num_params(), 0.0);
+    ws.critic_grads.resize(nets.critic.num_params(), 0.0);
+    let mut steps = 0u32;
+
+    for _epoch in 0..config.epochs {
+        ws.order.shuffle(rng);
+        for mb in 0..minibatches {
+            gather_minibatch(
+                &rollout,
+                mb * mb_rows..(mb + 1) * mb_rows,
+                obs_dim,
+                global_dim,
+                ws,
+            );
+            if config.normalize_advantages {
+                normalize_advantages(&mut ws.mb_advantages, 1e-8);
+            }
+
+            // Actor: logits → clipped surrogate + entropy → backward.
+            ws.logits.clear();
+            ws.logits.extend_from_slice(nets.policy.forward(
+                &ws.mb_obs,
+                mb_rows,
+                &mut ws.policy_ws,
+            ));
+            ws.grad_logits.resize(mb_rows * k, 0.0);
+            let p = policy_loss(
+                PolicyBatch {
+                    logits: &ws.logits,
+                    num_actions: k,
+                    actions: &ws.mb_actions,
+                    old_log_probs: &ws.mb_old_log_probs,
+                    advantages: &ws.mb_advantages,
+                },
+                params,
+                &mut ws.grad_logits,
+                &mut ws.scratch,
+            );
+            ws.policy_grads.fill(0.0);
+            nets.policy.backward(
+                &mut ws.policy_ws,
+                &ws.grad_logits,
+                &mut ws.policy_grads,
+                None,
+            );
+
+            // Critic: value loss → backward.
+            ws.values.clear();
+            ws.values.extend_from_slice(nets.critic.forward(
+                &ws.mb_global,
+                mb_rows,
+                &mut ws.critic_ws,
+            ));
+            ws.grad_values.resize(mb_rows, 0.0);
+            let v = value_loss(
+                &ws.values,
+                &ws.mb_returns,
+                config.value_coef as f32,
+                &mut ws.grad_values,
+            );
+            ws.critic_grads.fill(0.0);
+            nets.critic.backward(
+                &mut ws.critic_ws,
+                &ws.grad_values,
+                &mut ws.critic_grads,
+                None,
+            );
+
+            // Clip each network's gradient to the global norm, then Adam.
+            let max_norm = config.max_grad_norm as f32;
+            let pn = clip_grad_norm(&mut [ws.policy_grads.as_mut_slice()], max_norm);
+            let cn = clip_grad_norm(&mut [ws.critic_grads.as_mut_slice()], max_norm);
+            nets.policy_opt
+                .step(nets.policy.params_mut(), &ws.policy_grads);
+            nets.critic_opt
+                .step(nets.critic.params_mut(), &ws.critic_grads);
+
+            stats.policy_loss += p.loss;
+            stats.entropy += p.entropy;
+            stats.approx_kl += p.approx_kl;
+            stats.clip_fraction += p.clip_fraction;
+            stats.value_loss += v;
+            stats.policy_grad_norm += pn;
+            stats.critic_grad_norm += cn;
+            steps += 1;
+        }
+    }
+    let n = steps.max(1) as f32;
+    stats.policy_loss /= n;
+    stats.value_loss /= n;
+    stats.entropy /= n;
+    stats.approx_kl /= n;
+    stats.clip_fraction /= n;
+    stats.policy_grad_norm /= n;
+    stats.critic_grad_norm /= n;
+    stats
+}
+
+fn gather_minibatch(
+    rollout: &AgentRollout<'_>,
+    range: std::ops::Range<usize>,
+    obs_dim: usize,
+    global_dim: usize,
+    ws: &mut UpdateWorkspace,
+) {
+    let idx = &ws.order[range];
+    ws.mb_obs.clear();
+    ws.mb_global.clear();
+    ws.mb_actions.clear();
+    ws.mb_old_log_probs.clear();
+    ws.mb_advantages.clear();
+    ws.mb_returns.clear();
+    for &i in idx {
+        ws.mb_obs
+            .extend_from_slice(&rollout.obs[i * obs_dim..(i + 1) * obs_dim]);
+        ws.mb_global
+            .extend_from_slice(&rollout.global_states[i * global_dim..(i + 1) * global_dim]);
+        ws.mb_actions.push(rollout.actions[i]);
+        ws.mb_old_log_probs.push(rollout.old_log_probs[i]);
+        ws.mb_advantages.push(rollout.advantages[i]);
+        ws.mb_returns.push(rollout.returns[i]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pegmarl_core::nn::categorical;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    #[test]
+    fn explained_variance_cases() {
+        assert!((explained_variance(&[1.0, 2.0, 3.0], &[1.0, 2.0, 3.0]) - 1.0).abs() < 1e-6);
+        assert!(explained_variance(&[0.0, 0.0, 0.0], &[1.0, 2.0, 3.0]).abs() < 1e-6);
+        assert_eq!(explained_variance(&[1.0, 2.0], &[5.0, 5.0]), 0.0);
+    }
+
+    /// A two-context bandit: action 1 pays in context A, action 3 in context B. A few PPO
+    /// iterations must make the rewarded action the most probable one in each context and fit
+    /// the critic.
+    #[test]
+    fn ppo_learns_a_contextual_bandit() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
+        let config = PpoConfig {
+            lr: 3e-3,
+            ..PpoConfig::default()
+        };
+        let mut nets = AgentNets::new(2, 2, 5, &config, &mut rng);
+        let contexts = [[1.0f32, 0.0], [0.0, 1.0]];
+        let good = [1usize, 3];
+        let rows = 512;
+        let mut ws = UpdateWorkspace::default();
+        let mut pws = MlpWorkspace::new();
+        for _ in 0..40 {
+            let mut obs = Vec::new();
+            let mut actions = Vec::new();
+            let mut logp = Vec::new();
+            let mut rewards = Vec::new();
+            for r in 0..rows {
+                obs.extend_from_slice(&contexts[r % 2]);
+            }
+            let logits = nets.policy.forward(&obs, rows, &mut pws).to_vec();
+            for r in 0..rows {
+                let z = &logits[r * 5..(r + 1) * 5];
+                let a = categorical::sample(z, &mut rng);
+                actions.push(a as u8);
+                logp.push(categorical::log_prob(z, a));
+                rewards.push(if a == good[r % 2] { 1.0 } else { 0.0 });
+            }
+            let values = nets.critic.forward(&obs, rows, &mut pws).to_vec();
+            let advantages: Vec<f32> = rewards.iter().zip(&values).map(|(r, v)| r - v).collect();
+            let rollout = AgentRollout {
+                obs: &obs,
+                global_states: &obs,
+                actions: &actions,
+                old_log_probs: &logp,
+                advantages: &advantages,
+                returns: &rewards,
+            };
+            let stats = ppo_update(&mut nets, rollout, &config, &mut rng, &mut ws);
+            assert!(stats.policy_loss.is_finite() && stats.value_loss.is_finite());
+        }
+        let logits = nets
+            .policy
+            .forward(&[1.0, 0.0, 0.0, 1.0], 2, &mut pws)
+            .to_vec();
+        for (c, &g) in good.iter().enumerate() {
+            let z = &logits[c * 5..(c + 1) * 5];
+            let p_good = categorical::log_prob(z, g).exp();
+            assert!(
+                p_good > 0.6,
+                "context {c}: p(good) = {p_good}, logits {z:?}"
+            );
+        }
+    }
+}
