@@ -1,0 +1,333 @@
+//! Per-iteration metrics of a run: the row type and the `metrics.csv` / `metrics.jsonl` writers.
+//!
+//! Columns (DESIGN §7): progress (iteration, env steps, wall time, steps/s), episode outcomes
+//! (return, success, collisions), PPO health (losses, entropy, approx-KL, clip fraction, explained
+//! variance, gradient norms — averaged over agents), discriminator health (losses, accuracies on
+//! policy and expert rows, mean D on policy rows, mean shaped reward) and the iteration's
+//! wall-time breakdown and transport counters.
+
+use serde::{Deserialize, Serialize};
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// One row of `metrics.csv`. Quantities that a mode does not produce (discriminator numbers in
+/// mappo) are `NaN`, written as an empty CSV cell and `null` in JSON lines.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IterationMetrics {
+    /// Iteration number, from 1.
+    pub iteration: u64,
+    /// Environment steps consumed so far (all actors, all envs).
+    pub env_steps: u64,
+    /// Seconds since the run started (resumed runs continue the count).
+    pub wall_s: f64,
+    /// Mean undiscounted team return of the episodes that ended in this iteration.
+    pub mean_return: f64,
+    /// Fraction of those episodes that succeeded.
+    pub success_rate: f64,
+    /// Mean number of collision steps per ended episode.
+    pub collisions_per_episode: f64,
+    /// Episodes that ended in this iteration.
+    pub episodes: u64,
+    /// Environment steps per second over this iteration.
+    pub env_steps_per_s: f64,
+    /// PPO policy loss.
+    pub policy_loss: f64,
+    /// PPO value loss.
+    pub value_loss: f64,
+    /// Policy entropy.
+    pub entropy: f64,
+    /// Approximate KL between behaviour and updated policy.
+    pub approx_kl: f64,
+    /// Fraction of clipped ratios.
+    pub clip_fraction: f64,
+    /// Critic explained variance before the update.
+    pub explained_variance: f64,
+    /// Policy gradient norm before clipping.
+    pub policy_grad_norm: f64,
+    /// Mean reward PPO optimised (shaped or environment reward).
+    pub train_reward_mean: f64,
+    /// Behavior-discriminator BCE loss.
+    pub disc_behavior_loss: f64,
+    /// Transition-discriminator BCE loss.
+    pub disc_transition_loss: f64,
+    /// Behavior discriminator: accuracy on policy rows.
+    pub disc_behavior_acc_policy: f64,
+    /// Behavior discriminator: accuracy on demonstration rows.
+    pub disc_behavior_acc_expert: f64,
+    /// Transition discriminator: accuracy on policy rows.
+    pub disc_transition_acc_policy: f64,
+    /// Transition discriminator: accuracy on demonstration rows.
+    pub disc_transition_acc_expert: f64,
+    /// Mean `D_φ` on the iteration's policy rows.
+    pub d_behavior_mean: f64,
+    /// Mean `D_φ̄` on the iteration's policy rows.
+    pub d_transition_mean: f64,
+    /// Seconds spent waiting for / collecting rollouts.
+    pub rollout_s: f64,
+    /// Seconds spent receiving and validating chunks.
+    pub transport_s: f64,
+    /// Seconds spent in discriminator Update + ShapedReward calls.
+    pub discriminator_s: f64,
+    /// Seconds spent in GAE + PPO.
+    pub ppo_s: f64,
+    /// Chunks accepted in this iteration.
+    pub chunks_accepted: u64,
+    /// Chunks rejected in this iteration (any reason).
+    pub chunks_rejected: u64,
+}
+
+impl IterationMetrics {
+    /// The CSV header, in field order.
+    pub const COLUMNS: [&'static str; 30] = [
+        "iteration",
+        "env_steps",
+        "wall_s",
+        "mean_return",
+        "success_rate",
+        "collisions_per_episode",
+        "episodes",
+        "env_steps_per_s",
+        "policy_loss",
+        "value_loss",
+        "entropy",
+        "approx_kl",
+        "clip_fraction",
+        "explained_variance",
+        "policy_grad_norm",
+        "train_reward_mean",
+        "disc_behavior_loss",
+        "disc_transition_loss",
+        "disc_behavior_acc_policy",
+        "disc_behavior_acc_expert",
+        "disc_transition_acc_policy",
+        "disc_transition_acc_expert",
+        "d_behavior_mean",
+        "d_transition_mean",
+        "rollout_s",
+        "transport_s",
+        "discriminator_s",
+        "ppo_s",
+        "chunks_accepted",
+        "chunks_rejected",
+    ];
+
+    /// A row with every float `NaN` and every count 0, to be filled in.
+    pub fn empty(iteration: u64) -> Self {
+        let nan = f64::NAN;
+        IterationMetrics {
+            iteration,
+            env_steps: 0,
+            wall_s: nan,
+            mean_return: nan,
+            success_rate: nan,
+            collisions_per_episode: nan,
+            episodes: 0,
+            env_steps_per_s: nan,
+            policy_loss: nan,
+            value_loss: nan,
+            entropy: nan,
+            approx_kl: nan,
+            clip_fraction: nan,
+            explained_variance: nan,
+            policy_grad_norm: nan,
+            train_reward_mean: nan,
+            disc_behavior_loss: nan,
+            disc_transition_loss: nan,
+            disc_behavior_acc_policy: nan,
+            disc_behavior_acc_expert: nan,
+            disc_transition_acc_policy: nan,
+            disc_transition_acc_expert: nan,
+            d_behavior_mean: nan,
+            d_transition_mean: nan,
+            rollout_s: nan,
+            transport_s: nan,
+            discriminator_s: nan,
+            ppo_s: nan,
+            chunks_accepted: 0,
+            chunks_rejected: 0,
+        }
+    }
+
+    /// Cells in [`Self::COLUMNS`] order.
+    fn cells(&self) -> [Cell; 30] {
+        use Cell::{F, U};
+        [
+            U(self.iteration),
+            U(self.env_steps),
+            F(self.wall_s),
+            F(self.mean_return),
+            F(self.success_rate),
+            F(self.collisions_per_episode),
+            U(self.episodes),
+            F(self.env_steps_per_s),
+            F(self.policy_loss),
+            F(self.value_loss),
+            F(self.entropy),
+            F(self.approx_kl),
+            F(self.clip_fraction),
+            F(self.explained_variance),
+            F(self.policy_grad_norm),
+            F(self.train_reward_mean),
+            F(self.disc_behavior_loss),
+            F(self.disc_transition_loss),
+            F(self.disc_behavior_acc_policy),
+            F(self.disc_behavior_acc_expert),
+            F(self.disc_transition_acc_policy),
+            F(self.disc_transition_acc_expert),
+            F(self.d_behavior_mean),
+            F(self.d_transition_mean),
+            F(self.rollout_s),
+            F(self.transport_s),
+            F(self.discriminator_s),
+            F(self.ppo_s),
+            U(self.chunks_accepted),
+            U(self.chunks_rejected),
+        ]
+    }
+
+    /// One CSV line (no newline).
+    pub fn to_csv_line(&self) -> String {
+        let cells: Vec<String> = self.cells().iter().map(Cell::to_csv).collect();
+        cells.join(",")
+    }
+}
+
+enum Cell {
+    U(u64),
+    F(f64),
+}
+
+impl Cell {
+    fn to_csv(&self) -> String {
+        match *self {
+            Cell::U(v) => v.to_string(),
+            Cell::F(v) if v.is_finite() => format!("{v}"),
+            Cell::F(_) => String::new(),
+        }
+    }
+}
+
+/// Why metrics could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write metrics file {}: {source}", path.display())]
+pub struct MetricsError {
+    /// The file.
+    pub path: PathBuf,
+    /// The I/O error.
+    pub source: std::io::Error,
+}
+
+/// Appends rows to `metrics.csv` and `metrics.jsonl` in a run directory, flushing after each row
+/// so a killed run keeps every finished iteration. An existing file (a resumed run) is appended
+/// to; its header is kept.
+#[derive(Debug)]
+pub struct MetricsWriter {
+    csv_path: PathBuf,
+    csv: BufWriter<File>,
+    jsonl_path: PathBuf,
+    jsonl: BufWriter<File>,
+}
+
+impl MetricsWriter {
+    /// Opens (or creates) the two files under `run_dir`.
+    pub fn open(run_dir: &Path) -> Result<Self, MetricsError> {
+        let csv_path = run_dir.join("metrics.csv");
+        let jsonl_path = run_dir.join("metrics.jsonl");
+        let open = |path: &Path| {
+            OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .map_err(|source| MetricsError {
+                    path: path.to_path_buf(),
+                    source,
+                })
+        };
+        let csv_file = open(&csv_path)?;
+        let needs_header = csv_file
+            .metadata()
+            .map_err(|source| MetricsError {
+                path: csv_path.clone(),
+                source,
+            })?
+            .len()
+            == 0;
+        let mut writer = MetricsWriter {
+            csv: BufWriter::new(csv_file),
+            jsonl: BufWriter::new(open(&jsonl_path)?),
+            csv_path,
+            jsonl_path,
+        };
+        if needs_header {
+            let header = IterationMetrics::COLUMNS.join(",");
+            writer.write_csv(&header)?;
+        }
+        Ok(writer)
+    }
+
+    fn write_csv(&mut self, line: &str) -> Result<(), MetricsError> {
+        writeln!(self.csv, "{line}")
+            .and_then(|()| self.csv.flush())
+            .map_err(|source| MetricsError {
+                path: self.csv_path.clone(),
+                source,
+            })
+    }
+
+    /// Appends one row to both files.
+    pub fn append(&mut self, row: &IterationMetrics) -> Result<(), MetricsError> {
+        self.write_csv(&row.to_csv_line())?;
+        // serde_json writes non-finite floats as `null`.
+        let json = serde_json::to_string(row).expect("metrics rows always serialise");
+        writeln!(self.jsonl, "{json}")
+            .and_then(|()| self.jsonl.flush())
+            .map_err(|source| MetricsError {
+                path: self.jsonl_path.clone(),
+                source,
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_and_cells_line_up() {
+        let mut row = IterationMetrics::empty(3);
+        row.env_steps = 4096;
+        row.mean_return = 8.5;
+        let line = row.to_csv_line();
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), IterationMetrics::COLUMNS.len());
+        let col = |name: &str| {
+            IterationMetrics::COLUMNS
+                .iter()
+                .position(|c| *c == name)
+                .unwrap()
+        };
+        assert_eq!(cells[col("iteration")], "3");
+        assert_eq!(cells[col("env_steps")], "4096");
+        assert_eq!(cells[col("mean_return")], "8.5");
+        assert_eq!(cells[col("disc_behavior_loss")], "", "NaN is an empty cell");
+    }
+
+    #[test]
+    fn writer_appends_with_one_header() {
+        let dir = tempfile::tempdir().unwrap();
+        for i in 1..=2 {
+            let mut w = MetricsWriter::open(dir.path()).unwrap();
+            w.append(&IterationMetrics::empty(i)).unwrap();
+        }
+        let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines.len(), 3, "{csv}");
+        assert!(lines[0].starts_with("iteration,env_steps,wall_s,mean_return,success_rate"));
+        assert!(lines[2].starts_with("2,"));
+        let jsonl = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
+        let first: serde_json::Value = serde_json::from_str(jsonl.lines().next().unwrap()).unwrap();
+        assert_eq!(first["iteration"], 1);
+        assert!(first["mean_return"].is_null());
+    }
+}
