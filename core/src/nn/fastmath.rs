@@ -65,10 +65,46 @@ pub fn tanh(x: f32) -> f32 {
     (e - 1.0) / (e + 1.0)
 }
 
-/// Applies [`tanh`] to every element in place.
+/// Applies [`tanh`] to every element in place, with the widest SIMD the CPU offers.
+///
+/// The build targets baseline x86-64 (SSE2, 4 lanes); on CPUs with AVX2 or AVX-512 the same loop
+/// compiled for 8 or 16 lanes is chosen at run time. Rust never fuses a multiply and an add
+/// behind the programmer's back, so every variant performs the same IEEE operations and returns
+/// bit-identical results.
 pub fn tanh_in_place(values: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            return unsafe { simd::tanh_in_place_avx512(values) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { simd::tanh_in_place_avx2(values) };
+        }
+    }
+    tanh_in_place_portable(values);
+}
+
+/// The loop every variant of [`tanh_in_place`] compiles.
+#[inline(always)]
+fn tanh_in_place_portable(values: &mut [f32]) {
     for v in values {
         *v = tanh(*v);
+    }
+}
+
+/// Copies of the tanh loop compiled with wider vector instruction sets.
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    #[target_feature(enable = "avx2")]
+    pub(super) fn tanh_in_place_avx2(values: &mut [f32]) {
+        super::tanh_in_place_portable(values);
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn tanh_in_place_avx512(values: &mut [f32]) {
+        super::tanh_in_place_portable(values);
     }
 }
 
@@ -114,7 +150,11 @@ mod tests {
         let mut xs: Vec<f32> = grid().collect();
         let expect: Vec<f32> = xs.iter().map(|&x| tanh(x)).collect();
         tanh_in_place(&mut xs);
+        // The run-time-dispatched SIMD loop is bit-identical to the scalar function.
         assert_eq!(xs, expect);
+        let mut ys: Vec<f32> = grid().collect();
+        tanh_in_place_portable(&mut ys);
+        assert_eq!(ys, expect);
         assert_eq!(tanh(1e30), 1.0);
         assert_eq!(tanh(-1e30), -1.0);
         assert!(tanh(0.5) > 0.0 && tanh(-0.5) < 0.0);
