@@ -5,6 +5,9 @@
 //!
 //! - [`nn`]: small MLPs on nalgebra (batched forward/backward, orthogonal init, Adam, clipping,
 //!   categorical distribution, BCE with logits, flat parameter vectors);
+//! - [`env`]: the paper's environments (lava, door, coopnav-wall and every personalized MDP),
+//!   batched and seeded, with BFS experts and scripted oracle plans;
+//! - [`render`]: ASCII frames, PNG frames, animated GIFs and visitation heatmaps;
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
 //! - [`config`]: TOML configuration with documented defaults, validated once at load;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
@@ -13,6 +16,8 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod env;
 pub mod mode;
 pub mod nn;
 pub mod process;
+pub mod render;

@@ -1,0 +1,151 @@
+//! What a learner needs to know about a scenario, and the errors of the environment API.
+
+/// Number of discrete actions of every scenario (grid: left, right, up, down, stay;
+/// coopnav: no-op, +x, −x, +y, −y).
+pub const NUM_ACTIONS: usize = 5;
+
+/// Most agents any scenario has (lava-4); fixed-size per-env arrays use it.
+pub const MAX_AGENTS: usize = 4;
+
+/// Family of a scenario, with what a renderer or expert needs to know about its geometry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScenarioKind {
+    /// A gridworld of `rows × cols` cells (lava, door).
+    Grid {
+        /// Number of rows (the `i` coordinate runs over `0..rows`).
+        rows: usize,
+        /// Number of columns (the `j` coordinate runs over `0..cols`).
+        cols: usize,
+    },
+    /// The continuous particle world (coopnav-wall).
+    Continuous,
+}
+
+/// Dimensions and limits of one scenario (joint or personalized), as a learner sees them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioSpec {
+    /// Full name, e.g. `lava-4` or `lava-4:agent2`.
+    pub name: String,
+    /// The joint scenario this one belongs to (`lava-4` for `lava-4:agent2`).
+    pub base: String,
+    /// For a personalized MDP, which agent of `base` it is; `None` for the joint scenario.
+    pub personal_agent: Option<usize>,
+    /// Agents acting in this scenario (1 for a personalized MDP).
+    pub num_agents: usize,
+    /// Discrete actions per agent.
+    pub num_actions: usize,
+    /// Length of the global state (what the centralised critics see).
+    pub global_state_dim: usize,
+    /// Length of one agent's observation (what its policy sees).
+    pub obs_dim: usize,
+    /// Length of one agent's personal state `s_i` (what the discriminators see).
+    pub personal_dim: usize,
+    /// Steps after which an episode is truncated.
+    pub episode_limit: usize,
+    /// Gridworld geometry or continuous.
+    pub kind: ScenarioKind,
+    /// Best achievable team return of the joint scenario, where the paper states one.
+    pub oracle_return: Option<f32>,
+}
+
+impl ScenarioSpec {
+    /// Whether this is a personalized (single-agent) MDP.
+    pub fn is_personalized(&self) -> bool {
+        self.personal_agent.is_some()
+    }
+}
+
+/// Why an environment could not be built or stepped.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EnvError {
+    /// The scenario name is not known.
+    #[error("unknown scenario `{name}`; valid scenarios: {valid}")]
+    UnknownScenario {
+        /// The name given.
+        name: String,
+        /// Comma-separated valid names.
+        valid: String,
+    },
+    /// The `:agent<i>` suffix does not name an agent of the scenario.
+    #[error("unknown agent `{suffix}` for scenario `{scenario}`; valid: {valid}")]
+    UnknownAgent {
+        /// The joint scenario.
+        scenario: String,
+        /// The suffix given after `:`.
+        suffix: String,
+        /// Comma-separated valid full names.
+        valid: String,
+    },
+    /// A batch needs at least one env.
+    #[error("num_envs must be at least 1, got {got}")]
+    NoEnvs {
+        /// The number given.
+        got: usize,
+    },
+    /// The action slice does not have `num_envs * num_agents` entries.
+    #[error("actions has {got} entries, expected num_envs * num_agents = {expected}")]
+    ActionCount {
+        /// Entries expected.
+        expected: usize,
+        /// Entries given.
+        got: usize,
+    },
+    /// An action id is not below `num_actions`.
+    #[error(
+        "action out of range: env = {env}, agent = {agent}, action = {action}, num_actions = {num_actions}"
+    )]
+    ActionOutOfRange {
+        /// Env index in the batch.
+        env: usize,
+        /// Agent index.
+        agent: usize,
+        /// The action given.
+        action: u8,
+        /// Number of valid actions.
+        num_actions: usize,
+    },
+    /// A [`StepOutput`](super::StepOutput) was sized for another scenario or batch size.
+    #[error("step output buffer `{buffer}` has {got} entries, expected {expected}")]
+    OutputSize {
+        /// Which buffer.
+        buffer: &'static str,
+        /// Entries expected.
+        expected: usize,
+        /// Entries found.
+        got: usize,
+    },
+    /// The operation needs a gridworld (e.g. a BFS expert) but the scenario is continuous.
+    #[error("scenario `{scenario}` is not a gridworld: {what} needs one")]
+    NotGrid {
+        /// The scenario.
+        scenario: String,
+        /// What was asked for.
+        what: &'static str,
+    },
+    /// The operation needs a personalized MDP (`<scenario>:agent<i>`).
+    #[error("scenario `{scenario}` is not a personalized MDP: {what} needs `<scenario>:agent<i>`")]
+    NotPersonalized {
+        /// The scenario.
+        scenario: String,
+        /// What was asked for.
+        what: &'static str,
+    },
+    /// The operation needs a joint scenario with several agents.
+    #[error("scenario `{scenario}` is a personalized MDP: {what} needs a joint scenario")]
+    NotJoint {
+        /// The scenario.
+        scenario: String,
+        /// What was asked for.
+        what: &'static str,
+    },
+    /// A personal-view vector does not lie on a cell of the grid.
+    #[error("personal state {values:?} is not a cell of the {rows}x{cols} grid")]
+    NotACell {
+        /// The values given.
+        values: Vec<f32>,
+        /// Grid rows.
+        rows: usize,
+        /// Grid columns.
+        cols: usize,
+    },
+}

@@ -1,0 +1,449 @@
+//! The batched environment API: [`VecEnv`] steps many envs of one scenario at once into a
+//! caller-owned [`StepOutput`], resetting finished episodes automatically.
+//!
+//! Layouts are env-major: actions `[env][agent]`, observations `[env][agent][obs_dim]`,
+//! personal states `[env][agent][personal_dim]`, global states `[env][global_dim]`.
+//! The scenario family is chosen once (enum dispatch); a step allocates nothing.
+
+use super::coopnav::{CoopNavBatch, CoopNavSnapshot};
+use super::grid::{GridBatch, GridSnapshot};
+use super::spec::{EnvError, ScenarioSpec};
+
+/// Caller-owned buffers one [`VecEnv::step`] writes into; size them once with
+/// [`StepOutput::new`].
+///
+/// After a step, for every env `e`:
+/// - `next_personal` holds each agent's personal state right after the step and before any
+///   auto-reset — the `s_i'` of the transition;
+/// - `global_state`, `obs` and `personal` hold the *current* state, i.e. the first state of
+///   the new episode where the episode just ended (`terminated[e] || truncated[e]`); they are
+///   the inputs of the next step, and `personal` is its `s_i`;
+/// - `terminal_global_state`, `episode_return`, `episode_length` and `episode_collisions` are
+///   written only where the episode ended (the last global state, e.g. to bootstrap a
+///   truncated episode, and the episode's statistics); elsewhere they keep older values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutput {
+    /// Envs in the batch.
+    pub num_envs: usize,
+    /// Agents per env.
+    pub num_agents: usize,
+    /// Global state length.
+    pub global_dim: usize,
+    /// Observation length per agent.
+    pub obs_dim: usize,
+    /// Personal state length per agent.
+    pub personal_dim: usize,
+    /// Current global state, `num_envs × global_dim`.
+    pub global_state: Vec<f32>,
+    /// Current observation of every agent, `num_envs × num_agents × obs_dim`.
+    pub obs: Vec<f32>,
+    /// Current personal state `s_i` of every agent, `num_envs × num_agents × personal_dim`.
+    pub personal: Vec<f32>,
+    /// Personal state after the step, before auto-reset (`s_i'`), same layout as `personal`.
+    pub next_personal: Vec<f32>,
+    /// Global state reached by the step where the episode ended, `num_envs × global_dim`.
+    pub terminal_global_state: Vec<f32>,
+    /// Team reward of the step, per env.
+    pub reward: Vec<f32>,
+    /// The episode ended by a terminal event (success, lava).
+    pub terminated: Vec<bool>,
+    /// The episode hit the step limit without terminating.
+    pub truncated: Vec<bool>,
+    /// The step reached the scenario's success condition.
+    pub success: Vec<bool>,
+    /// A collision happened in the step.
+    pub collision: Vec<bool>,
+    /// Return of the episode that ended in this step (valid where it ended).
+    pub episode_return: Vec<f32>,
+    /// Length of the episode that ended in this step (valid where it ended).
+    pub episode_length: Vec<u32>,
+    /// Steps with a collision in the episode that ended in this step (valid where it ended).
+    pub episode_collisions: Vec<u32>,
+}
+
+impl StepOutput {
+    /// Buffers for `num_envs` envs of `spec`.
+    pub fn new(spec: &ScenarioSpec, num_envs: usize) -> Self {
+        let n = spec.num_agents;
+        StepOutput {
+            num_envs,
+            num_agents: n,
+            global_dim: spec.global_state_dim,
+            obs_dim: spec.obs_dim,
+            personal_dim: spec.personal_dim,
+            global_state: vec![0.0; num_envs * spec.global_state_dim],
+            obs: vec![0.0; num_envs * n * spec.obs_dim],
+            personal: vec![0.0; num_envs * n * spec.personal_dim],
+            next_personal: vec![0.0; num_envs * n * spec.personal_dim],
+            terminal_global_state: vec![0.0; num_envs * spec.global_state_dim],
+            reward: vec![0.0; num_envs],
+            terminated: vec![false; num_envs],
+            truncated: vec![false; num_envs],
+            success: vec![false; num_envs],
+            collision: vec![false; num_envs],
+            episode_return: vec![0.0; num_envs],
+            episode_length: vec![0; num_envs],
+            episode_collisions: vec![0; num_envs],
+        }
+    }
+
+    /// Whether env `e`'s episode ended in the last step.
+    pub fn done(&self, e: usize) -> bool {
+        self.terminated[e] || self.truncated[e]
+    }
+
+    /// Observation of `agent` in env `e`.
+    pub fn obs_of(&self, e: usize, agent: usize) -> &[f32] {
+        let k = (e * self.num_agents + agent) * self.obs_dim;
+        &self.obs[k..k + self.obs_dim]
+    }
+
+    /// Current personal state `s_i` of `agent` in env `e`.
+    pub fn personal_of(&self, e: usize, agent: usize) -> &[f32] {
+        let k = (e * self.num_agents + agent) * self.personal_dim;
+        &self.personal[k..k + self.personal_dim]
+    }
+
+    /// Personal state `s_i'` reached by `agent` in env `e` in the last step (before reset).
+    pub fn next_personal_of(&self, e: usize, agent: usize) -> &[f32] {
+        let k = (e * self.num_agents + agent) * self.personal_dim;
+        &self.next_personal[k..k + self.personal_dim]
+    }
+
+    /// Clears the per-step fields of env `e` (after a reset).
+    pub(crate) fn clear_step(&mut self, e: usize) {
+        self.reward[e] = 0.0;
+        self.terminated[e] = false;
+        self.truncated[e] = false;
+        self.success[e] = false;
+        self.collision[e] = false;
+    }
+
+    /// Checks every buffer against the batch it is used with.
+    fn check(&self, spec: &ScenarioSpec, num_envs: usize) -> Result<(), EnvError> {
+        let n = spec.num_agents;
+        let expect = |buffer: &'static str, got: usize, expected: usize| {
+            if got == expected {
+                Ok(())
+            } else {
+                Err(EnvError::OutputSize {
+                    buffer,
+                    expected,
+                    got,
+                })
+            }
+        };
+        expect("num_envs", self.num_envs, num_envs)?;
+        expect("num_agents", self.num_agents, n)?;
+        expect(
+            "global_state",
+            self.global_state.len(),
+            num_envs * spec.global_state_dim,
+        )?;
+        expect("obs", self.obs.len(), num_envs * n * spec.obs_dim)?;
+        expect(
+            "personal",
+            self.personal.len(),
+            num_envs * n * spec.personal_dim,
+        )?;
+        expect(
+            "next_personal",
+            self.next_personal.len(),
+            num_envs * n * spec.personal_dim,
+        )?;
+        expect(
+            "terminal_global_state",
+            self.terminal_global_state.len(),
+            num_envs * spec.global_state_dim,
+        )?;
+        expect("reward", self.reward.len(), num_envs)?;
+        expect("terminated", self.terminated.len(), num_envs)?;
+        expect("truncated", self.truncated.len(), num_envs)?;
+        expect("success", self.success.len(), num_envs)?;
+        expect("collision", self.collision.len(), num_envs)?;
+        expect("episode_return", self.episode_return.len(), num_envs)?;
+        expect("episode_length", self.episode_length.len(), num_envs)?;
+        expect(
+            "episode_collisions",
+            self.episode_collisions.len(),
+            num_envs,
+        )
+    }
+}
+
+/// The envs of a batch, by scenario family.
+// A batch is built once per actor, so the size difference between the variants costs nothing;
+// boxing would only add an indirection to every step.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+enum Batch {
+    Grid(GridBatch),
+    CoopNav(CoopNavBatch),
+}
+
+/// State of one env, for rendering and tests.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Snapshot {
+    /// A gridworld env.
+    Grid(GridSnapshot),
+    /// A coopnav env.
+    CoopNav(CoopNavSnapshot),
+}
+
+/// A batch of `num_envs` envs of one scenario, seeded and reproducible: the same seed and the
+/// same actions give the same trajectories.
+#[derive(Debug, Clone)]
+pub struct VecEnv {
+    spec: ScenarioSpec,
+    batch: Batch,
+    num_envs: usize,
+}
+
+impl VecEnv {
+    /// Wraps a gridworld batch.
+    pub(crate) fn from_grid(spec: ScenarioSpec, batch: GridBatch) -> Self {
+        let num_envs = batch.num_envs();
+        VecEnv {
+            spec,
+            batch: Batch::Grid(batch),
+            num_envs,
+        }
+    }
+
+    /// Wraps a coopnav batch.
+    pub(crate) fn from_coopnav(spec: ScenarioSpec, batch: CoopNavBatch) -> Self {
+        let num_envs = batch.num_envs();
+        VecEnv {
+            spec,
+            batch: Batch::CoopNav(batch),
+            num_envs,
+        }
+    }
+
+    /// The scenario's dimensions.
+    pub fn spec(&self) -> &ScenarioSpec {
+        &self.spec
+    }
+
+    /// Envs in the batch.
+    pub fn num_envs(&self) -> usize {
+        self.num_envs
+    }
+
+    /// Buffers sized for this batch.
+    pub fn new_output(&self) -> StepOutput {
+        StepOutput::new(&self.spec, self.num_envs)
+    }
+
+    /// Starts a new episode in every env and writes the first states into `out`
+    /// (`next_personal` = `personal`, per-step flags cleared).
+    pub fn reset(&mut self, out: &mut StepOutput) -> Result<(), EnvError> {
+        out.check(&self.spec, self.num_envs)?;
+        match &mut self.batch {
+            Batch::Grid(b) => b.reset(out),
+            Batch::CoopNav(b) => b.reset(out),
+        }
+        Ok(())
+    }
+
+    /// Steps every env with `actions` (`num_envs × num_agents`, env-major) and writes the
+    /// results into `out`; finished episodes are reset automatically (see [`StepOutput`]).
+    /// Rejects a wrong action count or an action id ≥ `num_actions` before touching any env.
+    pub fn step(&mut self, actions: &[u8], out: &mut StepOutput) -> Result<(), EnvError> {
+        self.check_actions(actions)?;
+        out.check(&self.spec, self.num_envs)?;
+        match &mut self.batch {
+            Batch::Grid(b) => b.step(actions, out),
+            Batch::CoopNav(b) => b.step(actions, out),
+        }
+        Ok(())
+    }
+
+    /// Validates the action slice: one max-reduction (vectorised) on the happy path, a search
+    /// for the offending entry only when there is one.
+    fn check_actions(&self, actions: &[u8]) -> Result<(), EnvError> {
+        let n = self.spec.num_agents;
+        let expected = self.num_envs * n;
+        if actions.len() != expected {
+            return Err(EnvError::ActionCount {
+                expected,
+                got: actions.len(),
+            });
+        }
+        let max = actions.iter().fold(0u8, |m, &a| m.max(a));
+        if (max as usize) < self.spec.num_actions {
+            return Ok(());
+        }
+        let k = actions
+            .iter()
+            .position(|&a| a as usize >= self.spec.num_actions)
+            .unwrap_or(0);
+        Err(EnvError::ActionOutOfRange {
+            env: k / n,
+            agent: k % n,
+            action: actions[k],
+            num_actions: self.spec.num_actions,
+        })
+    }
+
+    /// Writes the current personal state `s_i` of every agent of every env into `out`
+    /// (`num_envs × num_agents × personal_dim`), the same values as `StepOutput::personal`.
+    pub fn current_personal(&self, out: &mut [f32]) -> Result<(), EnvError> {
+        let expected = self.num_envs * self.spec.num_agents * self.spec.personal_dim;
+        if out.len() != expected {
+            return Err(EnvError::OutputSize {
+                buffer: "personal",
+                expected,
+                got: out.len(),
+            });
+        }
+        match &self.batch {
+            Batch::Grid(b) => b.current_personal(out),
+            Batch::CoopNav(b) => b.current_personal(out),
+        }
+        Ok(())
+    }
+
+    /// State of env `env` (positions, door, step counter, ...), for rendering and tests.
+    pub fn snapshot(&self, env: usize) -> Snapshot {
+        match &self.batch {
+            Batch::Grid(b) => Snapshot::Grid(b.snapshot(env)),
+            Batch::CoopNav(b) => Snapshot::CoopNav(b.snapshot(env)),
+        }
+    }
+
+    /// The gridworld map, if this is a gridworld.
+    pub fn grid_layout(&self) -> Option<&super::grid::GridLayout> {
+        match &self.batch {
+            Batch::Grid(b) => Some(b.layout()),
+            Batch::CoopNav(_) => None,
+        }
+    }
+
+    /// Puts the agents of gridworld env `env` on `positions` (keeping its step counter) and
+    /// refreshes that env's current-state buffers in `out`. For tests and scripted set-ups.
+    pub fn place_grid_agents(
+        &mut self,
+        env: usize,
+        positions: &[(usize, usize)],
+        out: &mut StepOutput,
+    ) -> Result<(), String> {
+        out.check(&self.spec, self.num_envs)
+            .map_err(|e| e.to_string())?;
+        if env >= self.num_envs {
+            return Err(format!(
+                "env = {env} is not in a batch of {}",
+                self.num_envs
+            ));
+        }
+        match &mut self.batch {
+            Batch::Grid(b) => {
+                b.place_agents(env, positions)?;
+                b.refresh(env, out);
+                Ok(())
+            }
+            Batch::CoopNav(_) => Err(format!("scenario `{}` is not a gridworld", self.spec.name)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::make_vec_env;
+    use rand::{Rng, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    /// Runs `steps` random joint actions; returns every output buffer concatenated.
+    fn trajectory(name: &str, seed: u64, steps: usize) -> Vec<f32> {
+        let mut env = make_vec_env(name, 8, seed).unwrap();
+        let mut out = env.new_output();
+        env.reset(&mut out).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(99);
+        let mut actions = vec![0u8; 8 * env.spec().num_agents];
+        let mut trace = Vec::new();
+        for _ in 0..steps {
+            for a in &mut actions {
+                *a = rng.random_range(0..5);
+            }
+            env.step(&actions, &mut out).unwrap();
+            trace.extend_from_slice(&out.global_state);
+            trace.extend_from_slice(&out.next_personal);
+            trace.extend_from_slice(&out.reward);
+            trace.extend(out.collision.iter().map(|&c| f32::from(u8::from(c))));
+            trace.extend(out.terminated.iter().map(|&c| f32::from(u8::from(c))));
+        }
+        trace
+    }
+
+    #[test]
+    fn same_seed_gives_the_same_trajectories() {
+        for name in ["lava-4", "door-hard", "coopnav-wall", "lava-3:agent1"] {
+            let a = trajectory(name, 5, 300);
+            assert_eq!(a, trajectory(name, 5, 300), "{name}");
+        }
+        // Gridworlds with several agents draw move orders: another seed changes them.
+        assert_ne!(trajectory("lava-4", 5, 300), trajectory("lava-4", 6, 300));
+    }
+
+    #[test]
+    fn auto_reset_keeps_s_prime_and_writes_the_new_first_state() {
+        let mut env = make_vec_env("lava-2:agent0", 2, 0).unwrap();
+        let mut out = env.new_output();
+        env.reset(&mut out).unwrap();
+        assert_eq!(out.next_personal, out.personal);
+        // Env 0 steps into lava at (2,2) from (1,2); env 1 just moves.
+        env.place_grid_agents(0, &[(1, 2)], &mut out).unwrap();
+        let before = out.personal.clone();
+        env.step(&[2, 1], &mut out).unwrap();
+        let layout = env.grid_layout().unwrap().clone();
+        assert!(out.done(0) && !out.done(1));
+        assert_eq!(&before[..2], &layout.to_personal((1, 2)));
+        assert_eq!(out.next_personal_of(0, 0), &layout.to_personal((2, 2)));
+        assert_eq!(out.personal_of(0, 0), &layout.to_personal((0, 0)));
+        assert_eq!(&out.global_state[..2], &layout.to_personal((0, 0)));
+        assert_eq!(out.obs_of(0, 0), &layout.to_personal((0, 0)));
+        assert_eq!(&out.terminal_global_state[..2], &layout.to_personal((2, 2)));
+        assert_eq!(out.next_personal_of(1, 0), &layout.to_personal((0, 1)));
+        assert_eq!(out.personal_of(1, 0), &layout.to_personal((0, 1)));
+    }
+
+    #[test]
+    fn bad_actions_and_buffers_are_errors_not_panics() {
+        let mut env = make_vec_env("lava-4", 3, 0).unwrap();
+        let mut out = env.new_output();
+        env.reset(&mut out).unwrap();
+        let mut actions = vec![4u8; 12];
+        actions[7] = 5;
+        assert_eq!(
+            env.step(&actions, &mut out),
+            Err(EnvError::ActionOutOfRange {
+                env: 1,
+                agent: 3,
+                action: 5,
+                num_actions: 5
+            })
+        );
+        assert_eq!(
+            env.step(&[0; 11], &mut out),
+            Err(EnvError::ActionCount {
+                expected: 12,
+                got: 11
+            })
+        );
+        let mut small = make_vec_env("lava-4", 2, 0).unwrap().new_output();
+        assert!(matches!(
+            env.step(&[4; 12], &mut small),
+            Err(EnvError::OutputSize { .. })
+        ));
+        small.obs.pop();
+        assert!(matches!(
+            env.reset(&mut small),
+            Err(EnvError::OutputSize { .. })
+        ));
+        assert!(env.current_personal(&mut [0.0; 3]).is_err());
+        // The env was not touched by the rejected calls.
+        assert_eq!(out.personal_of(0, 0), &[0.0, 0.0]);
+        env.step(&[4; 12], &mut out).unwrap();
+    }
+}
