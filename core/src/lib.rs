@@ -8,6 +8,7 @@
 //! - [`env`]: the paper's environments (lava, door, coopnav-wall and every personalized MDP),
 //!   batched and seeded, with BFS experts and scripted oracle plans;
 //! - [`render`]: ASCII frames, PNG frames, animated GIFs and visitation heatmaps;
+//! - [`policy`]: the agents' policies as actors run them and the broadcast weight layout;
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
 //! - [`config`]: TOML configuration with documented defaults, validated once at load;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
@@ -19,5 +20,6 @@ pub mod config;
 pub mod env;
 pub mod mode;
 pub mod nn;
+pub mod policy;
 pub mod process;
 pub mod render;

@@ -55,12 +55,7 @@ impl AgentNets {
             1.0,
             rng,
         );
-        let adam = AdamConfig {
-            lr: config.lr as f32,
-            beta1: config.adam.beta1 as f32,
-            beta2: config.adam.beta2 as f32,
-            eps: config.adam.eps as f32,
-        };
+        let adam = AdamConfig::from_settings(config.lr, &config.adam);
         AgentNets {
             policy_opt: Adam::new(policy.num_params(), adam),
             critic_opt: Adam::new(critic.num_params(), adam),
