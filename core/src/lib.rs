@@ -9,6 +9,7 @@
 //!   batched and seeded, with BFS experts and scripted oracle plans;
 //! - [`render`]: ASCII frames, PNG frames, animated GIFs and visitation heatmaps;
 //! - [`policy`]: the agents' policies as actors run them and the broadcast weight layout;
+//! - [`rollout`]: on-policy rollout collection into time-major buffers;
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
 //! - [`config`]: TOML configuration with documented defaults, validated once at load;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
@@ -23,3 +24,4 @@ pub mod nn;
 pub mod policy;
 pub mod process;
 pub mod render;
+pub mod rollout;

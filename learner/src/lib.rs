@@ -4,6 +4,7 @@
 //! and signals, and calls [`run`] with a shutdown future.
 #![deny(missing_docs)]
 
+pub mod mappo;
 pub mod metrics;
 pub mod ppo;
 

@@ -1,0 +1,362 @@
+//! MAPPO (DESIGN §3): every agent has its own policy on its observation and its own critic
+//! centralised on the global state; each iteration runs GAE on the reward PPO optimises (the
+//! environment's or the discriminator-shaped one) and a PPO update per agent.
+
+use crate::ppo::gae::{GaeInput, GaeParams, RolloutShape, gae};
+use crate::ppo::update::{AgentNets, AgentRollout, UpdateStats, UpdateWorkspace, ppo_update};
+use pegmarl_core::config::PpoConfig;
+use pegmarl_core::env::ScenarioSpec;
+use pegmarl_core::nn::{MlpSpec, MlpWorkspace};
+use pegmarl_core::policy::write_weights;
+use pegmarl_core::rollout::Rollout;
+use rand::Rng;
+
+/// The reward PPO trains on, for every rollout of the iteration: `N · T · E` values per rollout,
+/// agent-major (agent `a`'s rows at `a · T·E ..`), rows time-major like the rollout.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrainRewards {
+    /// One vector per rollout.
+    pub per_rollout: Vec<Vec<f32>>,
+}
+
+impl TrainRewards {
+    /// The team reward of each rollout, for every agent (mode `mappo`).
+    pub fn team(rollouts: &[&Rollout]) -> Self {
+        TrainRewards {
+            per_rollout: rollouts
+                .iter()
+                .map(|r| {
+                    let mut v = Vec::with_capacity(r.num_agents * r.rows());
+                    for _ in 0..r.num_agents {
+                        v.extend_from_slice(&r.rewards);
+                    }
+                    v
+                })
+                .collect(),
+        }
+    }
+
+    /// Mean over every value.
+    pub fn mean(&self) -> f64 {
+        let (sum, count) = self
+            .per_rollout
+            .iter()
+            .flatten()
+            .fold((0.0f64, 0usize), |(s, c), &v| (s + f64::from(v), c + 1));
+        if count == 0 {
+            f64::NAN
+        } else {
+            sum / count as f64
+        }
+    }
+}
+
+/// Per-agent statistics of one iteration, and their mean over agents.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MappoStats {
+    /// One entry per agent.
+    pub per_agent: Vec<UpdateStats>,
+}
+
+impl MappoStats {
+    /// Mean of each statistic over agents.
+    pub fn mean(&self) -> UpdateStats {
+        let n = self.per_agent.len().max(1) as f32;
+        let mut m = UpdateStats::default();
+        for s in &self.per_agent {
+            m.policy_loss += s.policy_loss / n;
+            m.value_loss += s.value_loss / n;
+            m.entropy += s.entropy / n;
+            m.approx_kl += s.approx_kl / n;
+            m.clip_fraction += s.clip_fraction / n;
+            m.policy_grad_norm += s.policy_grad_norm / n;
+            m.critic_grad_norm += s.critic_grad_norm / n;
+            m.explained_variance += s.explained_variance / n;
+        }
+        m
+    }
+}
+
+/// One agent's rows gathered from every rollout of an iteration.
+#[derive(Debug, Default)]
+struct AgentBatch {
+    obs: Vec<f32>,
+    global: Vec<f32>,
+    actions: Vec<u8>,
+    log_probs: Vec<f32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+}
+
+/// All agents' networks and the buffers an iteration reuses.
+#[derive(Debug)]
+pub struct Mappo {
+    agents: Vec<AgentNets>,
+    config: PpoConfig,
+    obs_dim: usize,
+    global_dim: usize,
+    ws: UpdateWorkspace,
+    critic_ws: MlpWorkspace,
+    batch: AgentBatch,
+    values: Vec<f32>,
+    next_values: Vec<f32>,
+    terminal_values: Vec<f32>,
+    bootstrap_values: Vec<f32>,
+    done: Vec<bool>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+}
+
+impl Mappo {
+    /// Fresh networks for every agent of `spec`.
+    pub fn new(spec: &ScenarioSpec, config: &PpoConfig, rng: &mut impl Rng) -> Self {
+        let agents = (0..spec.num_agents)
+            .map(|_| {
+                AgentNets::new(
+                    spec.obs_dim,
+                    spec.global_state_dim,
+                    spec.num_actions,
+                    config,
+                    rng,
+                )
+            })
+            .collect();
+        Mappo {
+            agents,
+            config: config.clone(),
+            obs_dim: spec.obs_dim,
+            global_dim: spec.global_state_dim,
+            ws: UpdateWorkspace::default(),
+            critic_ws: MlpWorkspace::new(),
+            batch: AgentBatch::default(),
+            values: Vec::new(),
+            next_values: Vec::new(),
+            terminal_values: Vec::new(),
+            bootstrap_values: Vec::new(),
+            done: Vec::new(),
+            advantages: Vec::new(),
+            returns: Vec::new(),
+        }
+    }
+
+    /// The agents' networks and optimiser states.
+    pub fn agents(&self) -> &[AgentNets] {
+        &self.agents
+    }
+
+    /// Mutable access (restoring a checkpoint).
+    pub fn agents_mut(&mut self) -> &mut [AgentNets] {
+        &mut self.agents
+    }
+
+    /// Shape of every agent's policy network (what actors build from broadcast weights).
+    pub fn policy_spec(&self) -> MlpSpec {
+        self.agents[0].policy.spec().clone()
+    }
+
+    /// Writes the broadcast vector of every agent's policy weights into `out`.
+    pub fn write_policy_weights(&self, out: &mut Vec<f32>) {
+        write_weights(self.agents.iter().map(|a| &a.policy), out);
+    }
+
+    /// One MAPPO iteration over `rollouts` with the rewards in `rewards`.
+    pub fn update(
+        &mut self,
+        rollouts: &[&Rollout],
+        rewards: &TrainRewards,
+        rng: &mut impl Rng,
+    ) -> MappoStats {
+        assert_eq!(
+            rollouts.len(),
+            rewards.per_rollout.len(),
+            "one reward vector per rollout"
+        );
+        let params = GaeParams {
+            gamma: self.config.gamma as f32,
+            lambda: self.config.gae_lambda as f32,
+        };
+        let mut stats = MappoStats::default();
+        for agent in 0..self.agents.len() {
+            self.gather_agent(agent, rollouts, rewards, params);
+            let b = &self.batch;
+            let rollout = AgentRollout {
+                obs: &b.obs,
+                global_states: &b.global,
+                actions: &b.actions,
+                old_log_probs: &b.log_probs,
+                advantages: &b.advantages,
+                returns: &b.returns,
+            };
+            stats.per_agent.push(ppo_update(
+                &mut self.agents[agent],
+                rollout,
+                &self.config,
+                rng,
+                &mut self.ws,
+            ));
+        }
+        stats
+    }
+
+    /// Fills `self.batch` with `agent`'s rows of every rollout, with GAE advantages.
+    fn gather_agent(
+        &mut self,
+        agent: usize,
+        rollouts: &[&Rollout],
+        rewards: &TrainRewards,
+        params: GaeParams,
+    ) {
+        let (o, g) = (self.obs_dim, self.global_dim);
+        let b = &mut self.batch;
+        b.obs.clear();
+        b.global.clear();
+        b.actions.clear();
+        b.log_probs.clear();
+        b.advantages.clear();
+        b.returns.clear();
+        let critic = &self.agents[agent].critic;
+        for (r, rollout) in rollouts.iter().enumerate() {
+            let (rows, e_count, n) = (rollout.rows(), rollout.num_envs, rollout.num_agents);
+            assert!(
+                rollout.obs_dim == o && rollout.global_dim == g,
+                "rollout of another scenario"
+            );
+            let agent_rewards = &rewards.per_rollout[r][agent * rows..(agent + 1) * rows];
+            let shape = RolloutShape {
+                steps: rollout.steps,
+                num_envs: e_count,
+            };
+
+            // Values of every state the rollout visited, of the states where episodes ended and
+            // of the states after the last step.
+            self.values.clear();
+            self.values.extend_from_slice(critic.forward(
+                &rollout.global_state,
+                rows,
+                &mut self.critic_ws,
+            ));
+            self.terminal_values.clear();
+            self.terminal_values.extend_from_slice(critic.forward(
+                &rollout.terminal_global_state,
+                rows,
+                &mut self.critic_ws,
+            ));
+            self.bootstrap_values.clear();
+            self.bootstrap_values.extend_from_slice(critic.forward(
+                &rollout.bootstrap_global_state,
+                e_count,
+                &mut self.critic_ws,
+            ));
+            self.done.clear();
+            self.done.extend((0..rows).map(|i| rollout.done(i)));
+            self.next_values.clear();
+            for i in 0..rows {
+                let (t, e) = (i / e_count, i % e_count);
+                let v = if rollout.done(i) {
+                    // Terminated rows ignore it; truncated rows bootstrap from where they ended.
+                    self.terminal_values[i]
+                } else if t + 1 == rollout.steps {
+                    self.bootstrap_values[e]
+                } else {
+                    self.values[i + e_count]
+                };
+                self.next_values.push(v);
+            }
+            self.advantages.resize(rows, 0.0);
+            self.returns.resize(rows, 0.0);
+            gae(
+                shape,
+                params,
+                GaeInput {
+                    rewards: agent_rewards,
+                    values: &self.values,
+                    next_values: &self.next_values,
+                    terminated: &rollout.terminated,
+                    done: &self.done,
+                },
+                &mut self.advantages,
+                &mut self.returns,
+            );
+            for i in 0..rows {
+                let k = i * n + agent;
+                b.obs.extend_from_slice(&rollout.obs[k * o..(k + 1) * o]);
+                b.actions.push(rollout.actions[k]);
+                b.log_probs.push(rollout.log_probs[k]);
+            }
+            b.global.extend_from_slice(&rollout.global_state);
+            b.advantages.extend_from_slice(&self.advantages);
+            b.returns.extend_from_slice(&self.returns);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pegmarl_core::env::scenario_spec;
+    use pegmarl_core::policy::{ActionSelection, PolicySet};
+    use pegmarl_core::rollout::RolloutWorker;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    /// Trains `scenario` with the team reward for `iterations` and returns the mean return of
+    /// the last iteration's episodes.
+    fn train(scenario: &str, config: &PpoConfig, iterations: usize, seed: u64) -> f64 {
+        let spec = scenario_spec(scenario).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let mut mappo = Mappo::new(&spec, config, &mut rng);
+        let num_envs = 16;
+        let steps = config.buffer_steps as usize / num_envs;
+        let mut worker = RolloutWorker::new(scenario, num_envs, seed).unwrap();
+        let mut rollout = Rollout::new(&spec, num_envs, steps);
+        let mut weights = Vec::new();
+        mappo.write_policy_weights(&mut weights);
+        let mut policies =
+            PolicySet::from_weights(&mappo.policy_spec(), spec.num_agents, &weights).unwrap();
+        let mut last = f64::NAN;
+        for _ in 0..iterations {
+            worker
+                .collect(&mut policies, ActionSelection::Sample, &mut rollout)
+                .unwrap();
+            last = rollout.episodes.mean_return();
+            let rewards = TrainRewards::team(&[&rollout]);
+            let stats = mappo.update(&[&rollout], &rewards, &mut rng).mean();
+            assert!(
+                stats.policy_loss.is_finite() && stats.value_loss.is_finite(),
+                "{stats:?}"
+            );
+            mappo.write_policy_weights(&mut weights);
+            policies.set_weights(&weights).unwrap();
+        }
+        last
+    }
+
+    /// The red agent alone in door-easy walks 6 cells right through the open door: MAPPO with the
+    /// team reward must learn it (oracle 10 − 9·6/100 = 9.46) from a near-uniform start.
+    #[test]
+    fn learns_a_personalized_door_task() {
+        let config = PpoConfig {
+            lr: 1e-3,
+            ..PpoConfig::default()
+        };
+        let before = train("door-easy:agent0", &config, 1, 3);
+        let after = train("door-easy:agent0", &config, 25, 3);
+        assert!(
+            after > 8.5 && after > before + 1.0,
+            "mean return before {before}, after {after}"
+        );
+    }
+
+    #[test]
+    fn team_rewards_repeat_the_rollout_reward_per_agent() {
+        let spec = scenario_spec("lava-2").unwrap();
+        let mut r = Rollout::new(&spec, 2, 3);
+        r.rewards.copy_from_slice(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        let t = TrainRewards::team(&[&r]);
+        assert_eq!(
+            t.per_rollout[0],
+            [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+        );
+        assert!((t.mean() - 3.5).abs() < 1e-12);
+    }
+}
