@@ -175,7 +175,7 @@ impl RolloutWorker {
             env,
             out,
             // A different stream from the envs' own seeds.
-            rng: Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_0f_ac7105),
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_0fac_7105),
             actions: vec![0; num_envs * n],
             log_probs: vec![0.0; num_envs * n],
         })
