@@ -7,12 +7,14 @@
 //!   categorical distribution, BCE with logits, flat parameter vectors);
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
 //! - [`config`]: TOML configuration with documented defaults, validated once at load;
+//! - [`demo`]: personalized demonstration sets (per-agent `(s, a, s')` rows) and their file format;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
 //! - [`process`]: tracing set-up and shutdown signals shared by every binary.
 #![deny(missing_docs)]
 
 pub mod checkpoint;
 pub mod config;
+pub mod demo;
 pub mod mode;
 pub mod nn;
 pub mod process;

@@ -1,0 +1,50 @@
+//! Errors of reading and writing demonstration files: each names the file and, for CSV rows,
+//! the line.
+
+use std::path::PathBuf;
+
+/// Why a demonstration directory could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// A file could not be opened, read or written.
+    #[error("demonstrations {}: {source}", file.display())]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A JSON file did not parse or did not fit the schema.
+    #[error("demonstrations {}: invalid json: {message}", file.display())]
+    Json {
+        /// The file.
+        file: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A file parsed but its content is wrong (bad value, mismatched metadata). `line` is the
+    /// 1-based line of a CSV file, where the problem is in one line.
+    #[error("demonstrations {}{}: {reason}", file.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line number in a CSV file.
+        line: Option<u64>,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+impl DemoError {
+    pub(crate) fn invalid(
+        file: &std::path::Path,
+        line: Option<u64>,
+        reason: impl Into<String>,
+    ) -> Self {
+        DemoError::Invalid {
+            file: file.to_path_buf(),
+            line,
+            reason: reason.into(),
+        }
+    }
+}
