@@ -74,6 +74,10 @@ pub struct DiscriminatorConfig {
     /// D is clamped to `[d_clamp, 1 − d_clamp]` before taking logs so rewards stay finite.
     /// Default `1e-6`.
     pub d_clamp: f64,
+    /// Orthogonal-init gain of the hidden layers. Default `√2`.
+    pub init_hidden_gain: f64,
+    /// Orthogonal-init gain of the logit layer. Default `1.0`.
+    pub init_output_gain: f64,
 }
 
 impl Default for DiscriminatorConfig {
@@ -90,6 +94,8 @@ impl Default for DiscriminatorConfig {
             eta: 0.05,
             eta_schedule: EtaSchedule::Constant,
             d_clamp: 1e-6,
+            init_hidden_gain: std::f64::consts::SQRT_2,
+            init_output_gain: 1.0,
         }
     }
 }
@@ -120,6 +126,8 @@ impl DiscriminatorConfig {
         v.non_negative(self.gradient_penalty, "discriminator.gradient_penalty");
         v.non_negative(self.eta, "discriminator.eta");
         v.in_open(self.d_clamp, 0.0, 0.5, "discriminator.d_clamp");
+        v.positive(self.init_hidden_gain, "discriminator.init_hidden_gain");
+        v.positive(self.init_output_gain, "discriminator.init_output_gain");
         match self.eta_schedule {
             EtaSchedule::Constant => {}
             EtaSchedule::Linear {

@@ -23,6 +23,10 @@ pub struct ServiceConfig {
     pub checkpoint_dir: Option<PathBuf>,
     /// Seconds between metric log lines. Default `10`.
     pub metrics_interval_s: u64,
+    /// `ShapedReward` batches of at most this many rows are scored on the async worker that
+    /// received them; larger ones on a blocking thread so they never stall other requests.
+    /// Default `1024`.
+    pub inline_rows: u32,
 }
 
 impl Default for ServiceConfig {
@@ -35,6 +39,7 @@ impl Default for ServiceConfig {
             max_rows_per_request: 65_536,
             checkpoint_dir: None,
             metrics_interval_s: 10,
+            inline_rows: 1024,
         }
     }
 }

@@ -1,0 +1,511 @@
+//! Per-agent discriminator pair (behavior `D_φ(s, a)` and transition `D_φ̄(s, a, s')`), their
+//! input encoding, batched scoring and the BCE training step (DESIGN §3).
+//!
+//! Inputs are `[s, one_hot(a)]` (behavior) and `[s, one_hot(a), s']` (transition), packed
+//! row-major. Both networks output one logit; demonstrations are labelled 1, policy rows 0.
+
+use pegmarl_core::config::DiscriminatorConfig;
+use pegmarl_core::demo::AgentDemos;
+use pegmarl_core::nn::{Adam, AdamConfig, Mlp, MlpSpec, MlpWorkspace, bce_with_logits, sigmoid};
+use rand::Rng;
+
+/// Step of the central finite difference that turns the gradient penalty's second derivative
+/// into two first-order backward passes (see [`Trainer`]). With f32 networks whose outputs are
+/// O(1), 1e-2 balances truncation error (O(h²)) against rounding error (O(ε/h)).
+const GP_DIFFERENCE_STEP: f32 = 1e-2;
+
+/// Shape of one agent's personal view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AgentLayout {
+    /// Personal state dimension `P`.
+    pub personal_dim: usize,
+    /// Number of discrete actions `A`.
+    pub num_actions: usize,
+}
+
+impl AgentLayout {
+    /// Width of the behavior input `P + A`.
+    pub fn behavior_input(&self) -> usize {
+        self.personal_dim + self.num_actions
+    }
+
+    /// Width of the transition input `2P + A`.
+    pub fn transition_input(&self) -> usize {
+        2 * self.personal_dim + self.num_actions
+    }
+}
+
+/// Packed `(s, a, s')` rows of one agent, borrowed.
+#[derive(Debug, Clone, Copy)]
+pub struct Rows<'a> {
+    /// `rows × P` states.
+    pub states: &'a [f32],
+    /// One action per row.
+    pub actions: &'a [u32],
+    /// `rows × P` next states (may be empty where only the behavior input is needed).
+    pub next_states: &'a [f32],
+}
+
+impl<'a> Rows<'a> {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// Whether there is no row.
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+
+    /// The rows of a demonstration set.
+    pub fn of_demos(demos: &'a AgentDemos) -> Self {
+        Rows {
+            states: &demos.states,
+            actions: &demos.actions,
+            next_states: &demos.next_states,
+        }
+    }
+}
+
+/// Appends row `r` of `rows` as a behavior (`with_next = false`) or transition input.
+fn push_input(
+    layout: &AgentLayout,
+    rows: &Rows<'_>,
+    r: usize,
+    with_next: bool,
+    out: &mut Vec<f32>,
+) {
+    let p = layout.personal_dim;
+    out.extend_from_slice(&rows.states[r * p..(r + 1) * p]);
+    let one_hot_start = out.len();
+    out.resize(one_hot_start + layout.num_actions, 0.0);
+    out[one_hot_start + rows.actions[r] as usize] = 1.0;
+    if with_next {
+        out.extend_from_slice(&rows.next_states[r * p..(r + 1) * p]);
+    }
+}
+
+/// Encodes every row of `rows` into `out` (cleared first).
+pub fn encode(layout: &AgentLayout, rows: &Rows<'_>, with_next: bool, out: &mut Vec<f32>) {
+    out.clear();
+    for r in 0..rows.len() {
+        push_input(layout, rows, r, with_next, out);
+    }
+}
+
+/// The two discriminators of one agent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiscriminatorPair {
+    /// `D_φ(s, a)`.
+    pub behavior: Mlp,
+    /// `D_φ̄(s, a, s')`.
+    pub transition: Mlp,
+}
+
+impl DiscriminatorPair {
+    /// Network shapes for an agent's layout and the config.
+    pub fn specs(layout: &AgentLayout, cfg: &DiscriminatorConfig) -> (MlpSpec, MlpSpec) {
+        let spec = |input| MlpSpec {
+            input,
+            hidden: cfg.hidden.clone(),
+            output: 1,
+            activation: cfg.activation,
+        };
+        (
+            spec(layout.behavior_input()),
+            spec(layout.transition_input()),
+        )
+    }
+
+    /// Freshly initialised networks (orthogonal init with the config's gains).
+    pub fn new(layout: &AgentLayout, cfg: &DiscriminatorConfig, rng: &mut impl Rng) -> Self {
+        let (b, t) = Self::specs(layout, cfg);
+        let (hg, og) = (cfg.init_hidden_gain as f32, cfg.init_output_gain as f32);
+        DiscriminatorPair {
+            behavior: Mlp::new(b, hg, og, rng),
+            transition: Mlp::new(t, hg, og, rng),
+        }
+    }
+}
+
+/// Reusable buffers for scoring batches; one per concurrent request.
+#[derive(Debug, Default)]
+pub struct Scorer {
+    input: Vec<f32>,
+    ws: MlpWorkspace,
+    /// Behavior logits of the last [`Scorer::score`].
+    pub behavior_logits: Vec<f32>,
+    /// Transition logits of the last [`Scorer::score`] (empty without next states).
+    pub transition_logits: Vec<f32>,
+}
+
+impl Scorer {
+    /// Computes the behavior logits of `rows` and, when `rows.next_states` is non-empty, the
+    /// transition logits. Allocates nothing once the buffers have grown to the batch.
+    pub fn score(&mut self, pair: &DiscriminatorPair, layout: &AgentLayout, rows: &Rows<'_>) {
+        let n = rows.len();
+        encode(layout, rows, false, &mut self.input);
+        self.behavior_logits.clear();
+        self.behavior_logits
+            .extend_from_slice(pair.behavior.forward(&self.input, n, &mut self.ws));
+        self.transition_logits.clear();
+        if !rows.next_states.is_empty() {
+            encode(layout, rows, true, &mut self.input);
+            self.transition_logits
+                .extend_from_slice(pair.transition.forward(&self.input, n, &mut self.ws));
+        }
+    }
+}
+
+/// Loss and accuracy of one network after an update.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NetStats {
+    /// Mean BCE over the gradient steps of the update (without the penalty).
+    pub loss: f32,
+    /// Mean gradient penalty over the steps (0 when disabled).
+    pub gradient_penalty: f32,
+    /// Fraction of policy rows with `D < 0.5`, after the update.
+    pub accuracy_policy: f32,
+    /// Fraction of sampled demonstration rows with `D ≥ 0.5`, after the update.
+    pub accuracy_expert: f32,
+    /// Mean `D` over the policy rows, after the update.
+    pub d_policy_mean: f32,
+}
+
+/// Statistics of one agent's update.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateStats {
+    /// Behavior discriminator.
+    pub behavior: NetStats,
+    /// Transition discriminator.
+    pub transition: NetStats,
+    /// Gradient steps taken per network.
+    pub gradient_steps: u32,
+}
+
+/// The rows of one gradient step: policy rows (label 0) and demonstration rows (label 1).
+#[derive(Debug, Clone, Copy)]
+struct Minibatch<'a> {
+    policy: &'a Rows<'a>,
+    policy_idx: &'a [usize],
+    demos: &'a Rows<'a>,
+    demo_idx: &'a [usize],
+}
+
+/// Training state of one network: parameters, optimiser and scratch buffers.
+#[derive(Debug)]
+pub struct NetTrainer {
+    /// The network being trained.
+    pub net: Mlp,
+    /// Its optimiser.
+    pub adam: Adam,
+    with_next: bool,
+    input: Vec<f32>,
+    labels: Vec<f32>,
+    grad_out: Vec<f32>,
+    grads: Vec<f32>,
+    scratch_grads: Vec<f32>,
+    grad_input: Vec<f32>,
+    ws: MlpWorkspace,
+}
+
+impl NetTrainer {
+    /// Wraps a network and its optimiser; `with_next` selects the transition input.
+    pub fn new(net: Mlp, adam: Adam, with_next: bool) -> Self {
+        let n = net.num_params();
+        NetTrainer {
+            net,
+            adam,
+            with_next,
+            input: Vec::new(),
+            labels: Vec::new(),
+            grad_out: Vec::new(),
+            grads: vec![0.0; n],
+            scratch_grads: vec![0.0; n],
+            grad_input: Vec::new(),
+            ws: MlpWorkspace::new(),
+        }
+    }
+
+    /// One Adam step on policy rows `policy_idx` (label 0) against demonstration rows
+    /// `demo_idx` (label 1), plus the gradient penalty if `gp_weight > 0`. Returns (BCE, penalty).
+    fn step(
+        &mut self,
+        layout: &AgentLayout,
+        mb: &Minibatch<'_>,
+        gp_weight: f32,
+        rng: &mut impl Rng,
+    ) -> (f32, f32) {
+        let Minibatch {
+            policy,
+            policy_idx,
+            demos,
+            demo_idx,
+        } = *mb;
+        self.input.clear();
+        for &r in policy_idx {
+            push_input(layout, policy, r, self.with_next, &mut self.input);
+        }
+        for &r in demo_idx {
+            push_input(layout, demos, r, self.with_next, &mut self.input);
+        }
+        let n = policy_idx.len() + demo_idx.len();
+        self.labels.clear();
+        self.labels.resize(policy_idx.len(), 0.0);
+        self.labels.resize(n, 1.0);
+        self.grad_out.resize(n, 0.0);
+        self.grads.iter_mut().for_each(|g| *g = 0.0);
+        let logits = self.net.forward(&self.input, n, &mut self.ws);
+        let loss = bce_with_logits(logits, &self.labels, &mut self.grad_out);
+        self.net
+            .backward(&mut self.ws, &self.grad_out, &mut self.grads, None);
+        let penalty = if gp_weight > 0.0 {
+            let pairs = policy_idx.len().min(demo_idx.len());
+            let width = if self.with_next {
+                layout.transition_input()
+            } else {
+                layout.behavior_input()
+            };
+            self.add_gradient_penalty(width, pairs, gp_weight, rng)
+        } else {
+            0.0
+        };
+        self.adam.step(self.net.params_mut(), &self.grads);
+        (loss, penalty)
+    }
+
+    /// Adds the gradient of `λ · mean_k (‖∇ₓD(x̂_k)‖ − 1)²` to `self.grads`, where
+    /// `x̂_k = ε_k·x_expert,k + (1 − ε_k)·x_policy,k` pairs policy row k with demonstration row k
+    /// of the current minibatch (rows `k` and `m + k` of `self.input`, `m` policy rows first).
+    ///
+    /// Why no double backprop: with `g = ∇ₓf(x̂)` and `u = g/‖g‖`, the penalty's parameter
+    /// gradient is `2λ/m (‖g‖ − 1) · (∂g/∂θ)ᵀu`, and `(∂g/∂θ)ᵀu = ∇_θ (∂f/∂u)(x̂) ≈
+    /// [∇_θ f(x̂ + hu) − ∇_θ f(x̂ − hu)] / 2h` — two ordinary backward passes. The test
+    /// `gradient_penalty_gradient_matches_finite_differences` checks it against the penalty.
+    fn add_gradient_penalty(
+        &mut self,
+        width: usize,
+        pairs: usize,
+        weight: f32,
+        rng: &mut impl Rng,
+    ) -> f32 {
+        if pairs == 0 {
+            return 0.0;
+        }
+        let m_policy = self.labels.iter().filter(|&&y| y == 0.0).count();
+        // Interpolates into the tail of `input`, after the minibatch.
+        let base = self.input.len();
+        for k in 0..pairs {
+            let eps: f32 = rng.random();
+            for j in 0..width {
+                let p = self.input[k * width + j];
+                let e = self.input[(m_policy + k) * width + j];
+                self.input.push(eps * e + (1.0 - eps) * p);
+            }
+        }
+        // g_k = ∇ₓ f(x̂_k): backward of the sum of the outputs.
+        self.grad_out.clear();
+        self.grad_out.resize(pairs, 1.0);
+        self.grad_input.resize(pairs * width, 0.0);
+        self.scratch_grads.iter_mut().for_each(|g| *g = 0.0);
+        let _ = self.net.forward(&self.input[base..], pairs, &mut self.ws);
+        self.net.backward(
+            &mut self.ws,
+            &self.grad_out,
+            &mut self.scratch_grads,
+            Some(&mut self.grad_input),
+        );
+        // Rows x̂ + h·u then x̂ − h·u, with the weights of the two backward passes.
+        let h = GP_DIFFERENCE_STEP;
+        let mut penalty = 0.0f64;
+        self.grad_out.clear();
+        let shifted = base + pairs * width;
+        for sign in [1.0f32, -1.0] {
+            for k in 0..pairs {
+                let g = &self.grad_input[k * width..(k + 1) * width];
+                let norm = g.iter().map(|v| v * v).sum::<f32>().sqrt();
+                if sign > 0.0 {
+                    penalty += f64::from((norm - 1.0).powi(2));
+                }
+                let c = if norm > 0.0 {
+                    2.0 * weight * (norm - 1.0) / pairs as f32
+                } else {
+                    0.0
+                };
+                let inv = if norm > 0.0 { 1.0 / norm } else { 0.0 };
+                for (j, gj) in g.iter().enumerate() {
+                    let x = self.input[base + k * width + j];
+                    self.input.push(x + sign * h * gj * inv);
+                }
+                self.grad_out.push(sign * c / (2.0 * h));
+            }
+        }
+        let _ = self
+            .net
+            .forward(&self.input[shifted..], 2 * pairs, &mut self.ws);
+        self.net
+            .backward(&mut self.ws, &self.grad_out, &mut self.grads, None);
+        self.input.truncate(base);
+        weight * (penalty / pairs as f64) as f32
+    }
+
+    /// `D` of `rows` (all of them), into `out`.
+    fn probabilities(
+        &mut self,
+        layout: &AgentLayout,
+        rows: &Rows<'_>,
+        idx: &[usize],
+        out: &mut Vec<f32>,
+    ) {
+        self.input.clear();
+        for &r in idx {
+            push_input(layout, rows, r, self.with_next, &mut self.input);
+        }
+        out.clear();
+        out.extend(
+            self.net
+                .forward(&self.input, idx.len(), &mut self.ws)
+                .iter()
+                .map(|&l| sigmoid(l)),
+        );
+    }
+}
+
+/// Training state of one agent's two discriminators.
+#[derive(Debug)]
+pub struct AgentTrainer {
+    /// The agent's layout.
+    pub layout: AgentLayout,
+    /// Behavior discriminator.
+    pub behavior: NetTrainer,
+    /// Transition discriminator.
+    pub transition: NetTrainer,
+    policy_idx: Vec<usize>,
+    demo_idx: Vec<usize>,
+    probs: Vec<f32>,
+}
+
+impl AgentTrainer {
+    /// A trainer for `pair` with fresh optimisers.
+    pub fn new(layout: AgentLayout, pair: DiscriminatorPair, cfg: &DiscriminatorConfig) -> Self {
+        let adam = |n| Adam::new(n, AdamConfig::from_settings(cfg.lr, &cfg.adam));
+        let (b, t) = (pair.behavior.num_params(), pair.transition.num_params());
+        Self::from_parts(
+            layout,
+            NetTrainer::new(pair.behavior, adam(b), false),
+            NetTrainer::new(pair.transition, adam(t), true),
+        )
+    }
+
+    /// A trainer from restored networks and optimisers.
+    pub fn from_parts(layout: AgentLayout, behavior: NetTrainer, transition: NetTrainer) -> Self {
+        AgentTrainer {
+            layout,
+            behavior,
+            transition,
+            policy_idx: Vec::new(),
+            demo_idx: Vec::new(),
+            probs: Vec::new(),
+        }
+    }
+
+    /// The current networks (a copy, for publishing an immutable snapshot).
+    pub fn pair(&self) -> DiscriminatorPair {
+        DiscriminatorPair {
+            behavior: self.behavior.net.clone(),
+            transition: self.transition.net.clone(),
+        }
+    }
+
+    /// Trains both networks for `cfg.epochs` passes over `policy` in shuffled minibatches of
+    /// `cfg.batch_size` rows, each against as many demonstration rows drawn uniformly with
+    /// replacement. `demos` must be non-empty and `policy` must carry next states.
+    pub fn update(
+        &mut self,
+        cfg: &DiscriminatorConfig,
+        policy: &Rows<'_>,
+        demos: &Rows<'_>,
+        rng: &mut impl Rng,
+    ) -> UpdateStats {
+        assert!(!demos.is_empty(), "update needs demonstrations");
+        let n = policy.len();
+        let batch = (cfg.batch_size as usize).min(n).max(1);
+        let gp = cfg.gradient_penalty as f32;
+        self.policy_idx.clear();
+        self.policy_idx.extend(0..n);
+        let mut sums = [0.0f64; 4];
+        let mut steps = 0u32;
+        for _ in 0..cfg.epochs {
+            shuffle(&mut self.policy_idx, rng);
+            for chunk_start in (0..n).step_by(batch) {
+                let chunk = &self.policy_idx[chunk_start..(chunk_start + batch).min(n)];
+                self.demo_idx.clear();
+                self.demo_idx
+                    .extend((0..chunk.len()).map(|_| rng.random_range(0..demos.len())));
+                let mb = Minibatch {
+                    policy,
+                    policy_idx: chunk,
+                    demos,
+                    demo_idx: &self.demo_idx,
+                };
+                let (lb, pb) = self.behavior.step(&self.layout, &mb, gp, rng);
+                let (lt, pt) = self.transition.step(&self.layout, &mb, gp, rng);
+                for (s, v) in sums.iter_mut().zip([lb, pb, lt, pt]) {
+                    *s += f64::from(v);
+                }
+                steps += 1;
+            }
+        }
+        let mean = |s: f64| (s / f64::from(steps.max(1))) as f32;
+        // Accuracy after the update on all policy rows and as many sampled demonstration rows.
+        self.policy_idx.clear();
+        self.policy_idx.extend(0..n);
+        self.demo_idx.clear();
+        self.demo_idx
+            .extend((0..n).map(|_| rng.random_range(0..demos.len())));
+        let mut stats = UpdateStats {
+            gradient_steps: steps,
+            ..UpdateStats::default()
+        };
+        for (which, (loss, penalty)) in [(0, (sums[0], sums[1])), (1, (sums[2], sums[3]))] {
+            let net = if which == 0 {
+                &mut self.behavior
+            } else {
+                &mut self.transition
+            };
+            net.probabilities(&self.layout, policy, &self.policy_idx, &mut self.probs);
+            let acc_policy = fraction(&self.probs, |d| d < 0.5);
+            let d_mean = self.probs.iter().map(|&d| f64::from(d)).sum::<f64>() / n.max(1) as f64;
+            net.probabilities(&self.layout, demos, &self.demo_idx, &mut self.probs);
+            let acc_expert = fraction(&self.probs, |d| d >= 0.5);
+            let s = NetStats {
+                loss: mean(loss),
+                gradient_penalty: mean(penalty),
+                accuracy_policy: acc_policy,
+                accuracy_expert: acc_expert,
+                d_policy_mean: d_mean as f32,
+            };
+            if which == 0 {
+                stats.behavior = s;
+            } else {
+                stats.transition = s;
+            }
+        }
+        stats
+    }
+}
+
+fn fraction(values: &[f32], pred: impl Fn(f32) -> bool) -> f32 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.iter().filter(|&&v| pred(v)).count() as f32 / values.len() as f32
+}
+
+/// Fisher–Yates shuffle with the caller's (seeded) generator.
+fn shuffle(values: &mut [usize], rng: &mut impl Rng) {
+    for i in (1..values.len()).rev() {
+        let j = rng.random_range(0..=i);
+        values.swap(i, j);
+    }
+}

@@ -1,0 +1,733 @@
+//! The `pegmarl.discriminator.v1.DiscriminatorService` implementation.
+//!
+//! [`Discriminator`] is cheap to clone (an `Arc`); the tonic server, the shutdown checkpoint and
+//! tests share it. CPU-heavy work never runs long on the async workers: `Update` trains on a
+//! blocking thread, and `ShapedReward` batches above `service.inline_rows` are scored on one.
+
+use crate::error::ServiceError;
+use crate::metrics::{Metrics, Rpc};
+use crate::model::{AgentLayout, AgentTrainer, DiscriminatorPair, Rows, Scorer, UpdateStats};
+use crate::persist;
+use crate::reward::{RewardParams, ShapedRows, logit_bound, shape_batch};
+use crate::state::{Snapshot, SnapshotCell, Training};
+use crate::validate::{self, CheckedShaped, Limits};
+use pegmarl_core::config::{DiscriminatorConfig, RunConfig, ServiceConfig};
+use pegmarl_core::demo::{AgentDemos, DemoSet, read_agent};
+use pegmarl_core::mode::{Mode, RewardForm};
+use pegmarl_proto::discriminator::v1 as pb;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use std::path::PathBuf;
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status, Streaming};
+use tracing::{Instrument, field};
+
+/// Salts that separate the random streams derived from the run seed.
+const INIT_STREAM: u64 = 0xd15c_0000_0000_0001;
+const UPDATE_STREAM: u64 = 0xd15c_0000_0000_0002;
+
+/// Everything the service is configured with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceSettings {
+    /// Scenario the demonstrations belong to.
+    pub scenario: String,
+    /// Algorithm mode: which shaped reward `ShapedReward` returns.
+    pub mode: Mode,
+    /// Master seed: network init and demonstration sampling derive from it.
+    pub seed: u64,
+    /// Networks, training and reward shaping.
+    pub discriminator: DiscriminatorConfig,
+    /// Network settings and limits.
+    pub service: ServiceConfig,
+}
+
+impl ServiceSettings {
+    /// The service's part of a run config.
+    pub fn from_run_config(c: &RunConfig) -> Self {
+        ServiceSettings {
+            scenario: c.scenario.clone(),
+            mode: c.mode,
+            seed: c.seed,
+            discriminator: c.discriminator.clone(),
+            service: c.service.clone(),
+        }
+    }
+}
+
+/// A seeded generator for stream `stream`, step `k` and agent `agent`: every update draws its
+/// demonstration rows from a generator that depends only on (seed, iteration, agent), so a
+/// service restored from a checkpoint trains exactly as the one that wrote it would have.
+fn derived_rng(seed: u64, stream: u64, k: u64, agent: u64) -> Xoshiro256PlusPlus {
+    // SplitMix64 finaliser over the combined words.
+    let mut z = seed
+        ^ stream.rotate_left(17)
+        ^ k.wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        ^ agent.rotate_left(41);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    Xoshiro256PlusPlus::seed_from_u64(z ^ (z >> 31))
+}
+
+struct Inner {
+    settings: ServiceSettings,
+    layouts: Vec<AgentLayout>,
+    limits: Limits,
+    logit_bound: f32,
+    snapshot: SnapshotCell,
+    training: Arc<tokio::sync::Mutex<Training>>,
+    scorers: Mutex<Vec<Scorer>>,
+    metrics: Metrics,
+}
+
+impl std::fmt::Debug for Inner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Discriminator")
+            .field("scenario", &self.settings.scenario)
+            .field("mode", &self.settings.mode)
+            .field("layouts", &self.layouts)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The discriminator service: per-agent demonstrations and discriminators.
+#[derive(Debug, Clone)]
+pub struct Discriminator {
+    inner: Arc<Inner>,
+}
+
+fn check_demos(settings: &ServiceSettings, demos: &DemoSet) -> Result<(), ServiceError> {
+    if demos.scenario != settings.scenario {
+        return Err(ServiceError::Mismatch(format!(
+            "demonstrations are of scenario `{}` but the config's scenario is `{}`",
+            demos.scenario, settings.scenario
+        )));
+    }
+    if demos.agents.is_empty() {
+        return Err(ServiceError::Mismatch(
+            "demonstrations hold no agent".into(),
+        ));
+    }
+    for d in &demos.agents {
+        if d.rows() == 0 {
+            return Err(ServiceError::Mismatch(format!(
+                "agent {} has no demonstration rows",
+                d.agent
+            )));
+        }
+    }
+    Ok(())
+}
+
+impl Discriminator {
+    /// Builds the service from validated settings and demonstrations. If
+    /// `service.checkpoint_dir` holds a checkpoint, the weights, optimiser state, model version
+    /// and iteration are restored from it (it must match the demonstrations' agents and the
+    /// config's networks); otherwise the networks are freshly initialised from the seed.
+    pub fn new(settings: ServiceSettings, demos: DemoSet) -> Result<Self, ServiceError> {
+        check_demos(&settings, &demos)?;
+        let layouts: Vec<AgentLayout> = demos
+            .agents
+            .iter()
+            .map(|d| AgentLayout {
+                personal_dim: d.personal_dim,
+                num_actions: d.num_actions as usize,
+            })
+            .collect();
+        let restored = match &settings.service.checkpoint_dir {
+            Some(dir) => persist::read_if_present(dir, &settings, &layouts)?,
+            None => None,
+        };
+        let demos: Vec<Arc<AgentDemos>> = demos.agents.into_iter().map(Arc::new).collect();
+        let training = match restored {
+            Some(r) => {
+                tracing::info!(
+                    model_version = r.version,
+                    iteration = r.iteration,
+                    "restored discriminators from checkpoint"
+                );
+                Training {
+                    agents: r.agents,
+                    demos,
+                    version: r.version,
+                    iteration: r.iteration,
+                }
+            }
+            None => {
+                let mut rng = derived_rng(settings.seed, INIT_STREAM, 0, 0);
+                let agents = layouts
+                    .iter()
+                    .map(|l| {
+                        let pair = DiscriminatorPair::new(l, &settings.discriminator, &mut rng);
+                        AgentTrainer::new(*l, pair, &settings.discriminator)
+                    })
+                    .collect();
+                Training {
+                    agents,
+                    demos,
+                    version: 0,
+                    iteration: 0,
+                }
+            }
+        };
+        let snapshot = SnapshotCell::new(training.snapshot(None));
+        Ok(Discriminator {
+            inner: Arc::new(Inner {
+                limits: Limits {
+                    max_rows: settings.service.max_rows_per_request as usize,
+                },
+                logit_bound: logit_bound(settings.discriminator.d_clamp),
+                layouts,
+                snapshot,
+                training: Arc::new(tokio::sync::Mutex::new(training)),
+                scorers: Mutex::new(Vec::new()),
+                metrics: Metrics::default(),
+                settings,
+            }),
+        })
+    }
+
+    /// The settings the service runs with.
+    pub fn settings(&self) -> &ServiceSettings {
+        &self.inner.settings
+    }
+
+    /// The agents' layouts.
+    pub fn layouts(&self) -> &[AgentLayout] {
+        &self.inner.layouts
+    }
+
+    /// The current model version.
+    pub fn model_version(&self) -> u64 {
+        self.inner.snapshot.load().version
+    }
+
+    /// Request counters.
+    pub fn metrics(&self) -> &Metrics {
+        &self.inner.metrics
+    }
+
+    /// The tonic service with the configured message size limits.
+    pub fn into_server(self) -> pb::discriminator_service_server::DiscriminatorServiceServer<Self> {
+        let max = self.inner.settings.service.max_message_bytes;
+        pb::discriminator_service_server::DiscriminatorServiceServer::new(self)
+            .max_decoding_message_size(max)
+            .max_encoding_message_size(max)
+    }
+
+    /// Writes a checkpoint of every agent's weights and optimiser state into
+    /// `service.checkpoint_dir`, atomically. Waits for a running `Update` to finish.
+    pub async fn checkpoint(&self) -> Result<(PathBuf, u64), ServiceError> {
+        let dir = self
+            .inner
+            .settings
+            .service
+            .checkpoint_dir
+            .clone()
+            .ok_or(ServiceError::NoCheckpointDir)?;
+        let training = self.inner.training.clone().lock_owned().await;
+        let settings = self.inner.settings.clone();
+        let version = training.version;
+        let path = tokio::task::spawn_blocking(move || persist::write(&dir, &settings, &training))
+            .await
+            .map_err(|e| ServiceError::Internal(format!("checkpoint task: {e}")))??;
+        tracing::info!(path = %path.display(), model_version = version, "checkpoint written");
+        Ok((path, version))
+    }
+
+    fn eta(&self, snapshot: &Snapshot, override_eta: Option<f64>) -> f64 {
+        let d = &self.inner.settings.discriminator;
+        override_eta.unwrap_or_else(|| d.eta_schedule.eta_at(d.eta, snapshot.iteration))
+    }
+
+    fn info(&self) -> pb::InfoResponse {
+        let snap = self.inner.snapshot.load();
+        let s = &self.inner.settings;
+        pb::InfoResponse {
+            mode: proto_mode(s.mode) as i32,
+            reward_form: proto_form(s.discriminator.reward_form) as i32,
+            eta: self.eta(&snap, None),
+            model_version: snap.version,
+            agents: self
+                .inner
+                .layouts
+                .iter()
+                .zip(&snap.demo_counts)
+                .enumerate()
+                .map(|(i, (l, c))| pb::AgentInfo {
+                    agent: i as u32,
+                    personal_dim: l.personal_dim as u32,
+                    num_actions: l.num_actions as u32,
+                    demo_rows: c.rows,
+                    demo_episodes: c.episodes,
+                })
+                .collect(),
+            scenario: s.scenario.clone(),
+            iteration: snap.iteration,
+            max_rows_per_request: s.service.max_rows_per_request,
+            max_message_bytes: s.service.max_message_bytes as u64,
+        }
+    }
+
+    /// Scores a validated request with `snapshot`. Pure CPU work; allocates only the response.
+    fn score(
+        &self,
+        snapshot: &Snapshot,
+        req: &pb::ShapedRewardRequest,
+        checked: CheckedShaped,
+    ) -> pb::ShapedRewardResponse {
+        let batch = req.batch.as_ref().expect("validated request has a batch");
+        let agent = checked.batch.agent;
+        let mut scorer = self
+            .inner
+            .scorers
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .pop()
+            .unwrap_or_default();
+        let rows = Rows {
+            states: &batch.states,
+            actions: &batch.actions,
+            next_states: &batch.next_states,
+        };
+        scorer.score(&snapshot.models[agent], &self.inner.layouts[agent], &rows);
+        let eta = self.eta(snapshot, checked.eta);
+        let params = RewardParams {
+            mode: self.inner.settings.mode,
+            form: self.inner.settings.discriminator.reward_form,
+            eta: eta as f32,
+            logit_bound: self.inner.logit_bound,
+        };
+        let n = checked.batch.rows;
+        let mut out = ShapedRows {
+            shaped: Vec::with_capacity(n),
+            d_behavior: Vec::with_capacity(n),
+            d_transition: Vec::with_capacity(if checked.batch.has_next { n } else { 0 }),
+        };
+        shape_batch(
+            &params,
+            &req.env_rewards,
+            &scorer.behavior_logits,
+            &scorer.transition_logits,
+            &mut out,
+        );
+        self.inner
+            .scorers
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .push(scorer);
+        pb::ShapedRewardResponse {
+            agent: agent as u32,
+            shaped_rewards: out.shaped,
+            d_behavior: out.d_behavior,
+            d_transition: out.d_transition,
+            model_version: snapshot.version,
+            eta,
+            iteration: snapshot.iteration,
+        }
+    }
+
+    /// `ShapedReward` without the gRPC wrapping: validation, then scoring inline or on a
+    /// blocking thread depending on the batch size.
+    async fn shaped_reward_inner(
+        &self,
+        req: pb::ShapedRewardRequest,
+    ) -> Result<pb::ShapedRewardResponse, ServiceError> {
+        let mode = self.inner.settings.mode;
+        let checked = validate::check_shaped_request(
+            &req,
+            &self.inner.layouts,
+            self.inner.limits,
+            mode.uses_transition_discriminator(),
+            mode != Mode::Magail,
+        )?;
+        let span = tracing::Span::current();
+        span.record("agent", checked.batch.agent);
+        span.record("rows", checked.batch.rows);
+        let snapshot = self.inner.snapshot.load();
+        span.record("model_version", snapshot.version);
+        if checked.batch.rows <= self.inner.settings.service.inline_rows as usize {
+            return Ok(self.score(&snapshot, &req, checked));
+        }
+        let this = self.clone();
+        tokio::task::spawn_blocking(move || this.score(&snapshot, &req, checked))
+            .await
+            .map_err(|e| ServiceError::Internal(format!("scoring task: {e}")))
+    }
+
+    async fn update_inner(
+        &self,
+        req: pb::UpdateRequest,
+    ) -> Result<pb::UpdateResponse, ServiceError> {
+        let checked = validate::check_update_request(&req, &self.inner.layouts, self.inner.limits)?;
+        let rows: usize = checked.iter().map(|c| c.rows).sum();
+        tracing::Span::current().record("rows", rows);
+        let mut training = self.inner.training.clone().lock_owned().await;
+        let this = self.clone();
+        let (version, iteration, stats) = tokio::task::spawn_blocking(move || {
+            let settings = &this.inner.settings;
+            let k = training.iteration;
+            let mut changed = vec![false; training.agents.len()];
+            let mut stats = Vec::with_capacity(checked.len());
+            for (c, batch) in checked.iter().zip(&req.batches) {
+                let policy = Rows {
+                    states: &batch.states,
+                    actions: &batch.actions,
+                    next_states: &batch.next_states,
+                };
+                let demos = training.demos[c.agent].clone();
+                let mut rng = derived_rng(settings.seed, UPDATE_STREAM, k, c.agent as u64);
+                let s = training.agents[c.agent].update(
+                    &settings.discriminator,
+                    &policy,
+                    &Rows::of_demos(&demos),
+                    &mut rng,
+                );
+                changed[c.agent] = true;
+                stats.push((c.agent, c.rows, s));
+            }
+            training.version += 1;
+            training.iteration += 1;
+            let previous = this.inner.snapshot.load();
+            // Published while the training lock is held, so versions only grow.
+            this.inner
+                .snapshot
+                .publish(training.snapshot(Some((&previous, &changed))));
+            (training.version, training.iteration, stats)
+        })
+        .await
+        .map_err(|e| ServiceError::Internal(format!("update task: {e}")))?;
+        tracing::Span::current().record("model_version", version);
+        for (agent, rows, s) in &stats {
+            tracing::info!(
+                agent,
+                rows,
+                model_version = version,
+                behavior_loss = s.behavior.loss,
+                transition_loss = s.transition.loss,
+                behavior_accuracy_policy = s.behavior.accuracy_policy,
+                behavior_accuracy_expert = s.behavior.accuracy_expert,
+                transition_accuracy_policy = s.transition.accuracy_policy,
+                transition_accuracy_expert = s.transition.accuracy_expert,
+                "discriminators updated"
+            );
+        }
+        Ok(pb::UpdateResponse {
+            agents: stats
+                .into_iter()
+                .map(|(agent, rows, s)| proto_stats(agent, rows, &s))
+                .collect(),
+            model_version: version,
+            iteration,
+        })
+    }
+
+    async fn load_demonstrations_inner(
+        &self,
+        req: pb::LoadDemonstrationsRequest,
+    ) -> Result<(pb::LoadDemonstrationsResponse, usize), ServiceError> {
+        let agent = req.agent as usize;
+        let Some(layout) = self.inner.layouts.get(agent).copied() else {
+            return Err(ServiceError::invalid(
+                "agent",
+                None,
+                format!(
+                    "unknown agent {agent}, the service has agents 0..{}",
+                    self.inner.layouts.len()
+                ),
+            ));
+        };
+        tracing::Span::current().record("agent", agent);
+        let scenario = self.inner.settings.scenario.clone();
+        let demos = match req.source {
+            None => {
+                return Err(ServiceError::invalid(
+                    "source",
+                    None,
+                    "missing: give `path` or `rows`",
+                ));
+            }
+            Some(pb::load_demonstrations_request::Source::Path(path)) => {
+                let dir = PathBuf::from(&path);
+                let demos = tokio::task::spawn_blocking(move || read_agent(&dir, agent as u32))
+                    .await
+                    .map_err(|e| ServiceError::Internal(format!("demonstration reader: {e}")))??;
+                if demos.personal_dim != layout.personal_dim
+                    || demos.num_actions as usize != layout.num_actions
+                {
+                    return Err(ServiceError::invalid(
+                        "path",
+                        None,
+                        format!(
+                            "agent {agent} of {path} has personal_dim = {}, num_actions = {}; the service's agent {agent} has {}, {}",
+                            demos.personal_dim,
+                            demos.num_actions,
+                            layout.personal_dim,
+                            layout.num_actions
+                        ),
+                    ));
+                }
+                demos
+            }
+            Some(pb::load_demonstrations_request::Source::Rows(batch)) => {
+                if batch.agent as usize != agent {
+                    return Err(ServiceError::invalid(
+                        "rows.agent",
+                        None,
+                        format!("{} differs from the request's agent {agent}", batch.agent),
+                    ));
+                }
+                let c = validate::check_batch(
+                    &batch,
+                    "rows",
+                    &self.inner.layouts,
+                    self.inner.limits,
+                    true,
+                )?;
+                let mut d = AgentDemos::new(
+                    &scenario,
+                    agent as u32,
+                    layout.personal_dim,
+                    layout.num_actions as u32,
+                    "inline",
+                );
+                d.states = batch.states;
+                d.actions = batch.actions;
+                d.next_states = batch.next_states;
+                d.rewards = vec![0.0; c.rows];
+                d.dones = vec![false; c.rows];
+                d
+            }
+        };
+        let rows = demos.rows();
+        if rows == 0 {
+            return Err(ServiceError::invalid(
+                "source",
+                None,
+                "the demonstrations hold no row",
+            ));
+        }
+        tracing::Span::current().record("rows", rows);
+        let mut training = self.inner.training.lock().await;
+        training.demos[agent] = Arc::new(demos);
+        let previous = self.inner.snapshot.load();
+        let unchanged = vec![false; training.agents.len()];
+        self.inner
+            .snapshot
+            .publish(training.snapshot(Some((&previous, &unchanged))));
+        tracing::info!(agent, rows, "demonstrations replaced");
+        Ok((
+            pb::LoadDemonstrationsResponse {
+                agent: agent as u32,
+                demo_rows: rows as u64,
+                model_version: training.version,
+            },
+            rows,
+        ))
+    }
+}
+
+fn proto_stats(agent: usize, rows: usize, s: &UpdateStats) -> pb::AgentUpdateStats {
+    pb::AgentUpdateStats {
+        agent: agent as u32,
+        behavior_loss: s.behavior.loss,
+        transition_loss: s.transition.loss,
+        behavior_accuracy_policy: s.behavior.accuracy_policy,
+        behavior_accuracy_expert: s.behavior.accuracy_expert,
+        transition_accuracy_policy: s.transition.accuracy_policy,
+        transition_accuracy_expert: s.transition.accuracy_expert,
+        behavior_d_policy_mean: s.behavior.d_policy_mean,
+        transition_d_policy_mean: s.transition.d_policy_mean,
+        policy_rows: rows as u64,
+        gradient_steps: s.gradient_steps,
+        behavior_gradient_penalty: s.behavior.gradient_penalty,
+        transition_gradient_penalty: s.transition.gradient_penalty,
+    }
+}
+
+/// The proto enum of a mode.
+pub fn proto_mode(m: Mode) -> pb::Mode {
+    match m {
+        Mode::Mappo => pb::Mode::Mappo,
+        Mode::Magail => pb::Mode::Magail,
+        Mode::Dm2 => pb::Mode::Dm2,
+        Mode::Pegmarl => pb::Mode::Pegmarl,
+    }
+}
+
+/// The proto enum of a reward form.
+pub fn proto_form(f: RewardForm) -> pb::RewardForm {
+    match f {
+        RewardForm::NegLogOneMinusD => pb::RewardForm::NegLogOneMinusD,
+        RewardForm::Logit => pb::RewardForm::Logit,
+    }
+}
+
+/// Counts and logs the outcome of one request and maps the error to a status.
+fn finish<T>(
+    timer: crate::metrics::RequestTimer<'_>,
+    rows: usize,
+    result: Result<T, ServiceError>,
+) -> Result<Response<T>, Status> {
+    match result {
+        Ok(v) => {
+            timer.finish(rows, true);
+            Ok(Response::new(v))
+        }
+        Err(e) => {
+            timer.finish(0, false);
+            tracing::warn!(error = %e, "request rejected");
+            Err(e.into())
+        }
+    }
+}
+
+type ShapedStream =
+    Pin<Box<dyn Stream<Item = Result<pb::ShapedRewardResponse, Status>> + Send + 'static>>;
+
+#[tonic::async_trait]
+impl pb::discriminator_service_server::DiscriminatorService for Discriminator {
+    async fn info(
+        &self,
+        _req: Request<pb::InfoRequest>,
+    ) -> Result<Response<pb::InfoResponse>, Status> {
+        let timer = self.inner.metrics.start(Rpc::Info);
+        let span = tracing::debug_span!("rpc", rpc = "Info");
+        let _g = span.enter();
+        finish(timer, 0, Ok(self.info()))
+    }
+
+    async fn update(
+        &self,
+        req: Request<pb::UpdateRequest>,
+    ) -> Result<Response<pb::UpdateResponse>, Status> {
+        let timer = self.inner.metrics.start(Rpc::Update);
+        let span = tracing::info_span!(
+            "rpc",
+            rpc = "Update",
+            rows = field::Empty,
+            model_version = field::Empty
+        );
+        let result = self.update_inner(req.into_inner()).instrument(span).await;
+        let rows = result
+            .as_ref()
+            .map_or(0, |r| r.agents.iter().map(|a| a.policy_rows as usize).sum());
+        finish(timer, rows, result)
+    }
+
+    async fn shaped_reward(
+        &self,
+        req: Request<pb::ShapedRewardRequest>,
+    ) -> Result<Response<pb::ShapedRewardResponse>, Status> {
+        let timer = self.inner.metrics.start(Rpc::ShapedReward);
+        let span = tracing::debug_span!(
+            "rpc",
+            rpc = "ShapedReward",
+            agent = field::Empty,
+            rows = field::Empty,
+            model_version = field::Empty
+        );
+        let result = self
+            .shaped_reward_inner(req.into_inner())
+            .instrument(span)
+            .await;
+        let rows = result.as_ref().map_or(0, |r| r.shaped_rewards.len());
+        finish(timer, rows, result)
+    }
+
+    type ShapedRewardStreamStream = ShapedStream;
+
+    async fn shaped_reward_stream(
+        &self,
+        req: Request<Streaming<pb::ShapedRewardRequest>>,
+    ) -> Result<Response<Self::ShapedRewardStreamStream>, Status> {
+        let mut inbound = req.into_inner();
+        let this = self.clone();
+        let outbound = async_stream_of(move |tx| async move {
+            let mut index = 0usize;
+            while let Some(message) = inbound.next().await {
+                let message = match message {
+                    Ok(m) => m,
+                    Err(status) => {
+                        let _ = tx.send(Err(status)).await;
+                        return;
+                    }
+                };
+                let timer = this.inner.metrics.start(Rpc::ShapedRewardStream);
+                let span = tracing::debug_span!(
+                    "rpc",
+                    rpc = "ShapedRewardStream",
+                    message = index,
+                    agent = field::Empty,
+                    rows = field::Empty,
+                    model_version = field::Empty
+                );
+                let result = this.shaped_reward_inner(message).instrument(span).await;
+                let rows = result.as_ref().map_or(0, |r| r.shaped_rewards.len());
+                let failed = result.is_err();
+                let item = finish(timer, rows, result)
+                    .map(Response::into_inner)
+                    .map_err(|s| {
+                        Status::new(s.code(), format!("message {index}: {}", s.message()))
+                    });
+                if tx.send(item).await.is_err() || failed {
+                    // The client went away, or the stream ends at the first invalid message.
+                    return;
+                }
+                index += 1;
+            }
+        });
+        Ok(Response::new(outbound))
+    }
+
+    async fn load_demonstrations(
+        &self,
+        req: Request<pb::LoadDemonstrationsRequest>,
+    ) -> Result<Response<pb::LoadDemonstrationsResponse>, Status> {
+        let timer = self.inner.metrics.start(Rpc::LoadDemonstrations);
+        let span = tracing::info_span!(
+            "rpc",
+            rpc = "LoadDemonstrations",
+            agent = field::Empty,
+            rows = field::Empty
+        );
+        let result = self
+            .load_demonstrations_inner(req.into_inner())
+            .instrument(span)
+            .await;
+        match result {
+            Ok((resp, rows)) => finish(timer, rows, Ok(resp)),
+            Err(e) => finish::<pb::LoadDemonstrationsResponse>(timer, 0, Err(e)),
+        }
+    }
+
+    async fn checkpoint(
+        &self,
+        _req: Request<pb::CheckpointRequest>,
+    ) -> Result<Response<pb::CheckpointResponse>, Status> {
+        let timer = self.inner.metrics.start(Rpc::Checkpoint);
+        let span = tracing::info_span!("rpc", rpc = "Checkpoint");
+        let result =
+            Discriminator::checkpoint(self)
+                .instrument(span)
+                .await
+                .map(|(path, model_version)| pb::CheckpointResponse {
+                    path: path.display().to_string(),
+                    model_version,
+                });
+        finish(timer, 0, result)
+    }
+}
+
+/// A response stream fed by a task through a bounded channel (backpressure: the task waits
+/// while the client is slow to read).
+fn async_stream_of<F, Fut>(body: F) -> ShapedStream
+where
+    F: FnOnce(tokio::sync::mpsc::Sender<Result<pb::ShapedRewardResponse, Status>>) -> Fut,
+    Fut: Future<Output = ()> + Send + 'static,
+{
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    tokio::spawn(body(tx));
+    Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))
+}

@@ -1,0 +1,327 @@
+//! Request validation: every check names the request field and, where one row is at fault, the
+//! row, so that a client can find its bug. Nothing here allocates per row.
+
+use crate::error::ServiceError;
+use crate::model::AgentLayout;
+use pegmarl_proto::discriminator::v1::{ShapedRewardRequest, TransitionBatch, UpdateRequest};
+
+/// Per-request limits from the service config.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Largest number of rows in one batch (`service.max_rows_per_request`).
+    pub max_rows: usize,
+}
+
+/// A batch that passed [`check_batch`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CheckedBatch {
+    /// Agent index (known to the service).
+    pub agent: usize,
+    /// Number of rows.
+    pub rows: usize,
+    /// Whether next states are present.
+    pub has_next: bool,
+}
+
+fn first_non_finite(values: &[f32]) -> Option<usize> {
+    values.iter().position(|v| !v.is_finite())
+}
+
+/// Checks one packed batch against the agents' layouts. `field` is the batch's path in the
+/// request (`batch`, `batches[2]`, `rows`); `next_required` makes `next_states` mandatory.
+pub fn check_batch(
+    batch: &TransitionBatch,
+    field: &str,
+    layouts: &[AgentLayout],
+    limits: Limits,
+    next_required: bool,
+) -> Result<CheckedBatch, ServiceError> {
+    let agent = batch.agent as usize;
+    let Some(layout) = layouts.get(agent) else {
+        return Err(ServiceError::invalid(
+            format!("{field}.agent"),
+            None,
+            format!(
+                "unknown agent {agent}, the service has agents 0..{}",
+                layouts.len()
+            ),
+        ));
+    };
+    let rows = batch.actions.len();
+    if rows == 0 {
+        return Err(ServiceError::invalid(
+            format!("{field}.actions"),
+            None,
+            "empty batch: 0 rows",
+        ));
+    }
+    if rows > limits.max_rows {
+        return Err(ServiceError::invalid(
+            format!("{field}.actions"),
+            None,
+            format!(
+                "{rows} rows exceed the limit of {} rows per request (service.max_rows_per_request)",
+                limits.max_rows
+            ),
+        ));
+    }
+    let p = layout.personal_dim;
+    let expected = rows * p;
+    let has_next = !batch.next_states.is_empty();
+    for (name, values, present) in [
+        ("states", &batch.states, true),
+        ("next_states", &batch.next_states, has_next || next_required),
+    ] {
+        if present && values.len() != expected {
+            return Err(ServiceError::invalid(
+                format!("{field}.{name}"),
+                None,
+                format!(
+                    "{} values, expected rows × personal_dim = {rows} × {p} = {expected} (agent {agent})",
+                    values.len()
+                ),
+            ));
+        }
+    }
+    if let Some(row) = batch
+        .actions
+        .iter()
+        .position(|&a| a as usize >= layout.num_actions)
+    {
+        return Err(ServiceError::invalid(
+            format!("{field}.actions"),
+            Some(row),
+            format!(
+                "action {} out of range, agent {agent} has {} actions",
+                batch.actions[row], layout.num_actions
+            ),
+        ));
+    }
+    for (name, values) in [
+        ("states", &batch.states),
+        ("next_states", &batch.next_states),
+    ] {
+        if let Some(i) = first_non_finite(values) {
+            return Err(ServiceError::invalid(
+                format!("{field}.{name}"),
+                Some(i / p),
+                format!("value {} (column {}) is not finite", values[i], i % p),
+            ));
+        }
+    }
+    Ok(CheckedBatch {
+        agent,
+        rows,
+        has_next,
+    })
+}
+
+/// A `ShapedReward` request that passed [`check_shaped_request`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CheckedShaped {
+    /// The batch.
+    pub batch: CheckedBatch,
+    /// Whether environment rewards were given (they may be omitted in `magail` mode only).
+    pub has_env_rewards: bool,
+    /// η override of the request.
+    pub eta: Option<f64>,
+}
+
+/// Checks a `ShapedReward` request. `needs_next` and `needs_env_reward` follow the mode
+/// (`pegmarl` needs next states; every mode but `magail` needs the environment reward).
+pub fn check_shaped_request(
+    req: &ShapedRewardRequest,
+    layouts: &[AgentLayout],
+    limits: Limits,
+    needs_next: bool,
+    needs_env_reward: bool,
+) -> Result<CheckedShaped, ServiceError> {
+    let Some(batch) = &req.batch else {
+        return Err(ServiceError::invalid("batch", None, "missing"));
+    };
+    let checked = check_batch(batch, "batch", layouts, limits, needs_next)?;
+    let has_env_rewards = !req.env_rewards.is_empty();
+    if (has_env_rewards || needs_env_reward) && req.env_rewards.len() != checked.rows {
+        return Err(ServiceError::invalid(
+            "env_rewards",
+            None,
+            format!(
+                "{} values, expected one per row ({} rows)",
+                req.env_rewards.len(),
+                checked.rows
+            ),
+        ));
+    }
+    if let Some(row) = first_non_finite(&req.env_rewards) {
+        return Err(ServiceError::invalid(
+            "env_rewards",
+            Some(row),
+            format!("value {} is not finite", req.env_rewards[row]),
+        ));
+    }
+    if let Some(eta) = req.eta
+        && !(eta.is_finite() && eta >= 0.0)
+    {
+        return Err(ServiceError::invalid(
+            "eta",
+            None,
+            format!("{eta} must be finite and >= 0"),
+        ));
+    }
+    Ok(CheckedShaped {
+        batch: checked,
+        has_env_rewards,
+        eta: req.eta,
+    })
+}
+
+/// Checks an `Update` request: at least one batch, each valid with next states, each agent at
+/// most once.
+pub fn check_update_request(
+    req: &UpdateRequest,
+    layouts: &[AgentLayout],
+    limits: Limits,
+) -> Result<Vec<CheckedBatch>, ServiceError> {
+    if req.batches.is_empty() {
+        return Err(ServiceError::invalid(
+            "batches",
+            None,
+            "empty request: no agent batch",
+        ));
+    }
+    let mut seen = vec![false; layouts.len()];
+    let mut checked = Vec::with_capacity(req.batches.len());
+    for (i, batch) in req.batches.iter().enumerate() {
+        let c = check_batch(batch, &format!("batches[{i}]"), layouts, limits, true)?;
+        if std::mem::replace(&mut seen[c.agent], true) {
+            return Err(ServiceError::invalid(
+                format!("batches[{i}].agent"),
+                None,
+                format!("agent {} appears more than once", c.agent),
+            ));
+        }
+        checked.push(c);
+    }
+    Ok(checked)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LAYOUTS: [AgentLayout; 2] = [
+        AgentLayout {
+            personal_dim: 2,
+            num_actions: 5,
+        },
+        AgentLayout {
+            personal_dim: 2,
+            num_actions: 5,
+        },
+    ];
+    const LIMITS: Limits = Limits { max_rows: 4 };
+
+    fn batch(agent: u32, rows: usize) -> TransitionBatch {
+        TransitionBatch {
+            agent,
+            states: vec![0.5; rows * 2],
+            actions: vec![1; rows],
+            next_states: vec![0.5; rows * 2],
+        }
+    }
+
+    fn message(r: Result<CheckedBatch, ServiceError>) -> String {
+        r.unwrap_err().to_string()
+    }
+
+    #[test]
+    fn a_good_batch_passes() {
+        let c = check_batch(&batch(1, 3), "batch", &LAYOUTS, LIMITS, true).unwrap();
+        assert_eq!((c.agent, c.rows, c.has_next), (1, 3, true));
+    }
+
+    #[test]
+    fn every_bad_field_is_named_with_its_row() {
+        let check = |b: &TransitionBatch| message(check_batch(b, "batch", &LAYOUTS, LIMITS, true));
+        assert!(check(&batch(2, 1)).starts_with("batch.agent: unknown agent 2"));
+        assert!(check(&batch(0, 0)).starts_with("batch.actions: empty batch"));
+        assert!(check(&batch(0, 5)).starts_with("batch.actions: 5 rows exceed"));
+        let mut b = batch(0, 2);
+        b.states.pop();
+        assert!(
+            check(&b).starts_with("batch.states: 3 values, expected"),
+            "{}",
+            check(&b)
+        );
+        let mut b = batch(0, 2);
+        b.next_states.clear();
+        assert!(check(&b).starts_with("batch.next_states: 0 values"));
+        let mut b = batch(0, 3);
+        b.actions[2] = 5;
+        assert!(check(&b).starts_with("batch.actions row 2: action 5 out of range"));
+        let mut b = batch(0, 3);
+        b.states[3] = f32::NAN;
+        assert!(
+            check(&b).starts_with("batch.states row 1: value NaN (column 1)"),
+            "{}",
+            check(&b)
+        );
+        let mut b = batch(0, 3);
+        b.next_states[4] = f32::INFINITY;
+        assert!(check(&b).starts_with("batch.next_states row 2: value inf"));
+    }
+
+    #[test]
+    fn next_states_are_optional_when_not_required() {
+        let mut b = batch(0, 2);
+        b.next_states.clear();
+        let c = check_batch(&b, "batch", &LAYOUTS, LIMITS, false).unwrap();
+        assert!(!c.has_next);
+    }
+
+    #[test]
+    fn shaped_request_checks_rewards_and_eta() {
+        let mut req = ShapedRewardRequest {
+            batch: Some(batch(0, 2)),
+            env_rewards: vec![0.0, 1.0],
+            eta: None,
+        };
+        check_shaped_request(&req, &LAYOUTS, LIMITS, true, true).unwrap();
+        req.env_rewards[1] = f32::NEG_INFINITY;
+        let e = check_shaped_request(&req, &LAYOUTS, LIMITS, true, true).unwrap_err();
+        assert!(e.to_string().starts_with("env_rewards row 1:"), "{e}");
+        req.env_rewards.clear();
+        let e = check_shaped_request(&req, &LAYOUTS, LIMITS, true, true).unwrap_err();
+        assert!(e.to_string().starts_with("env_rewards: 0 values"), "{e}");
+        // magail ignores the environment reward, so it may be left out.
+        check_shaped_request(&req, &LAYOUTS, LIMITS, false, false).unwrap();
+        req.eta = Some(f64::NAN);
+        let e = check_shaped_request(&req, &LAYOUTS, LIMITS, false, false).unwrap_err();
+        assert!(e.to_string().starts_with("eta:"), "{e}");
+    }
+
+    #[test]
+    fn update_rejects_duplicates_and_empty_requests() {
+        let req = UpdateRequest { batches: vec![] };
+        assert!(check_update_request(&req, &LAYOUTS, LIMITS).is_err());
+        let req = UpdateRequest {
+            batches: vec![batch(1, 1), batch(1, 2)],
+        };
+        let e = check_update_request(&req, &LAYOUTS, LIMITS).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("batches[1].agent: agent 1 appears more than once"),
+            "{e}"
+        );
+        let mut bad = batch(0, 2);
+        bad.actions[1] = 9;
+        let req = UpdateRequest {
+            batches: vec![batch(1, 1), bad],
+        };
+        let e = check_update_request(&req, &LAYOUTS, LIMITS).unwrap_err();
+        assert!(
+            e.to_string().starts_with("batches[1].actions row 1:"),
+            "{e}"
+        );
+    }
+}
