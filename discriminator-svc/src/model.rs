@@ -204,8 +204,8 @@ pub struct NetTrainer {
     labels: Vec<f32>,
     grad_out: Vec<f32>,
     grads: Vec<f32>,
-    scratch_grads: Vec<f32>,
-    grad_input: Vec<f32>,
+    interpolates: Vec<f32>,
+    penalty: PenaltyScratch,
     ws: MlpWorkspace,
 }
 
@@ -221,8 +221,8 @@ impl NetTrainer {
             labels: Vec::new(),
             grad_out: Vec::new(),
             grads: vec![0.0; n],
-            scratch_grads: vec![0.0; n],
-            grad_input: Vec::new(),
+            interpolates: Vec::new(),
+            penalty: PenaltyScratch::default(),
             ws: MlpWorkspace::new(),
         }
     }
@@ -274,14 +274,9 @@ impl NetTrainer {
         (loss, penalty)
     }
 
-    /// Adds the gradient of `λ · mean_k (‖∇ₓD(x̂_k)‖ − 1)²` to `self.grads`, where
-    /// `x̂_k = ε_k·x_expert,k + (1 − ε_k)·x_policy,k` pairs policy row k with demonstration row k
-    /// of the current minibatch (rows `k` and `m + k` of `self.input`, `m` policy rows first).
-    ///
-    /// Why no double backprop: with `g = ∇ₓf(x̂)` and `u = g/‖g‖`, the penalty's parameter
-    /// gradient is `2λ/m (‖g‖ − 1) · (∂g/∂θ)ᵀu`, and `(∂g/∂θ)ᵀu = ∇_θ (∂f/∂u)(x̂) ≈
-    /// [∇_θ f(x̂ + hu) − ∇_θ f(x̂ − hu)] / 2h` — two ordinary backward passes. The test
-    /// `gradient_penalty_gradient_matches_finite_differences` checks it against the penalty.
+    /// Adds the gradient of the penalty on interpolates `x̂_k = ε_k·x_expert,k + (1 − ε_k)·x_policy,k`
+    /// to `self.grads`, pairing policy row k with demonstration row k of the current minibatch
+    /// (rows `k` and `m + k` of `self.input`, the `m` policy rows first). Returns the penalty.
     fn add_gradient_penalty(
         &mut self,
         width: usize,
@@ -289,64 +284,23 @@ impl NetTrainer {
         weight: f32,
         rng: &mut impl Rng,
     ) -> f32 {
-        if pairs == 0 {
-            return 0.0;
-        }
         let m_policy = self.labels.iter().filter(|&&y| y == 0.0).count();
-        // Interpolates into the tail of `input`, after the minibatch.
-        let base = self.input.len();
+        self.interpolates.clear();
         for k in 0..pairs {
             let eps: f32 = rng.random();
-            for j in 0..width {
-                let p = self.input[k * width + j];
-                let e = self.input[(m_policy + k) * width + j];
-                self.input.push(eps * e + (1.0 - eps) * p);
-            }
+            let p = &self.input[k * width..(k + 1) * width];
+            let e = &self.input[(m_policy + k) * width..(m_policy + k + 1) * width];
+            self.interpolates
+                .extend(p.iter().zip(e).map(|(p, e)| eps * e + (1.0 - eps) * p));
         }
-        // g_k = ∇ₓ f(x̂_k): backward of the sum of the outputs.
-        self.grad_out.clear();
-        self.grad_out.resize(pairs, 1.0);
-        self.grad_input.resize(pairs * width, 0.0);
-        self.scratch_grads.iter_mut().for_each(|g| *g = 0.0);
-        let _ = self.net.forward(&self.input[base..], pairs, &mut self.ws);
-        self.net.backward(
-            &mut self.ws,
-            &self.grad_out,
-            &mut self.scratch_grads,
-            Some(&mut self.grad_input),
-        );
-        // Rows x̂ + h·u then x̂ − h·u, with the weights of the two backward passes.
-        let h = GP_DIFFERENCE_STEP;
-        let mut penalty = 0.0f64;
-        self.grad_out.clear();
-        let shifted = base + pairs * width;
-        for sign in [1.0f32, -1.0] {
-            for k in 0..pairs {
-                let g = &self.grad_input[k * width..(k + 1) * width];
-                let norm = g.iter().map(|v| v * v).sum::<f32>().sqrt();
-                if sign > 0.0 {
-                    penalty += f64::from((norm - 1.0).powi(2));
-                }
-                let c = if norm > 0.0 {
-                    2.0 * weight * (norm - 1.0) / pairs as f32
-                } else {
-                    0.0
-                };
-                let inv = if norm > 0.0 { 1.0 / norm } else { 0.0 };
-                for (j, gj) in g.iter().enumerate() {
-                    let x = self.input[base + k * width + j];
-                    self.input.push(x + sign * h * gj * inv);
-                }
-                self.grad_out.push(sign * c / (2.0 * h));
-            }
-        }
-        let _ = self
-            .net
-            .forward(&self.input[shifted..], 2 * pairs, &mut self.ws);
-        self.net
-            .backward(&mut self.ws, &self.grad_out, &mut self.grads, None);
-        self.input.truncate(base);
-        weight * (penalty / pairs as f64) as f32
+        add_penalty_gradient(
+            &self.net,
+            &self.interpolates,
+            width,
+            weight,
+            &mut self.penalty,
+            &mut self.grads,
+        )
     }
 
     /// `D` of `rows` (all of them), into `out`.
@@ -369,6 +323,78 @@ impl NetTrainer {
                 .map(|&l| sigmoid(l)),
         );
     }
+}
+
+/// Reusable buffers of [`add_penalty_gradient`].
+#[derive(Debug, Default)]
+struct PenaltyScratch {
+    grad_out: Vec<f32>,
+    grad_input: Vec<f32>,
+    discarded_grads: Vec<f32>,
+    shifted: Vec<f32>,
+    ws: MlpWorkspace,
+}
+
+/// Adds to `grads` the parameter gradient of the gradient penalty
+/// `P = λ · mean_k (‖∇ₓf(x̂_k)‖ − 1)²` over the rows `x̂_k` of `interpolates` (`width` values
+/// each) and returns `P`.
+///
+/// Why no double backprop: with `g = ∇ₓf(x̂)` and `u = g/‖g‖`, the parameter gradient is
+/// `2λ/m (‖g‖ − 1) · (∂g/∂θ)ᵀu`, and `(∂g/∂θ)ᵀu = ∇_θ (∂f/∂u)(x̂) ≈
+/// [∇_θ f(x̂ + hu) − ∇_θ f(x̂ − hu)] / 2h` (u held fixed): two ordinary backward passes. The test
+/// `gradient_penalty_gradient_matches_finite_differences` checks this against the penalty itself.
+fn add_penalty_gradient(
+    net: &Mlp,
+    interpolates: &[f32],
+    width: usize,
+    weight: f32,
+    s: &mut PenaltyScratch,
+    grads: &mut [f32],
+) -> f32 {
+    let pairs = interpolates.len() / width;
+    if pairs == 0 {
+        return 0.0;
+    }
+    // g_k = ∇ₓ f(x̂_k): the backward pass of the sum of the outputs.
+    s.grad_out.clear();
+    s.grad_out.resize(pairs, 1.0);
+    s.grad_input.resize(pairs * width, 0.0);
+    s.discarded_grads.clear();
+    s.discarded_grads.resize(net.num_params(), 0.0);
+    let _ = net.forward(interpolates, pairs, &mut s.ws);
+    net.backward(
+        &mut s.ws,
+        &s.grad_out,
+        &mut s.discarded_grads,
+        Some(&mut s.grad_input),
+    );
+    // Rows x̂ + h·u, then x̂ − h·u, each with its backward weight ±c_k / 2h.
+    let h = GP_DIFFERENCE_STEP;
+    let mut penalty = 0.0f64;
+    s.grad_out.clear();
+    s.shifted.clear();
+    for sign in [1.0f32, -1.0] {
+        for k in 0..pairs {
+            let g = &s.grad_input[k * width..(k + 1) * width];
+            let x = &interpolates[k * width..(k + 1) * width];
+            let norm = g.iter().map(|v| v * v).sum::<f32>().sqrt();
+            if sign > 0.0 {
+                penalty += f64::from((norm - 1.0).powi(2));
+            }
+            // At g = 0 the norm is not differentiable; its direction contributes nothing.
+            let (c, inv) = if norm > 0.0 {
+                (2.0 * weight * (norm - 1.0) / pairs as f32, 1.0 / norm)
+            } else {
+                (0.0, 0.0)
+            };
+            s.shifted
+                .extend(x.iter().zip(g).map(|(x, g)| x + sign * h * g * inv));
+            s.grad_out.push(sign * c / (2.0 * h));
+        }
+    }
+    let _ = net.forward(&s.shifted, 2 * pairs, &mut s.ws);
+    net.backward(&mut s.ws, &s.grad_out, grads, None);
+    weight * (penalty / pairs as f64) as f32
 }
 
 /// Training state of one agent's two discriminators.
@@ -507,5 +533,221 @@ fn shuffle(values: &mut [usize], rng: &mut impl Rng) {
     for i in (1..values.len()).rev() {
         let j = rng.random_range(0..=i);
         values.swap(i, j);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    const LAYOUT: AgentLayout = AgentLayout {
+        personal_dim: 2,
+        num_actions: 3,
+    };
+
+    #[test]
+    fn inputs_are_state_one_hot_and_next_state() {
+        let rows = Rows {
+            states: &[0.1, 0.2, 0.5, 0.6],
+            actions: &[2, 0],
+            next_states: &[0.3, 0.4, 0.7, 0.8],
+        };
+        let mut out = Vec::new();
+        encode(&LAYOUT, &rows, false, &mut out);
+        assert_eq!(out, [0.1, 0.2, 0.0, 0.0, 1.0, 0.5, 0.6, 1.0, 0.0, 0.0]);
+        encode(&LAYOUT, &rows, true, &mut out);
+        assert_eq!(
+            out,
+            [
+                0.1, 0.2, 0.0, 0.0, 1.0, 0.3, 0.4, 0.5, 0.6, 1.0, 0.0, 0.0, 0.7, 0.8
+            ]
+        );
+    }
+
+    /// Policy rows live at x < 0.4, demonstrations at x > 0.6 with a fixed action: separable.
+    fn separable(n: usize, expert: bool, rng: &mut impl Rng) -> (Vec<f32>, Vec<u32>, Vec<f32>) {
+        let (mut s, mut a, mut s2) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..n {
+            let x: f32 = if expert {
+                rng.random_range(0.6..1.0)
+            } else {
+                rng.random_range(0.0..0.4)
+            };
+            let y: f32 = rng.random();
+            s.extend([x, y]);
+            a.push(if expert { 1 } else { rng.random_range(0..3) });
+            s2.extend([x, (y + 0.1).min(1.0)]);
+        }
+        (s, a, s2)
+    }
+
+    #[test]
+    fn trained_on_separable_data_the_discriminators_exceed_95_percent() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
+        let cfg = DiscriminatorConfig {
+            lr: 3e-3,
+            batch_size: 128,
+            epochs: 4,
+            ..DiscriminatorConfig::default()
+        };
+        let pair = DiscriminatorPair::new(&LAYOUT, &cfg, &mut rng);
+        let mut trainer = AgentTrainer::new(LAYOUT, pair, &cfg);
+        let (ds, da, dn) = separable(1024, true, &mut rng);
+        let demos = Rows {
+            states: &ds,
+            actions: &da,
+            next_states: &dn,
+        };
+        let mut last = UpdateStats::default();
+        for _ in 0..5 {
+            let (ps, pa, pn) = separable(1024, false, &mut rng);
+            let policy = Rows {
+                states: &ps,
+                actions: &pa,
+                next_states: &pn,
+            };
+            last = trainer.update(&cfg, &policy, &demos, &mut rng);
+        }
+        assert_eq!(last.gradient_steps, 4 * 8);
+        for s in [last.behavior, last.transition] {
+            assert!(
+                s.accuracy_policy > 0.95 && s.accuracy_expert > 0.95,
+                "{s:?}"
+            );
+        }
+        // Held-out rows, scored through the inference path.
+        let pair = trainer.pair();
+        let mut scorer = Scorer::default();
+        for expert in [false, true] {
+            let (s, a, n) = separable(500, expert, &mut rng);
+            scorer.score(
+                &pair,
+                &LAYOUT,
+                &Rows {
+                    states: &s,
+                    actions: &a,
+                    next_states: &n,
+                },
+            );
+            for logits in [&scorer.behavior_logits, &scorer.transition_logits] {
+                let correct = logits.iter().filter(|&&l| (l >= 0.0) == expert).count();
+                assert!(
+                    correct as f32 / 500.0 > 0.95,
+                    "expert = {expert}: {correct}/500"
+                );
+            }
+        }
+    }
+
+    /// `P(θ) = λ · mean_k (‖∇ₓf(x̂_k; θ)‖ − 1)²`, computed directly.
+    fn penalty(net: &Mlp, x: &[f32], width: usize, weight: f32) -> f64 {
+        let pairs = x.len() / width;
+        let mut ws = MlpWorkspace::new();
+        let mut grads = vec![0.0; net.num_params()];
+        let mut gi = vec![0.0; x.len()];
+        let _ = net.forward(x, pairs, &mut ws);
+        net.backward(&mut ws, &vec![1.0; pairs], &mut grads, Some(&mut gi));
+        let sum: f64 = gi
+            .chunks(width)
+            .map(|g| (g.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt() - 1.0).powi(2))
+            .sum();
+        f64::from(weight) * sum / pairs as f64
+    }
+
+    #[test]
+    fn gradient_penalty_gradient_matches_finite_differences() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let spec = MlpSpec {
+            input: 3,
+            hidden: vec![6, 5],
+            output: 1,
+            activation: pegmarl_core::nn::Activation::Tanh,
+        };
+        let mut net = Mlp::new(spec, 1.5, 1.0, &mut rng);
+        let x: Vec<f32> = (0..3 * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let weight = 10.0;
+        let mut grads = vec![0.0; net.num_params()];
+        let p = add_penalty_gradient(
+            &net,
+            &x,
+            3,
+            weight,
+            &mut PenaltyScratch::default(),
+            &mut grads,
+        );
+        assert!((f64::from(p) - penalty(&net, &x, 3, weight)).abs() < 1e-4);
+        let delta = 1e-2f32;
+        for j in 0..net.num_params() {
+            let orig = net.params()[j];
+            net.params_mut()[j] = orig + delta;
+            let plus = penalty(&net, &x, 3, weight);
+            net.params_mut()[j] = orig - delta;
+            let minus = penalty(&net, &x, 3, weight);
+            net.params_mut()[j] = orig;
+            let numeric = (plus - minus) / (2.0 * f64::from(delta));
+            let analytic = f64::from(grads[j]);
+            assert!(
+                (numeric - analytic).abs() <= 2e-2 * numeric.abs().max(analytic.abs()) + 2e-3,
+                "param {j}: numeric {numeric}, analytic {analytic}"
+            );
+        }
+    }
+
+    #[test]
+    fn training_with_gradient_penalty_reports_it_and_stays_finite() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        let cfg = DiscriminatorConfig {
+            lr: 1e-3,
+            batch_size: 64,
+            gradient_penalty: 10.0,
+            ..DiscriminatorConfig::default()
+        };
+        let pair = DiscriminatorPair::new(&LAYOUT, &cfg, &mut rng);
+        let mut trainer = AgentTrainer::new(LAYOUT, pair, &cfg);
+        let (ds, da, dn) = separable(256, true, &mut rng);
+        let (ps, pa, pn) = separable(256, false, &mut rng);
+        let demos = Rows {
+            states: &ds,
+            actions: &da,
+            next_states: &dn,
+        };
+        let policy = Rows {
+            states: &ps,
+            actions: &pa,
+            next_states: &pn,
+        };
+        let s = trainer.update(&cfg, &policy, &demos, &mut rng);
+        assert!(
+            s.behavior.gradient_penalty > 0.0 && s.transition.gradient_penalty > 0.0,
+            "{s:?}"
+        );
+        assert!(trainer.behavior.net.params().iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn updates_are_reproducible_from_the_seed() {
+        let run = || {
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+            let cfg = DiscriminatorConfig::default();
+            let pair = DiscriminatorPair::new(&LAYOUT, &cfg, &mut rng);
+            let mut trainer = AgentTrainer::new(LAYOUT, pair, &cfg);
+            let (ds, da, dn) = separable(100, true, &mut rng);
+            let (ps, pa, pn) = separable(100, false, &mut rng);
+            let demos = Rows {
+                states: &ds,
+                actions: &da,
+                next_states: &dn,
+            };
+            let policy = Rows {
+                states: &ps,
+                actions: &pa,
+                next_states: &pn,
+            };
+            trainer.update(&cfg, &policy, &demos, &mut rng);
+            trainer.pair()
+        };
+        assert_eq!(run(), run());
     }
 }

@@ -262,3 +262,112 @@ pub fn read_if_present(
         Err(e) => Err(err(&path, e.to_string())),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pegmarl_core::config::RunConfig;
+    use rand::SeedableRng;
+    use std::sync::Arc;
+
+    fn training(settings: &ServiceSettings, layouts: &[AgentLayout]) -> Training {
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
+        let agents = layouts
+            .iter()
+            .map(|l| {
+                let pair = DiscriminatorPair::new(l, &settings.discriminator, &mut rng);
+                let mut t = AgentTrainer::new(*l, pair, &settings.discriminator);
+                // Non-trivial optimiser state.
+                let g = vec![0.5; t.behavior.net.num_params()];
+                t.behavior.adam.step(t.behavior.net.params_mut(), &g);
+                t
+            })
+            .collect();
+        Training {
+            agents,
+            demos: layouts
+                .iter()
+                .map(|l| {
+                    Arc::new(pegmarl_core::demo::AgentDemos::new(
+                        "lava-2",
+                        0,
+                        l.personal_dim,
+                        l.num_actions as u32,
+                        "t",
+                    ))
+                })
+                .collect(),
+            version: 7,
+            iteration: 5,
+        }
+    }
+
+    const LAYOUTS: [AgentLayout; 2] = [
+        AgentLayout {
+            personal_dim: 2,
+            num_actions: 5,
+        },
+        AgentLayout {
+            personal_dim: 3,
+            num_actions: 4,
+        },
+    ];
+
+    #[test]
+    fn round_trip_restores_weights_optimiser_and_version() {
+        let settings = ServiceSettings::from_run_config(&RunConfig::default());
+        let t = training(&settings, &LAYOUTS);
+        let dir = tempfile::tempdir().unwrap();
+        let path = write(dir.path(), &settings, &t).unwrap();
+        assert_eq!(path, dir.path().join(FILE_NAME));
+        let r = read_if_present(dir.path(), &settings, &LAYOUTS)
+            .unwrap()
+            .unwrap();
+        assert_eq!((r.version, r.iteration), (7, 5));
+        for (a, b) in r.agents.iter().zip(&t.agents) {
+            assert_eq!(a.pair(), b.pair());
+            assert_eq!(a.behavior.adam.state(), b.behavior.adam.state());
+            assert_eq!(a.transition.adam.state(), b.transition.adam.state());
+        }
+        let empty = tempfile::tempdir().unwrap();
+        assert!(
+            read_if_present(empty.path(), &settings, &LAYOUTS)
+                .unwrap()
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn corrupt_or_mismatched_checkpoints_are_rejected() {
+        let settings = ServiceSettings::from_run_config(&RunConfig::default());
+        let bytes = encode(&settings, &training(&settings, &LAYOUTS));
+        let path = Path::new("x.ckpt");
+        let mut flipped = bytes.clone();
+        let mid = flipped.len() / 2;
+        flipped[mid] ^= 1;
+        let e = decode(path, &flipped, &settings, &LAYOUTS)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.ckpt") && e.contains("checksum"), "{e}");
+        let e = decode(path, &bytes[..bytes.len() - 9], &settings, &LAYOUTS)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("checksum"), "{e}");
+        let e = decode(path, &bytes, &settings, &LAYOUTS[..1])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("2 agents"), "{e}");
+        let mut other = settings.clone();
+        other.discriminator.hidden = vec![32];
+        let e = decode(path, &bytes, &other, &LAYOUTS)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("network shapes"), "{e}");
+        other = settings.clone();
+        other.scenario = "door-easy".into();
+        let e = decode(path, &bytes, &other, &LAYOUTS)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("door-easy"), "{e}");
+    }
+}
