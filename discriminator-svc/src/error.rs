@@ -30,6 +30,9 @@ pub enum ServiceError {
         /// What went wrong.
         reason: String,
     },
+    /// A checkpoint file could not be written, read or decoded (the error names the file).
+    #[error(transparent)]
+    CheckpointFile(#[from] pegmarl_core::checkpoint::CheckpointError),
     /// `Checkpoint` was requested but no checkpoint directory is configured.
     #[error("no checkpoint directory configured (service.checkpoint_dir / --checkpoint-dir)")]
     NoCheckpointDir,
@@ -67,6 +70,7 @@ impl From<ServiceError> for Status {
             ServiceError::Demo(_) => Status::invalid_argument(message),
             ServiceError::NoCheckpointDir => Status::failed_precondition(message),
             ServiceError::Checkpoint { .. }
+            | ServiceError::CheckpointFile(_)
             | ServiceError::Transport(_)
             | ServiceError::Internal(_) => Status::internal(message),
         }

@@ -1,1 +1,106 @@
-fn main() {}
+//! `pegmarl-discriminator`: the discriminator gRPC service as a process.
+//!
+//! Parses arguments, loads the config and demonstrations, sets up tracing and signals, and calls
+//! [`pegmarl_discriminator::serve`]. SIGINT/SIGTERM stop the server gracefully and, when a
+//! checkpoint directory is configured, write a checkpoint that the next start restores.
+
+use anyhow::Context;
+use clap::Parser;
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::demo::{DemoSet, bfs_demo_set, read_demo_set};
+use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
+use std::path::PathBuf;
+
+/// Serve per-agent behavior and transition discriminators and shaped rewards over gRPC.
+#[derive(Debug, Parser)]
+#[command(name = "pegmarl-discriminator", version, about)]
+struct Args {
+    /// Run config (TOML); its scenario, mode, seed, [discriminator] and [service] sections apply.
+    /// Defaults apply without one.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Demonstration directory (docs/DEMONSTRATIONS.md). Overrides the config's `demos`.
+    #[arg(long, conflicts_with = "bfs_demos")]
+    demos: Option<PathBuf>,
+    /// Generate BFS-expert demonstrations for this gridworld scenario instead of reading a
+    /// directory (also sets the scenario).
+    #[arg(long)]
+    bfs_demos: Option<String>,
+    /// Episodes per agent for --bfs-demos.
+    #[arg(long, default_value_t = 20)]
+    bfs_episodes: usize,
+    /// Listen address, overriding `service.bind` (use port 0 for a free port).
+    #[arg(long)]
+    bind: Option<String>,
+    /// Checkpoint directory, overriding `service.checkpoint_dir`.
+    #[arg(long)]
+    checkpoint_dir: Option<PathBuf>,
+    /// Write the bound address (`ip:port`) to this file once listening.
+    #[arg(long)]
+    addr_file: Option<PathBuf>,
+    /// Log JSON lines instead of human-readable ones.
+    #[arg(long)]
+    log_json: bool,
+}
+
+fn load(args: &Args) -> anyhow::Result<(ServiceSettings, DemoSet)> {
+    let mut config = match &args.config {
+        Some(path) => RunConfig::load(path)?,
+        None => RunConfig::default(),
+    };
+    if let Some(bind) = &args.bind {
+        config.service.bind.clone_from(bind);
+    }
+    if let Some(dir) = &args.checkpoint_dir {
+        config.service.checkpoint_dir = Some(dir.clone());
+    }
+    if let Some(scenario) = &args.bfs_demos {
+        config.scenario.clone_from(scenario);
+    }
+    // Command-line overrides pass the same checks as the file.
+    config
+        .validate()
+        .context("invalid settings after command-line overrides")?;
+    let demos = match (
+        &args.bfs_demos,
+        args.demos.as_ref().or(config.demos.as_ref()),
+    ) {
+        (Some(scenario), _) => bfs_demo_set(scenario, args.bfs_episodes, config.seed)
+            .with_context(|| format!("generating BFS demonstrations for `{scenario}`"))?,
+        (None, Some(dir)) => read_demo_set(dir)?,
+        (None, None) => anyhow::bail!(
+            "no demonstrations: pass --demos DIR or --bfs-demos SCENARIO, or set `demos` in the config"
+        ),
+    };
+    Ok((ServiceSettings::from_run_config(&config), demos))
+}
+
+fn write_addr_file(path: &PathBuf, addr: std::net::SocketAddr) -> anyhow::Result<()> {
+    // Written to a temporary name and renamed, so a reader polling for it never sees half a line.
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, format!("{addr}\n"))
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    pegmarl_core::process::init_tracing(args.log_json);
+    let (settings, demos) = load(&args)?;
+    let bind = settings.service.bind.clone();
+    let discriminator = Discriminator::new(settings, demos)?;
+    let listener = tokio::net::TcpListener::bind(&bind)
+        .await
+        .with_context(|| format!("binding {bind}"))?;
+    if let Some(path) = &args.addr_file {
+        write_addr_file(path, listener.local_addr()?)?;
+    }
+    serve(
+        discriminator,
+        listener,
+        pegmarl_core::process::shutdown_signal(),
+    )
+    .await?;
+    Ok(())
+}

@@ -679,7 +679,7 @@ mod tests {
         );
         assert!((f64::from(p) - penalty(&net, &x, 3, weight)).abs() < 1e-4);
         let delta = 1e-2f32;
-        for j in 0..net.num_params() {
+        for (j, &grad) in grads.iter().enumerate() {
             let orig = net.params()[j];
             net.params_mut()[j] = orig + delta;
             let plus = penalty(&net, &x, 3, weight);
@@ -687,7 +687,7 @@ mod tests {
             let minus = penalty(&net, &x, 3, weight);
             net.params_mut()[j] = orig;
             let numeric = (plus - minus) / (2.0 * f64::from(delta));
-            let analytic = f64::from(grads[j]);
+            let analytic = f64::from(grad);
             assert!(
                 (numeric - analytic).abs() <= 2e-2 * numeric.abs().max(analytic.abs()) + 2e-3,
                 "param {j}: numeric {numeric}, analytic {analytic}"
@@ -749,5 +749,51 @@ mod tests {
             trainer.pair()
         };
         assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn on_lava_the_transition_discriminator_prefers_the_demonstrated_move_over_the_blocked_one() {
+        let set = pegmarl_core::demo::bfs_demo_set("lava-2", 20, 1).unwrap();
+        let demos = &set.agents[0];
+        let layout = AgentLayout {
+            personal_dim: demos.personal_dim,
+            num_actions: demos.num_actions as usize,
+        };
+        // The policy tried the same moves but another agent was in the way: s' = s.
+        let blocked = Rows {
+            states: &demos.states,
+            actions: &demos.actions,
+            next_states: &demos.states,
+        };
+        let cfg = DiscriminatorConfig {
+            lr: 1e-3,
+            batch_size: 64,
+            epochs: 5,
+            ..DiscriminatorConfig::default()
+        };
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        let pair = DiscriminatorPair::new(&layout, &cfg, &mut rng);
+        let mut trainer = AgentTrainer::new(layout, pair, &cfg);
+        for _ in 0..8 {
+            trainer.update(&cfg, &blocked, &Rows::of_demos(demos), &mut rng);
+        }
+        let mut scorer = Scorer::default();
+        scorer.score(&trainer.pair(), &layout, &Rows::of_demos(demos));
+        let demonstrated = scorer.transition_logits.clone();
+        let behavior = scorer.behavior_logits.clone();
+        scorer.score(&trainer.pair(), &layout, &blocked);
+        let higher = demonstrated
+            .iter()
+            .zip(&scorer.transition_logits)
+            .filter(|(d, b)| d > b)
+            .count();
+        assert_eq!(
+            higher,
+            demos.rows(),
+            "demonstrated transition scored higher on {higher}/{} rows",
+            demos.rows()
+        );
+        // The behavior discriminator sees the same (s, a) in both sets and cannot tell them apart.
+        assert_eq!(behavior, scorer.behavior_logits);
     }
 }

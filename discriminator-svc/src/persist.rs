@@ -1,48 +1,38 @@
-//! Checkpoint files of the service: every agent's two networks with their Adam state, the model
+//! Checkpoints of the service: every agent's two networks with their Adam state, the model
 //! version and the iteration, so that a restarted service answers bit-identically and resumes
 //! training where it stopped.
 //!
-//! File `discriminator.ckpt` in the checkpoint directory:
-//!
-//! ```text
-//! magic "PGMDISC\0" | format version u32 | header length u32 | header JSON | f32 payload | crc32
-//! ```
-//!
-//! all little-endian. The payload holds, per agent, behavior params, m, v, then transition
-//! params, m, v; lengths follow from the network specs in the header. The CRC covers everything
-//! before it. Written to a temporary file, fsynced, then renamed over the old checkpoint.
+//! The file is a `pegmarl_core::checkpoint` file (versioned, checksummed, written atomically) of
+//! kind `discriminator` whose version is the model version. Sections `agent<i>.behavior` and
+//! `agent<i>.transition` hold the networks, `agent<i>.behavior.adam.{m,v}` and
+//! `agent<i>.transition.adam.{m,v}` their optimisers; the metadata JSON holds the scenario, mode,
+//! iteration and each agent's layout, checked against the running service on restore.
 
 use crate::error::ServiceError;
 use crate::model::{AgentLayout, AgentTrainer, DiscriminatorPair, NetTrainer};
 use crate::service::ServiceSettings;
 use crate::state::Training;
-use pegmarl_core::nn::{Adam, AdamConfig, Mlp, MlpSpec};
+use pegmarl_core::checkpoint::{Checkpoint, CheckpointError};
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-const MAGIC: &[u8; 8] = b"PGMDISC\0";
-const FORMAT_VERSION: u32 = 1;
 /// File name of the checkpoint inside the checkpoint directory.
 pub const FILE_NAME: &str = "discriminator.ckpt";
+/// The checkpoint's `kind`.
+const KIND: &str = "discriminator";
 
 #[derive(Debug, Serialize, Deserialize)]
-struct Header {
+struct Meta {
     scenario: String,
     mode: String,
-    model_version: u64,
     iteration: u64,
-    agents: Vec<AgentHeader>,
+    agents: Vec<LayoutMeta>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
-struct AgentHeader {
+struct LayoutMeta {
     personal_dim: usize,
     num_actions: usize,
-    behavior: MlpSpec,
-    transition: MlpSpec,
-    behavior_adam_steps: u64,
-    transition_adam_steps: u64,
 }
 
 /// State read back from a checkpoint.
@@ -63,167 +53,108 @@ fn err(path: &Path, reason: impl Into<String>) -> ServiceError {
     }
 }
 
-fn push_f32s(out: &mut Vec<u8>, values: &[f32]) {
-    for v in values {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
+fn from_core(e: CheckpointError) -> ServiceError {
+    ServiceError::from(e)
 }
 
-/// Encodes the training state into the checkpoint bytes.
-pub fn encode(settings: &ServiceSettings, training: &Training) -> Vec<u8> {
-    let header = Header {
+const NETS: [(&str, bool); 2] = [("behavior", false), ("transition", true)];
+
+/// The training state as a checkpoint.
+pub fn encode(settings: &ServiceSettings, training: &Training) -> Result<Checkpoint, ServiceError> {
+    let meta = Meta {
         scenario: settings.scenario.clone(),
         mode: settings.mode.to_string(),
-        model_version: training.version,
         iteration: training.iteration,
         agents: training
             .agents
             .iter()
-            .map(|a| AgentHeader {
+            .map(|a| LayoutMeta {
                 personal_dim: a.layout.personal_dim,
                 num_actions: a.layout.num_actions,
-                behavior: a.behavior.net.spec().clone(),
-                transition: a.transition.net.spec().clone(),
-                behavior_adam_steps: a.behavior.adam.state().2,
-                transition_adam_steps: a.transition.adam.state().2,
             })
             .collect(),
     };
-    let json = serde_json::to_vec(&header).expect("checkpoint header always serialises");
-    let mut out = Vec::new();
-    out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-    out.extend_from_slice(&json);
-    for a in &training.agents {
-        for net in [&a.behavior, &a.transition] {
-            let (m, v, _) = net.adam.state();
-            push_f32s(&mut out, net.net.params());
-            push_f32s(&mut out, m);
-            push_f32s(&mut out, v);
+    let meta = serde_json::to_string(&meta).expect("checkpoint metadata always serialises");
+    let mut ckpt = Checkpoint::new(KIND, training.version, meta);
+    for (i, a) in training.agents.iter().enumerate() {
+        for ((name, _), net) in NETS.iter().zip([&a.behavior, &a.transition]) {
+            ckpt.insert_mlp(format!("agent{i}.{name}"), &net.net)
+                .map_err(from_core)?;
+            ckpt.insert_adam(&format!("agent{i}.{name}.adam"), &net.adam)
+                .map_err(from_core)?;
         }
     }
-    let crc = crc32fast::hash(&out);
-    out.extend_from_slice(&crc.to_le_bytes());
-    out
+    Ok(ckpt)
 }
 
-/// Decodes checkpoint bytes, checking them against the service's agents and network config.
+/// Restores the training state from a checkpoint, checking it against the service's agents and
+/// network config.
 pub fn decode(
-    path: &Path,
-    bytes: &[u8],
+    ckpt: &Checkpoint,
     settings: &ServiceSettings,
     layouts: &[AgentLayout],
 ) -> Result<Restored, ServiceError> {
-    if bytes.len() < MAGIC.len() + 12 || &bytes[..8] != MAGIC {
+    let path = ckpt.origin();
+    if ckpt.kind != KIND {
         return Err(err(
             path,
-            "not a discriminator checkpoint (bad magic or too short)",
+            format!("kind `{}`, expected `{KIND}`", ckpt.kind),
         ));
     }
-    let (body, crc) = bytes.split_at(bytes.len() - 4);
-    let crc = u32::from_le_bytes(crc.try_into().expect("4 bytes"));
-    if crc32fast::hash(body) != crc {
-        return Err(err(
-            path,
-            "checksum mismatch: the file is corrupt or truncated",
-        ));
-    }
-    let word = |at: usize| u32::from_le_bytes(body[at..at + 4].try_into().expect("4 bytes"));
-    let version = word(8);
-    if version != FORMAT_VERSION {
-        return Err(err(
-            path,
-            format!("format version {version}, this service reads {FORMAT_VERSION}"),
-        ));
-    }
-    let header_len = word(12) as usize;
-    let header_end = 16 + header_len;
-    if header_end > body.len() {
-        return Err(err(path, "header length beyond the end of the file"));
-    }
-    let header: Header = serde_json::from_slice(&body[16..header_end])
-        .map_err(|e| err(path, format!("header: {e}")))?;
-    if header.scenario != settings.scenario {
+    let meta: Meta =
+        serde_json::from_str(&ckpt.meta).map_err(|e| err(path, format!("metadata: {e}")))?;
+    if meta.scenario != settings.scenario {
         return Err(err(
             path,
             format!(
                 "written for scenario `{}`, the service runs `{}`",
-                header.scenario, settings.scenario
+                meta.scenario, settings.scenario
             ),
         ));
     }
-    if header.agents.len() != layouts.len() {
+    if meta.agents.len() != layouts.len() {
         return Err(err(
             path,
             format!(
                 "holds {} agents, the demonstrations {}",
-                header.agents.len(),
+                meta.agents.len(),
                 layouts.len()
             ),
         ));
     }
-    let mut floats = body[header_end..]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")));
-    if (body.len() - header_end) % 4 != 0 {
-        return Err(err(path, "payload is not a whole number of f32 values"));
-    }
-    let mut take = |n: usize, what: &str| -> Result<Vec<f32>, ServiceError> {
-        let v: Vec<f32> = floats.by_ref().take(n).collect();
-        if v.len() != n {
-            return Err(err(path, format!("payload ends inside {what}")));
-        }
-        Ok(v)
-    };
     let cfg = &settings.discriminator;
-    let adam_config = AdamConfig::from_settings(cfg.lr, &cfg.adam);
     let mut agents = Vec::with_capacity(layouts.len());
-    for (i, (h, layout)) in header.agents.iter().zip(layouts).enumerate() {
-        if h.personal_dim != layout.personal_dim || h.num_actions != layout.num_actions {
+    for (i, (m, layout)) in meta.agents.iter().zip(layouts).enumerate() {
+        if m.personal_dim != layout.personal_dim || m.num_actions != layout.num_actions {
             return Err(err(
                 path,
                 format!(
                     "agent {i} has personal_dim = {}, num_actions = {}; the demonstrations have {}, {}",
-                    h.personal_dim, h.num_actions, layout.personal_dim, layout.num_actions
+                    m.personal_dim, m.num_actions, layout.personal_dim, layout.num_actions
                 ),
             ));
         }
-        let (want_b, want_t) = DiscriminatorPair::specs(layout, cfg);
-        if h.behavior != want_b || h.transition != want_t {
-            return Err(err(
-                path,
-                format!(
-                    "agent {i}: network shapes differ from discriminator.hidden / activation of the config"
-                ),
-            ));
-        }
+        let (spec_b, spec_t) = DiscriminatorPair::specs(layout, cfg);
         let mut nets = Vec::with_capacity(2);
-        for (spec, steps, with_next, name) in [
-            (&h.behavior, h.behavior_adam_steps, false, "behavior"),
-            (&h.transition, h.transition_adam_steps, true, "transition"),
-        ] {
-            let n = spec.num_params();
-            let params = take(n, &format!("agent {i} {name} parameters"))?;
-            let m = take(n, &format!("agent {i} {name} adam m"))?;
-            let v = take(n, &format!("agent {i} {name} adam v"))?;
-            let net = Mlp::from_params(spec.clone(), params)
-                .map_err(|e| err(path, format!("agent {i} {name}: {e}")))?;
-            let adam = Adam::from_state(adam_config, m, v, steps)
-                .map_err(|e| err(path, format!("agent {i} {name} adam: {e}")))?;
-            nets.push(NetTrainer::new(net, adam, with_next));
+        for ((name, with_next), spec) in NETS.iter().zip([spec_b, spec_t]) {
+            let net = ckpt.mlp(&format!("agent{i}.{name}"), &spec).map_err(|e| {
+                err(path, format!("agent {i} {name}: {e} (network shapes differ from discriminator.hidden / activation?)"))
+            })?;
+            let mut adam = ckpt
+                .adam(&format!("agent{i}.{name}.adam"), net.num_params())
+                .map_err(from_core)?;
+            // The configured learning rate applies to the resumed run.
+            adam.set_lr(cfg.lr as f32);
+            nets.push(NetTrainer::new(net, adam, *with_next));
         }
         let transition = nets.pop().expect("two nets");
         let behavior = nets.pop().expect("two nets");
         agents.push(AgentTrainer::from_parts(*layout, behavior, transition));
     }
-    if floats.next().is_some() {
-        return Err(err(path, "payload longer than the networks in the header"));
-    }
     Ok(Restored {
         agents,
-        version: header.model_version,
-        iteration: header.iteration,
+        version: ckpt.version,
+        iteration: meta.iteration,
     })
 }
 
@@ -235,17 +166,9 @@ pub fn write(
 ) -> Result<PathBuf, ServiceError> {
     std::fs::create_dir_all(dir).map_err(|e| err(dir, format!("create directory: {e}")))?;
     let path = dir.join(FILE_NAME);
-    let tmp = dir.join(format!("{FILE_NAME}.tmp"));
-    let bytes = encode(settings, training);
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(&bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, &path)?;
-        // The rename is durable only once the directory entry is.
-        std::fs::File::open(dir)?.sync_all()
-    };
-    write().map_err(|e| err(&path, e.to_string()))?;
+    encode(settings, training)?
+        .write_atomic(&path)
+        .map_err(from_core)?;
     Ok(path)
 }
 
@@ -256,11 +179,11 @@ pub fn read_if_present(
     layouts: &[AgentLayout],
 ) -> Result<Option<Restored>, ServiceError> {
     let path = dir.join(FILE_NAME);
-    match std::fs::read(&path) {
-        Ok(bytes) => decode(&path, &bytes, settings, layouts).map(Some),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-        Err(e) => Err(err(&path, e.to_string())),
+    if !path.exists() {
+        return Ok(None);
     }
+    let ckpt = Checkpoint::read(&path).map_err(from_core)?;
+    decode(&ckpt, settings, layouts).map(Some)
 }
 
 #[cfg(test)]
@@ -330,6 +253,10 @@ mod tests {
             assert_eq!(a.transition.adam.state(), b.transition.adam.state());
         }
         let empty = tempfile::tempdir().unwrap();
+        assert_eq!(
+            r.agents[0].behavior.adam.config().lr,
+            settings.discriminator.lr as f32
+        );
         assert!(
             read_if_present(empty.path(), &settings, &LAYOUTS)
                 .unwrap()
@@ -340,32 +267,31 @@ mod tests {
     #[test]
     fn corrupt_or_mismatched_checkpoints_are_rejected() {
         let settings = ServiceSettings::from_run_config(&RunConfig::default());
-        let bytes = encode(&settings, &training(&settings, &LAYOUTS));
-        let path = Path::new("x.ckpt");
+        let dir = tempfile::tempdir().unwrap();
+        let path = write(dir.path(), &settings, &training(&settings, &LAYOUTS)).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
         let mut flipped = bytes.clone();
         let mid = flipped.len() / 2;
         flipped[mid] ^= 1;
-        let e = decode(path, &flipped, &settings, &LAYOUTS)
+        std::fs::write(&path, &flipped).unwrap();
+        let e = read_if_present(dir.path(), &settings, &LAYOUTS)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("x.ckpt") && e.contains("checksum"), "{e}");
-        let e = decode(path, &bytes[..bytes.len() - 9], &settings, &LAYOUTS)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("checksum"), "{e}");
-        let e = decode(path, &bytes, &settings, &LAYOUTS[..1])
+        assert!(e.contains(FILE_NAME), "{e}");
+        std::fs::write(&path, &bytes).unwrap();
+        let e = read_if_present(dir.path(), &settings, &LAYOUTS[..1])
             .unwrap_err()
             .to_string();
         assert!(e.contains("2 agents"), "{e}");
         let mut other = settings.clone();
         other.discriminator.hidden = vec![32];
-        let e = decode(path, &bytes, &other, &LAYOUTS)
+        let e = read_if_present(dir.path(), &other, &LAYOUTS)
             .unwrap_err()
             .to_string();
         assert!(e.contains("network shapes"), "{e}");
         other = settings.clone();
         other.scenario = "door-easy".into();
-        let e = decode(path, &bytes, &other, &LAYOUTS)
+        let e = read_if_present(dir.path(), &other, &LAYOUTS)
             .unwrap_err()
             .to_string();
         assert!(e.contains("door-easy"), "{e}");

@@ -18,9 +18,11 @@
 //! rejects corrupt input with an error naming the file and line.
 
 mod error;
+pub mod expert;
 pub mod format;
 
 pub use error::DemoError;
+pub use expert::bfs_demo_set;
 pub use format::{
     AgentRowReader, DemoRow, FORMAT_VERSION, read_agent, read_demo_set, read_manifest, write_agent,
     write_demo_set,
