@@ -7,6 +7,7 @@
 pub mod mappo;
 pub mod metrics;
 pub mod ppo;
+pub mod shaping;
 
 use pegmarl_core::config::RunConfig;
 use std::future::Future;

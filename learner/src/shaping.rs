@@ -1,0 +1,345 @@
+//! The learner's side of the discriminator service: one `Update` with every agent's policy
+//! rows, then `ShapedReward` per agent, turning an iteration's rollouts into the rewards PPO
+//! trains on. No RPC per step: an iteration makes `1 + N` calls (more only when a batch exceeds
+//! the service's row limit).
+
+use crate::mappo::TrainRewards;
+use pegmarl_core::env::ScenarioSpec;
+use pegmarl_core::mode::Mode;
+use pegmarl_core::rollout::Rollout;
+use pegmarl_proto::discriminator::v1 as pb;
+use pegmarl_proto::discriminator::v1::discriminator_service_client::DiscriminatorServiceClient;
+use pegmarl_proto::tonic;
+use tonic::transport::{Channel, Endpoint};
+
+/// Why the learner could not use the discriminator service.
+#[derive(Debug, thiserror::Error)]
+pub enum ShapingError {
+    /// The endpoint could not be reached.
+    #[error("cannot connect to the discriminator service at {endpoint}: {message}")]
+    Connect {
+        /// The endpoint.
+        endpoint: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// An RPC failed.
+    #[error("discriminator service {rpc} failed: {status}")]
+    Rpc {
+        /// Which RPC.
+        rpc: &'static str,
+        /// The gRPC status.
+        status: Box<tonic::Status>,
+    },
+    /// The service was started for other dimensions or another mode than this learner.
+    #[error("the discriminator service does not match this run: {0}")]
+    Mismatch(String),
+    /// A response did not have the rows asked for.
+    #[error("discriminator service {rpc} answered {got} rows for {expected}")]
+    ShortResponse {
+        /// Which RPC.
+        rpc: &'static str,
+        /// Rows asked for.
+        expected: usize,
+        /// Rows answered.
+        got: usize,
+    },
+}
+
+/// Discriminator health numbers of one iteration, averaged over agents.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DiscriminatorStats {
+    /// Behavior BCE loss.
+    pub behavior_loss: f64,
+    /// Transition BCE loss.
+    pub transition_loss: f64,
+    /// Behavior accuracy on policy rows.
+    pub behavior_acc_policy: f64,
+    /// Behavior accuracy on demonstration rows.
+    pub behavior_acc_expert: f64,
+    /// Transition accuracy on policy rows.
+    pub transition_acc_policy: f64,
+    /// Transition accuracy on demonstration rows.
+    pub transition_acc_expert: f64,
+    /// Mean `D_φ` on the iteration's rows (from ShapedReward).
+    pub d_behavior_mean: f64,
+    /// Mean `D_φ̄` on the iteration's rows (`NaN` outside pegmarl).
+    pub d_transition_mean: f64,
+    /// Model version the rewards came from.
+    pub model_version: u64,
+}
+
+/// A connected client that has checked the service against the run.
+#[derive(Debug, Clone)]
+pub struct DiscriminatorClient {
+    client: DiscriminatorServiceClient<Channel>,
+    token: Option<String>,
+    max_rows: usize,
+    info: pb::InfoResponse,
+}
+
+impl DiscriminatorClient {
+    /// Connects, asks `Info` and checks that the service serves `mode` for the agents of `spec`
+    /// (agent count, personal dims, action counts), so a mismatch fails at start.
+    pub async fn connect(
+        endpoint: &str,
+        token: Option<String>,
+        max_message_bytes: usize,
+        spec: &ScenarioSpec,
+        mode: Mode,
+    ) -> Result<Self, ShapingError> {
+        let connect_error = |message: String| ShapingError::Connect {
+            endpoint: endpoint.to_owned(),
+            message,
+        };
+        let channel = Endpoint::from_shared(endpoint.to_owned())
+            .map_err(|e| connect_error(e.to_string()))?
+            .tcp_nodelay(true)
+            .connect()
+            .await
+            .map_err(|e| connect_error(e.to_string()))?;
+        let client = DiscriminatorServiceClient::new(channel)
+            .max_decoding_message_size(max_message_bytes)
+            .max_encoding_message_size(max_message_bytes);
+        let mut this = DiscriminatorClient {
+            client,
+            token,
+            max_rows: 1,
+            info: pb::InfoResponse::default(),
+        };
+        let info = this.call_info().await?;
+        check_info(&info, spec, mode)?;
+        this.max_rows = info.max_rows_per_request.max(1) as usize;
+        this.info = info;
+        Ok(this)
+    }
+
+    /// What the service reported at connect time.
+    pub fn info(&self) -> &pb::InfoResponse {
+        &self.info
+    }
+
+    fn request<T>(&self, message: T) -> tonic::Request<T> {
+        let mut request = tonic::Request::new(message);
+        if let Some(token) = &self.token {
+            if let Ok(value) = format!("Bearer {token}").parse() {
+                request.metadata_mut().insert("authorization", value);
+            }
+        }
+        request
+    }
+
+    async fn call_info(&mut self) -> Result<pb::InfoResponse, ShapingError> {
+        let request = self.request(pb::InfoRequest {});
+        self.client
+            .info(request)
+            .await
+            .map(tonic::Response::into_inner)
+            .map_err(|status| ShapingError::Rpc {
+                rpc: "Info",
+                status: Box::new(status),
+            })
+    }
+
+    /// Trains the discriminators on the rollouts' policy rows, then returns the shaped reward of
+    /// every row for every agent (in [`TrainRewards`] layout) and the iteration's statistics.
+    pub async fn update_and_shape(
+        &mut self,
+        rollouts: &[&Rollout],
+    ) -> Result<(TrainRewards, DiscriminatorStats), ShapingError> {
+        let n = rollouts.first().map_or(0, |r| r.num_agents);
+        let batches: Vec<pb::TransitionBatch> = (0..n).map(|a| agent_batch(rollouts, a)).collect();
+        let total_rows = batches.first().map_or(0, |b| b.actions.len());
+        let mut stats = DiscriminatorStats::default();
+
+        // Update, in as many requests as the row limit needs (each one a training step).
+        let mut sums = [0.0f64; 6];
+        let mut updates = 0usize;
+        for start in (0..total_rows).step_by(self.max_rows) {
+            let end = (start + self.max_rows).min(total_rows);
+            let request = pb::UpdateRequest {
+                batches: batches.iter().map(|b| slice_batch(b, start, end)).collect(),
+            };
+            let response = self
+                .client
+                .update(self.request(request))
+                .await
+                .map_err(|status| ShapingError::Rpc {
+                    rpc: "Update",
+                    status: Box::new(status),
+                })?
+                .into_inner();
+            for a in &response.agents {
+                for (sum, v) in sums.iter_mut().zip([
+                    a.behavior_loss,
+                    a.transition_loss,
+                    a.behavior_accuracy_policy,
+                    a.behavior_accuracy_expert,
+                    a.transition_accuracy_policy,
+                    a.transition_accuracy_expert,
+                ]) {
+                    *sum += f64::from(v);
+                }
+                updates += 1;
+            }
+        }
+        let per = updates.max(1) as f64;
+        [
+            stats.behavior_loss,
+            stats.transition_loss,
+            stats.behavior_acc_policy,
+            stats.behavior_acc_expert,
+            stats.transition_acc_policy,
+            stats.transition_acc_expert,
+        ] = sums.map(|s| s / per);
+
+        // ShapedReward per agent with the team reward as the environment reward.
+        let team: Vec<f32> = rollouts
+            .iter()
+            .flat_map(|r| r.rewards.iter().copied())
+            .collect();
+        let mut shaped: Vec<Vec<f32>> = (0..n).map(|_| Vec::with_capacity(total_rows)).collect();
+        let (mut d_sum, mut dbar_sum, mut dbar_count) = (0.0f64, 0.0f64, 0usize);
+        for (agent, batch) in batches.iter().enumerate() {
+            for start in (0..total_rows).step_by(self.max_rows) {
+                let end = (start + self.max_rows).min(total_rows);
+                let request = pb::ShapedRewardRequest {
+                    batch: Some(slice_batch(batch, start, end)),
+                    env_rewards: team[start..end].to_vec(),
+                    eta: None,
+                };
+                let response = self
+                    .client
+                    .shaped_reward(self.request(request))
+                    .await
+                    .map_err(|status| ShapingError::Rpc {
+                        rpc: "ShapedReward",
+                        status: Box::new(status),
+                    })?
+                    .into_inner();
+                if response.shaped_rewards.len() != end - start {
+                    return Err(ShapingError::ShortResponse {
+                        rpc: "ShapedReward",
+                        expected: end - start,
+                        got: response.shaped_rewards.len(),
+                    });
+                }
+                shaped[agent].extend_from_slice(&response.shaped_rewards);
+                d_sum += response
+                    .d_behavior
+                    .iter()
+                    .map(|&d| f64::from(d))
+                    .sum::<f64>();
+                dbar_sum += response
+                    .d_transition
+                    .iter()
+                    .map(|&d| f64::from(d))
+                    .sum::<f64>();
+                dbar_count += response.d_transition.len();
+                stats.model_version = response.model_version;
+            }
+        }
+        stats.d_behavior_mean = d_sum / (n * total_rows).max(1) as f64;
+        stats.d_transition_mean = if dbar_count == 0 {
+            f64::NAN
+        } else {
+            dbar_sum / dbar_count as f64
+        };
+
+        // Back to TrainRewards: per rollout, agent-major.
+        let mut rewards = TrainRewards::default();
+        let mut offset = 0;
+        for r in rollouts {
+            let rows = r.rows();
+            let mut v = Vec::with_capacity(n * rows);
+            for agent_rewards in &shaped {
+                v.extend_from_slice(&agent_rewards[offset..offset + rows]);
+            }
+            rewards.per_rollout.push(v);
+            offset += rows;
+        }
+        Ok((rewards, stats))
+    }
+}
+
+/// Checks the service's `Info` against the learner's scenario and mode.
+fn check_info(
+    info: &pb::InfoResponse,
+    spec: &ScenarioSpec,
+    mode: Mode,
+) -> Result<(), ShapingError> {
+    let service_mode = pb::Mode::try_from(info.mode).unwrap_or(pb::Mode::Unspecified);
+    let expected_mode = match mode {
+        Mode::Mappo => pb::Mode::Mappo,
+        Mode::Magail => pb::Mode::Magail,
+        Mode::Dm2 => pb::Mode::Dm2,
+        Mode::Pegmarl => pb::Mode::Pegmarl,
+    };
+    if service_mode != expected_mode {
+        return Err(ShapingError::Mismatch(format!(
+            "service mode is {}, the learner runs {mode}",
+            service_mode.as_str_name()
+        )));
+    }
+    if info.agents.len() != spec.num_agents {
+        return Err(ShapingError::Mismatch(format!(
+            "service has demonstrations for {} agents, scenario `{}` has {}",
+            info.agents.len(),
+            spec.name,
+            spec.num_agents
+        )));
+    }
+    for a in &info.agents {
+        if a.personal_dim as usize != spec.personal_dim {
+            return Err(ShapingError::Mismatch(format!(
+                "agent {}: demonstrations have personal_dim {}, scenario `{}` has {}",
+                a.agent, a.personal_dim, spec.name, spec.personal_dim
+            )));
+        }
+        if a.num_actions as usize != spec.num_actions {
+            return Err(ShapingError::Mismatch(format!(
+                "agent {}: demonstrations have {} actions, scenario `{}` has {}",
+                a.agent, a.num_actions, spec.name, spec.num_actions
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Agent `agent`'s `(s_i, a_i, s_i')` rows of every rollout, in rollout order.
+fn agent_batch(rollouts: &[&Rollout], agent: usize) -> pb::TransitionBatch {
+    let rows: usize = rollouts.iter().map(|r| r.rows()).sum();
+    let p = rollouts.first().map_or(0, |r| r.personal_dim);
+    let mut batch = pb::TransitionBatch {
+        agent: agent as u32,
+        states: Vec::with_capacity(rows * p),
+        actions: Vec::with_capacity(rows),
+        next_states: Vec::with_capacity(rows * p),
+    };
+    for r in rollouts {
+        let n = r.num_agents;
+        for i in 0..r.rows() {
+            let k = i * n + agent;
+            batch
+                .states
+                .extend_from_slice(&r.personal[k * p..(k + 1) * p]);
+            batch
+                .next_states
+                .extend_from_slice(&r.next_personal[k * p..(k + 1) * p]);
+            batch.actions.push(u32::from(r.actions[k]));
+        }
+    }
+    batch
+}
+
+/// Rows `start..end` of a packed batch.
+fn slice_batch(batch: &pb::TransitionBatch, start: usize, end: usize) -> pb::TransitionBatch {
+    let rows = batch.actions.len().max(1);
+    let p = batch.states.len() / rows;
+    pb::TransitionBatch {
+        agent: batch.agent,
+        states: batch.states[start * p..end * p].to_vec(),
+        actions: batch.actions[start..end].to_vec(),
+        next_states: batch.next_states[start * p..end * p].to_vec(),
+    }
+}

@@ -1,0 +1,131 @@
+//! The learner's discriminator client against a real in-process service on 127.0.0.1:0.
+
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::demo::expert::bfs_demo_set;
+use pegmarl_core::env::scenario_spec;
+use pegmarl_core::mode::Mode;
+use pegmarl_core::nn::{Activation, Mlp, MlpSpec};
+use pegmarl_core::policy::{ActionSelection, PolicySet};
+use pegmarl_core::rollout::{Rollout, RolloutWorker};
+use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
+use pegmarl_learner::shaping::{DiscriminatorClient, ShapingError};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use tokio::net::TcpListener;
+use tokio::sync::oneshot;
+
+/// Starts a service for `scenario` in `mode` with BFS demonstrations; returns its endpoint and
+/// the sender that stops it.
+async fn start_service(
+    scenario: &str,
+    mode: Mode,
+) -> (String, oneshot::Sender<()>, tokio::task::JoinHandle<()>) {
+    let config = RunConfig::preset(scenario, mode);
+    let demos = bfs_demo_set(scenario, 20, 1).unwrap();
+    let discriminator =
+        Discriminator::new(ServiceSettings::from_run_config(&config), demos).unwrap();
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (tx, rx) = oneshot::channel::<()>();
+    let handle = tokio::spawn(async move {
+        serve(discriminator, listener, async {
+            let _ = rx.await;
+        })
+        .await
+        .unwrap();
+    });
+    (format!("http://{addr}"), tx, handle)
+}
+
+fn rollout(scenario: &str, num_envs: usize, steps: usize) -> Rollout {
+    let mut worker = RolloutWorker::new(scenario, num_envs, 3).unwrap();
+    let spec = worker.spec().clone();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+    let mlp = MlpSpec {
+        input: spec.obs_dim,
+        hidden: vec![16],
+        output: spec.num_actions,
+        activation: Activation::Tanh,
+    };
+    let mut policies = PolicySet::new(
+        (0..spec.num_agents)
+            .map(|_| Mlp::new(mlp.clone(), 1.0, 0.01, &mut rng))
+            .collect(),
+    );
+    let mut r = Rollout::new(&spec, num_envs, steps);
+    worker
+        .collect(&mut policies, ActionSelection::Sample, &mut r)
+        .unwrap();
+    r
+}
+
+#[tokio::test]
+async fn update_and_shape_returns_a_reward_per_agent_and_row() {
+    let (endpoint, stop, handle) = start_service("lava-2", Mode::Pegmarl).await;
+    let spec = scenario_spec("lava-2").unwrap();
+    let mut client = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &spec, Mode::Pegmarl)
+        .await
+        .unwrap();
+    let (a, b) = (rollout("lava-2", 4, 50), rollout("lava-2", 2, 30));
+    let (rewards, stats) = client.update_and_shape(&[&a, &b]).await.unwrap();
+    assert_eq!(rewards.per_rollout.len(), 2);
+    assert_eq!(rewards.per_rollout[0].len(), 2 * a.rows());
+    assert_eq!(rewards.per_rollout[1].len(), 2 * b.rows());
+    assert!(rewards.per_rollout.iter().flatten().all(|r| r.is_finite()));
+    // pegmarl: r̂ = r − η·D̄·log(1 − D) ≥ r, since −log(1 − D) > 0 and D̄ > 0.
+    for (r, shaped) in [(&a, &rewards.per_rollout[0]), (&b, &rewards.per_rollout[1])] {
+        for agent in 0..2 {
+            for i in 0..r.rows() {
+                assert!(
+                    shaped[agent * r.rows() + i] > r.rewards[i],
+                    "agent {agent} row {i}"
+                );
+            }
+        }
+    }
+    assert!(
+        stats.d_behavior_mean > 0.0 && stats.d_behavior_mean < 1.0,
+        "{stats:?}"
+    );
+    assert!(
+        stats.d_transition_mean > 0.0 && stats.d_transition_mean < 1.0,
+        "{stats:?}"
+    );
+    assert!(
+        stats.behavior_loss.is_finite() && stats.model_version >= 1,
+        "{stats:?}"
+    );
+    stop.send(()).unwrap();
+    handle.await.unwrap();
+}
+
+#[tokio::test]
+async fn a_service_for_other_dimensions_or_mode_is_refused_at_connect() {
+    let (endpoint, stop, handle) = start_service("lava-2", Mode::Pegmarl).await;
+    let lava3 = scenario_spec("lava-3").unwrap();
+    let err = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &lava3, Mode::Pegmarl)
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(&err, ShapingError::Mismatch(m) if m.contains("2 agents") && m.contains("lava-3")),
+        "{err}"
+    );
+    let coop = scenario_spec("coopnav-wall").unwrap();
+    let err = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &coop, Mode::Pegmarl)
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(&err, ShapingError::Mismatch(m) if m.contains("personal_dim")),
+        "{err}"
+    );
+    let lava2 = scenario_spec("lava-2").unwrap();
+    let err = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &lava2, Mode::Dm2)
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(&err, ShapingError::Mismatch(m) if m.contains("mode")),
+        "{err}"
+    );
+    stop.send(()).unwrap();
+    handle.await.unwrap();
+}
