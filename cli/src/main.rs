@@ -24,15 +24,26 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Measure throughput; `--json` prints one JSON object.
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
     /// Inspect, check and generate run configurations.
     #[command(subcommand)]
     Config(cmd::config::ConfigCommand),
+    /// Run every agent's personalized BFS expert together, uncoordinated; report collision and
+    /// failure rates.
+    EvalExperts(cmd::eval_experts::EvalExpertsArgs),
+    /// Render an episode (GIF, PNG, ASCII) or a state-visitation heatmap (PNG).
+    Render(cmd::render::RenderArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     pegmarl_core::process::init_tracing(cli.log_json);
     match cli.command {
+        Command::Bench(c) => cmd::bench::run(c),
         Command::Config(c) => cmd::config::run(c),
+        Command::EvalExperts(a) => cmd::eval_experts::run(a),
+        Command::Render(a) => cmd::render::run(a),
     }
 }

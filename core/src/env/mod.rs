@@ -26,7 +26,10 @@ pub mod registry;
 pub mod spec;
 pub mod vec;
 
-pub use expert::{ExpertRollout, GridExpert, IndependentExpertReport};
+pub use expert::{
+    ExpertRollout, GridExpert, IndependentExpertReport, evaluate_independent_experts,
+    rollout_expert,
+};
 pub use registry::{make_vec_env, scenario_names, scenario_spec};
 pub use spec::{EnvError, ScenarioKind, ScenarioSpec};
 pub use vec::{StepOutput, VecEnv};

@@ -1,2 +1,71 @@
 //! Rendering of environment states: ASCII frames for the terminal, PNG frames, animated GIFs
-//! of episodes and state-visitation heatmaps.
+//! of episodes and state-visitation heatmaps (the paper's Figures 2, 9 and 10 are such
+//! heatmaps).
+//!
+//! Gridworlds are drawn with row `i = 0` at the bottom, so the action "up" (`i + 1`) moves an
+//! agent up on screen; coopnav is drawn with `y` up. Nothing draws text, so no font is needed.
+//!
+//! - [`canvas`]: indexed-colour canvas, shared palette, primitives;
+//! - [`scene`]: a scenario state (map, agents, goals, door) drawn on a canvas;
+//! - [`ascii`]: the same as text;
+//! - [`png`], [`gif`]: encoders;
+//! - [`heatmap`]: visitation counts and their images;
+//! - [`episode`]: recording an episode with a scripted policy (BFS experts, random, oracle).
+
+pub mod ascii;
+pub mod canvas;
+pub mod episode;
+pub mod gif;
+pub mod heatmap;
+pub mod png;
+pub mod scene;
+
+use std::path::PathBuf;
+
+/// Why a frame, an animation or a heatmap could not be produced.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    /// The environment refused (unknown scenario, no expert, ...).
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    /// Writing the file failed.
+    #[error("cannot write {}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The PNG encoder failed.
+    #[error("cannot encode png {}: {message}", path.display())]
+    Png {
+        /// The file.
+        path: PathBuf,
+        /// The encoder's message.
+        message: String,
+    },
+    /// The GIF encoder failed.
+    #[error("cannot encode gif {}: {message}", path.display())]
+    Gif {
+        /// The file.
+        path: PathBuf,
+        /// The encoder's message.
+        message: String,
+    },
+    /// Frames of an animation differ in size, or there are none.
+    #[error("invalid frames: {reason}")]
+    Frames {
+        /// What is wrong.
+        reason: String,
+    },
+    /// The policy cannot act in this scenario.
+    #[error("policy `{policy}` is not available for scenario `{scenario}`: {reason}")]
+    Policy {
+        /// The policy.
+        policy: String,
+        /// The scenario.
+        scenario: String,
+        /// Why.
+        reason: String,
+    },
+}

@@ -1,0 +1,119 @@
+//! `pegmarl bench envs`: env steps per second of lava-4, door-hard and coopnav-wall with
+//! random actions, for a batch of envs and for a single env, on the calling thread.
+//!
+//! An "env step" is one step of one env (all its agents move). Random actions are drawn before
+//! the clock starts (a pool of 64 joint actions per env, cycled) so the figure measures the
+//! environments, not the action sampler.
+
+use anyhow::{Context, ensure};
+use clap::Args;
+use pegmarl_core::env::make_vec_env;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use std::time::{Duration, Instant};
+
+/// Scenarios measured, with the JSON key prefix of each.
+const SCENARIOS: [(&str, &str); 3] = [
+    ("lava-4", "lava_4"),
+    ("door-hard", "door_hard"),
+    ("coopnav-wall", "coopnav_wall"),
+];
+
+/// Steps of random actions generated per env before timing (cycled during the run).
+const ACTION_POOL_STEPS: usize = 64;
+
+/// Options of `pegmarl bench envs`.
+#[derive(Debug, Args)]
+pub struct EnvsArgs {
+    /// Print one JSON object on stdout instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Envs in the batched measurement.
+    #[arg(long, default_value_t = 256)]
+    pub envs: usize,
+    /// Seconds each measurement runs (after a warm-up of a tenth of that).
+    #[arg(long, default_value_t = 1.0)]
+    pub seconds: f64,
+    /// Seed of the envs and of the random actions.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Env steps per second of `scenario` with `num_envs` envs over about `seconds`.
+fn measure(scenario: &str, num_envs: usize, seconds: f64, seed: u64) -> anyhow::Result<f64> {
+    let mut env = make_vec_env(scenario, num_envs, seed)?;
+    let spec = env.spec().clone();
+    let mut out = env.new_output();
+    env.reset(&mut out)?;
+    let per_step = num_envs * spec.num_agents;
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0xA5A5_A5A5);
+    let pool: Vec<u8> = (0..ACTION_POOL_STEPS * per_step)
+        .map(|_| rng.random_range(0..spec.num_actions as u8))
+        .collect();
+    // Check the clock every `block` steps so a single env is not dominated by `Instant::now`.
+    let block = (65_536 / num_envs).max(1);
+    let mut k = 0usize;
+    let mut run_for = |duration: Duration| -> anyhow::Result<(u64, Duration)> {
+        let start = Instant::now();
+        let mut steps = 0u64;
+        loop {
+            for _ in 0..block {
+                let actions = &pool[k * per_step..(k + 1) * per_step];
+                env.step(actions, &mut out)?;
+                k = (k + 1) % ACTION_POOL_STEPS;
+            }
+            steps += (block * num_envs) as u64;
+            let elapsed = start.elapsed();
+            if elapsed >= duration {
+                return Ok((steps, elapsed));
+            }
+        }
+    };
+    run_for(Duration::from_secs_f64(seconds / 10.0))?;
+    let (steps, elapsed) = run_for(Duration::from_secs_f64(seconds))?;
+    // Keep the outputs observable so the work cannot be optimised away.
+    std::hint::black_box(&out);
+    Ok(steps as f64 / elapsed.as_secs_f64())
+}
+
+/// Runs `pegmarl bench envs`.
+pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
+    ensure!(
+        args.envs >= 1,
+        "--envs must be at least 1, got {}",
+        args.envs
+    );
+    ensure!(
+        args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0,
+        "--seconds must be in (0, 600], got {}",
+        args.seconds
+    );
+    let mut report = serde_json::Map::new();
+    report.insert("num_envs".into(), args.envs.into());
+    report.insert("seconds_per_measurement".into(), args.seconds.into());
+    report.insert("threads".into(), 1.into());
+    let mut rows = Vec::new();
+    for (scenario, key) in SCENARIOS {
+        let batched = measure(scenario, args.envs, args.seconds, args.seed)
+            .with_context(|| format!("benchmarking {scenario} with {} envs", args.envs))?;
+        let single = measure(scenario, 1, args.seconds, args.seed)
+            .with_context(|| format!("benchmarking {scenario} with 1 env"))?;
+        report.insert(format!("{key}_steps_per_s"), batched.round().into());
+        report.insert(format!("{key}_b1_steps_per_s"), single.round().into());
+        rows.push((scenario, batched, single));
+    }
+    if args.json {
+        println!("{}", serde_json::Value::Object(report));
+    } else {
+        println!(
+            "{:<14} {:>22} {:>18}",
+            "scenario",
+            format!("{} envs (steps/s)", args.envs),
+            "1 env (steps/s)"
+        );
+        for (scenario, batched, single) in rows {
+            println!("{scenario:<14} {batched:>22.0} {single:>18.0}");
+        }
+    }
+    Ok(())
+}

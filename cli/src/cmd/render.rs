@@ -1,0 +1,161 @@
+//! `pegmarl render`: an episode as an animated GIF, a PNG frame, ASCII frames, or a
+//! state-visitation heatmap PNG.
+
+use anyhow::{Context, bail, ensure};
+use clap::Args;
+use pegmarl_core::env::registry::grid_layout;
+use pegmarl_core::env::{rollout_expert, scenario_spec};
+use pegmarl_core::render::episode::{ScriptedPolicy, record_episode};
+use pegmarl_core::render::gif::write_gif;
+use pegmarl_core::render::heatmap::{GridVisits, PlaneVisits, coopnav_heatmap, grid_heatmap};
+use pegmarl_core::render::png::write_png;
+use pegmarl_core::render::scene::agent_slots;
+use std::path::{Path, PathBuf};
+
+/// Most episodes a heatmap may aggregate.
+const MAX_HEATMAP_EPISODES: usize = 100_000;
+
+/// Options of `pegmarl render`.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Scenario, e.g. `door-hard` or `lava-4:agent2`.
+    #[arg(long)]
+    pub scenario: String,
+    /// Policy: `bfs` (each agent's personalized shortest-path expert, gridworlds), `random`, or
+    /// `oracle` (the scripted cooperative plan, joint gridworlds).
+    #[arg(long, default_value = "bfs")]
+    pub policy: ScriptedPolicy,
+    /// Seed of the env, the expert's tie-breaking and random actions.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output file: `.gif` for the animated episode, `.png` for its first frame (or, with
+    /// `--heatmap`, the heatmap).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print every frame of the episode to the terminal.
+    #[arg(long)]
+    pub ascii: bool,
+    /// Write a state-visitation heatmap of `--episodes` episodes instead (PNG). With `bfs` the
+    /// episodes are expert demonstrations in each agent's personalized MDP.
+    #[arg(long)]
+    pub heatmap: bool,
+    /// Episodes aggregated by `--heatmap`.
+    #[arg(long, default_value_t = 200)]
+    pub episodes: usize,
+    /// GIF frame delay in hundredths of a second.
+    #[arg(long, default_value_t = 30)]
+    pub delay_cs: u16,
+}
+
+fn extension(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase()
+}
+
+/// Runs `pegmarl render`.
+pub fn run(args: RenderArgs) -> anyhow::Result<()> {
+    let spec = scenario_spec(&args.scenario)?;
+    if let Some(out) = &args.out {
+        let ext = extension(out);
+        ensure!(
+            ext == "gif" || ext == "png",
+            "--out must end in .gif or .png, got {}",
+            out.display()
+        );
+        ensure!(
+            !args.heatmap || ext == "png",
+            "--heatmap writes a png, got {}",
+            out.display()
+        );
+    }
+    if args.heatmap {
+        let Some(out) = &args.out else {
+            bail!("--heatmap needs --out <file.png>");
+        };
+        ensure!(
+            (1..=MAX_HEATMAP_EPISODES).contains(&args.episodes),
+            "--episodes must be in 1..={MAX_HEATMAP_EPISODES}, got {}",
+            args.episodes
+        );
+        return heatmap(&args, &spec, out);
+    }
+    ensure!(
+        args.out.is_some() || args.ascii,
+        "nothing to do: give --out <file.gif|file.png> and/or --ascii"
+    );
+    let episode = record_episode(&args.scenario, args.policy, args.seed)?;
+    if args.ascii {
+        for frame in episode.ascii_frames() {
+            println!("{frame}");
+        }
+    }
+    if let Some(out) = &args.out {
+        let frames = episode.canvases();
+        if extension(out) == "gif" {
+            write_gif(&frames, args.delay_cs, out)?;
+        } else {
+            write_png(&frames[0], out)?;
+        }
+        eprintln!("wrote {}", out.display());
+    }
+    eprintln!(
+        "scenario = {}, policy = {}, seed = {}, steps = {}, return = {:.2}, success = {}, collision_steps = {}",
+        args.scenario,
+        args.policy.name(),
+        args.seed,
+        episode.steps(),
+        episode.episode_return(),
+        episode.success,
+        episode.collision_steps
+    );
+    Ok(())
+}
+
+/// Aggregates visits of `args.episodes` episodes and writes the heatmap.
+fn heatmap(
+    args: &RenderArgs,
+    spec: &pegmarl_core::env::ScenarioSpec,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let image = match grid_layout(&spec.name) {
+        Ok(layout) => {
+            // One panel per agent of the scenario (one for a personalized MDP), coloured as in
+            // the joint scenario.
+            let slots = agent_slots(spec);
+            let mut visits = GridVisits::new(&layout, slots.len());
+            if args.policy == ScriptedPolicy::Bfs {
+                for (k, &agent) in slots.iter().enumerate() {
+                    let name = format!("{}:agent{agent}", spec.base);
+                    let rollout = rollout_expert(&name, args.episodes, args.seed + agent as u64)
+                        .with_context(|| format!("rolling out the expert of {name}"))?;
+                    visits.add_rollout(&layout, k, &rollout)?;
+                }
+            } else {
+                for k in 0..args.episodes {
+                    let ep = record_episode(&spec.name, args.policy, args.seed + k as u64)?;
+                    visits.add_frames(&ep.frames);
+                }
+            }
+            grid_heatmap(&layout, &visits, &slots)
+        }
+        Err(_) => {
+            let mut visits = PlaneVisits::new(spec.num_agents);
+            for k in 0..args.episodes {
+                let ep = record_episode(&spec.name, args.policy, args.seed + k as u64)?;
+                visits.add_frames(&ep.frames);
+            }
+            coopnav_heatmap(&visits)
+        }
+    };
+    write_png(&image, out)?;
+    eprintln!(
+        "wrote {} (scenario = {}, policy = {}, episodes = {})",
+        out.display(),
+        spec.name,
+        args.policy.name(),
+        args.episodes
+    );
+    Ok(())
+}
