@@ -3,6 +3,7 @@
 //! With `--json` every subcommand prints exactly one JSON object on stdout (numbers only), so runs
 //! can be recorded and compared; without it, a human-readable table.
 
+pub mod envs;
 pub mod nn;
 
 use clap::Subcommand;
@@ -13,12 +14,15 @@ use std::time::{Duration, Instant};
 pub enum BenchCommand {
     /// Networks: MLP forward/backward for the policy and discriminator shapes, tanh, Adam.
     Nn(nn::NnArgs),
+    /// Environment steps per second (random actions, batched and single env, one thread).
+    Envs(envs::EnvsArgs),
 }
 
 /// Runs a `pegmarl bench` subcommand.
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
         BenchCommand::Nn(args) => nn::run(&args),
+        BenchCommand::Envs(args) => envs::run(args),
     }
 }
 
