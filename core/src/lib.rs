@@ -8,7 +8,9 @@
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
 //! - [`config`]: TOML configuration with documented defaults, validated once at load;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
-//! - [`process`]: tracing set-up and shutdown signals shared by every binary.
+//! - [`process`]: tracing set-up and shutdown signals shared by every binary;
+//! - [`transport`]: the iceoryx2 shared-memory transport between actors and learner
+//!   (trajectory chunks, policy weights, wake-ups, counters).
 #![deny(missing_docs)]
 
 pub mod checkpoint;
@@ -16,3 +18,4 @@ pub mod config;
 pub mod mode;
 pub mod nn;
 pub mod process;
+pub mod transport;

@@ -20,6 +20,16 @@ pub struct TransportConfig {
     pub actor_timeout_ms: u64,
     /// Env steps per trajectory chunk (per actor). Default `1024`.
     pub chunk_steps: u32,
+    /// Chunks the learner's queue holds per actor before backpressure blocks that actor's
+    /// `send` (nothing is dropped: the actor waits). Default `4`.
+    pub learner_queue_chunks: usize,
+    /// Chunks the learner may hold (zero-copy) at the same time before it must release one.
+    /// Default `8`.
+    pub learner_max_borrowed_chunks: usize,
+    /// Milliseconds an actor's `send` waits under backpressure (learner queue full) before it
+    /// gives up with a retryable error instead of blocking forever on a stuck learner.
+    /// Default `30000`.
+    pub send_timeout_ms: u64,
 }
 
 impl Default for TransportConfig {
@@ -30,11 +40,22 @@ impl Default for TransportConfig {
             publisher_headroom: 4,
             actor_timeout_ms: 10_000,
             chunk_steps: 1024,
+            learner_queue_chunks: 4,
+            learner_max_borrowed_chunks: 8,
+            send_timeout_ms: 30_000,
         }
     }
 }
 
 impl TransportConfig {
+    /// Checks this section on its own, as [`super::RunConfig::validate`] does; for processes
+    /// that are handed a transport config without a whole run config.
+    pub fn check(&self) -> Result<(), super::ConfigError> {
+        let v = &mut Validator::default();
+        self.validate(v);
+        v.finish()
+    }
+
     pub(crate) fn validate(&self, v: &mut Validator) {
         let name_ok = |s: &str| {
             !s.is_empty()
@@ -61,6 +82,29 @@ impl TransportConfig {
             self.chunk_steps >= 1,
             "transport.chunk_steps",
             "must be >= 1",
+        );
+        v.check(
+            (1..=1024).contains(&self.learner_queue_chunks),
+            "transport.learner_queue_chunks",
+            format!("must be in [1, 1024], got {}", self.learner_queue_chunks),
+        );
+        v.check(
+            (1..=4096).contains(&self.learner_max_borrowed_chunks),
+            "transport.learner_max_borrowed_chunks",
+            format!(
+                "must be in [1, 4096], got {}",
+                self.learner_max_borrowed_chunks
+            ),
+        );
+        v.check(
+            self.send_timeout_ms >= 1,
+            "transport.send_timeout_ms",
+            "must be >= 1",
+        );
+        v.check(
+            self.publisher_headroom <= 1024,
+            "transport.publisher_headroom",
+            format!("must be <= 1024, got {}", self.publisher_headroom),
         );
     }
 }

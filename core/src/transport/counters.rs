@@ -1,0 +1,154 @@
+//! Counters on both ends of the trajectory stream, so that "lose nothing silently" can be
+//! checked: every chunk an actor delivered is either accepted by the learner or rejected with
+//! a counted reason.
+
+use super::chunk::{ChunkHeader, ChunkRejected, RejectKind};
+use std::collections::BTreeMap;
+
+/// An actor's publishing counters.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct PublisherCounters {
+    /// Chunks delivered to at least one subscriber (also the next sequence number).
+    pub published: u64,
+    /// Publish attempts that reached no subscriber ([`super::TransportError::NotDelivered`]).
+    pub not_delivered: u64,
+    /// Publish attempts that timed out under backpressure
+    /// ([`super::TransportError::DeliveryTimedOut`]).
+    pub timed_out: u64,
+    /// Sends repeated because the subscribed learner had not yet connected to this publisher.
+    pub connect_retries: u64,
+}
+
+/// What the learner saw from one actor id.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ActorCounters {
+    /// Chunks received whose header identified this actor (right magic, version and run).
+    pub received: u64,
+    /// Of those, accepted.
+    pub accepted: u64,
+    /// Of those, rejected.
+    pub rejected: u64,
+    /// Highest sequence number seen from the current publisher of this actor id.
+    pub last_sequence: Option<u64>,
+    /// Sequence numbers skipped (chunks lost between actor and learner); 0 on a lossless run.
+    pub sequence_gaps: u64,
+    /// Times the actor id came back from a new publisher (a restarted actor process); its
+    /// sequence numbering restarts at 0.
+    pub restarts: u64,
+}
+
+/// The learner's trajectory counters.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ReceiverCounters {
+    /// Every chunk taken from shared memory.
+    pub received: u64,
+    /// Chunks that passed validation and were handed to the caller.
+    pub accepted: u64,
+    /// Chunks rejected, by [`RejectKind::index`].
+    rejected: [u64; RejectKind::ALL.len()],
+    /// Per actor id, for chunks whose header identified the actor.
+    pub per_actor: BTreeMap<u32, ActorCounters>,
+    /// Policy-subscriber join notifications handled (each makes the learner deliver the
+    /// latest weights to the newcomer).
+    pub policy_joins: u64,
+}
+
+impl ReceiverCounters {
+    /// Rejected chunks of one kind.
+    pub fn rejected(&self, kind: RejectKind) -> u64 {
+        self.rejected[kind.index()]
+    }
+
+    /// All rejected chunks.
+    pub fn rejected_total(&self) -> u64 {
+        self.rejected.iter().sum()
+    }
+
+    /// `(kind, count)` for every kind with a non-zero count.
+    pub fn rejected_by_kind(&self) -> impl Iterator<Item = (RejectKind, u64)> + '_ {
+        RejectKind::ALL
+            .into_iter()
+            .map(|k| (k, self.rejected(k)))
+            .filter(|&(_, n)| n > 0)
+    }
+
+    /// Records a received chunk. `identified` says whether the header may be attributed to
+    /// its actor id; `new_publisher` whether it came from another publisher port than the
+    /// previous chunk of that id.
+    pub(crate) fn record(
+        &mut self,
+        header: &ChunkHeader,
+        identified: bool,
+        new_publisher: bool,
+        outcome: Result<(), &ChunkRejected>,
+    ) {
+        self.received += 1;
+        match outcome {
+            Ok(()) => self.accepted += 1,
+            Err(reason) => self.rejected[reason.kind().index()] += 1,
+        }
+        if !identified {
+            return;
+        }
+        let actor = self.per_actor.entry(header.actor_id).or_default();
+        actor.received += 1;
+        match outcome {
+            Ok(()) => actor.accepted += 1,
+            Err(_) => actor.rejected += 1,
+        }
+        if new_publisher && actor.last_sequence.is_some() {
+            actor.restarts += 1;
+            actor.last_sequence = None;
+        }
+        let expected_next = actor.last_sequence.map_or(0, |s| s + 1);
+        if header.sequence > expected_next {
+            actor.sequence_gaps += header.sequence - expected_next;
+        }
+        actor.last_sequence = Some(
+            actor
+                .last_sequence
+                .map_or(header.sequence, |s| s.max(header.sequence)),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(actor_id: u32, sequence: u64) -> ChunkHeader {
+        ChunkHeader {
+            actor_id,
+            sequence,
+            ..ChunkHeader::default()
+        }
+    }
+
+    #[test]
+    fn counts_gaps_and_restarts() {
+        let mut c = ReceiverCounters::default();
+        let bad = ChunkRejected::StalePolicy { got: 0, min: 1 };
+        c.record(&header(0, 0), true, true, Ok(()));
+        c.record(&header(0, 1), true, false, Err(&bad));
+        c.record(&header(0, 4), true, false, Ok(()));
+        c.record(&header(1, 0), true, true, Ok(()));
+        // Actor 0 restarted: a new publisher starts again at 0, which is no gap.
+        c.record(&header(0, 0), true, true, Ok(()));
+        c.record(&header(9, 5), false, true, Err(&bad));
+        assert_eq!(c.received, 6);
+        assert_eq!(c.accepted, 4);
+        assert_eq!(c.rejected(RejectKind::StalePolicy), 2);
+        assert_eq!(c.rejected_total(), 2);
+        let a0 = &c.per_actor[&0];
+        assert_eq!((a0.received, a0.accepted, a0.rejected), (4, 3, 1));
+        assert_eq!(a0.sequence_gaps, 2);
+        assert_eq!(a0.restarts, 1);
+        assert_eq!(a0.last_sequence, Some(0));
+        assert_eq!(c.per_actor[&1].sequence_gaps, 0);
+        assert!(!c.per_actor.contains_key(&9));
+        assert_eq!(
+            c.rejected_by_kind().collect::<Vec<_>>(),
+            vec![(RejectKind::StalePolicy, 2)]
+        );
+    }
+}

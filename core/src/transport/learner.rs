@@ -1,0 +1,69 @@
+//! The learner's side of the transport in one value: trajectories in, weights out, and the
+//! glue between them (a newly joined actor gets the latest weights while the learner waits
+//! for chunks).
+
+use super::chunk::ChunkDims;
+use super::error::TransportError;
+use super::node::TransportNode;
+use super::policy::PolicyPublisher;
+use super::trajectory::{ReceivedChunk, TrajectoryReceiver};
+use std::ops::RangeInclusive;
+use std::time::Duration;
+
+/// [`TrajectoryReceiver`] plus [`PolicyPublisher`].
+#[derive(Debug)]
+pub struct LearnerEndpoint {
+    trajectories: TrajectoryReceiver,
+    policy: PolicyPublisher,
+}
+
+impl LearnerEndpoint {
+    /// Subscribes to chunks of `dims` (largest chunk) collected with `policy_versions`, and
+    /// publishes weight vectors of `num_params` values.
+    pub fn create(
+        node: &TransportNode,
+        dims: ChunkDims,
+        policy_versions: RangeInclusive<u64>,
+        num_params: usize,
+    ) -> Result<LearnerEndpoint, TransportError> {
+        Ok(LearnerEndpoint {
+            trajectories: TrajectoryReceiver::create(node, dims, policy_versions)?,
+            policy: PolicyPublisher::create(node, num_params)?,
+        })
+    }
+
+    /// Publishes weights `version` (see [`PolicyPublisher::publish`]).
+    pub fn publish_policy(
+        &mut self,
+        version: u64,
+        weights: &[f32],
+    ) -> Result<usize, TransportError> {
+        self.policy.publish(version, weights)
+    }
+
+    /// Waits for the next accepted chunk like [`TrajectoryReceiver::recv_timeout`], and hands
+    /// the latest weights to every actor that announces itself meanwhile.
+    pub fn recv_timeout(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<ReceivedChunk>, TransportError> {
+        let policy = &self.policy;
+        self.trajectories
+            .recv_timeout_with(timeout, &mut || policy.update_connections())
+    }
+
+    /// The trajectory receiver (counters, accepted policy versions).
+    pub fn trajectories(&self) -> &TrajectoryReceiver {
+        &self.trajectories
+    }
+
+    /// The trajectory receiver, mutably (e.g. [`TrajectoryReceiver::set_policy_versions`]).
+    pub fn trajectories_mut(&mut self) -> &mut TrajectoryReceiver {
+        &mut self.trajectories
+    }
+
+    /// The policy publisher.
+    pub fn policy(&self) -> &PolicyPublisher {
+        &self.policy
+    }
+}

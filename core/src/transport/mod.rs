@@ -1,0 +1,46 @@
+//! Shared-memory transport between rollout actors and the learner (DESIGN §4), on iceoryx2.
+//!
+//! Four services per run, all under the config's iceoryx2 `prefix`:
+//!
+//! | service | direction | what |
+//! |---|---|---|
+//! | `pegmarl/<run-id>/trajectories` | actors → learner | [`ChunkHeader`] + `[f32]` chunk, lossless |
+//! | `pegmarl/<run-id>/trajectories/event` | actors → learner | wake-ups ([`learner_events`]) |
+//! | `pegmarl/<run-id>/policy` | learner → actors | [`PolicyHeader`] + `[f32]` weights, latest wins |
+//! | `pegmarl/<run-id>/policy/event` | learner → actors | wake-ups ([`actor_events`]) |
+//!
+//! A process creates one [`TransportNode`]; an actor then creates a [`TrajectoryPublisher`]
+//! and a [`PolicySubscriber`], the learner a [`LearnerEndpoint`]. Waiting is done on iceoryx2
+//! WaitSets, never by polling. docs/TRANSPORT.md documents the wire format.
+//!
+//! Endpoints use iceoryx2's thread-safe IPC flavour ([`Ipc`]) so that they can be moved into
+//! the thread (or blocking task) that drives them.
+
+mod chunk;
+mod counters;
+mod error;
+mod learner;
+mod node;
+mod policy;
+mod trajectory;
+mod wake;
+
+pub use chunk::{
+    CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
+    ChunkRejected, ChunkSections, ChunkSectionsMut, ChunkView, Done, ExpectedChunks, LayoutError,
+    MAX_CHUNK_ELEMENTS, MAX_NUM_ACTIONS, RejectKind, Section, run_id_hash,
+};
+pub use counters::{ActorCounters, PublisherCounters, ReceiverCounters};
+pub use error::TransportError;
+pub use learner::LearnerEndpoint;
+pub use node::{ServiceNames, TransportNode};
+pub use policy::{
+    POLICY_LAYOUT_VERSION, POLICY_MAGIC, PolicyCounters, PolicyHeader, PolicyPublisher,
+    PolicyRejected, PolicySubscriber, PolicyView,
+};
+pub use trajectory::{ReceivedChunk, TrajectoryPublisher, TrajectoryReceiver};
+pub use wake::{actor_events, learner_events};
+
+/// The iceoryx2 service flavour every endpoint uses: inter-process, with ports that are
+/// `Send` (their internals are mutex-protected).
+pub type Ipc = iceoryx2::service::ipc_threadsafe::Service;

@@ -1,0 +1,456 @@
+//! `pegmarl/<run-id>/policy`: the learner publishes flat `f32` weights with a version header;
+//! actors keep the newest.
+//!
+//! Unlike the trajectory stream this one is latest-wins on purpose: an actor only ever needs
+//! the newest weights, and the learner must never block on a slow actor. Safe overflow is on,
+//! every subscriber buffers one sample, and the service keeps a history of one so a late or
+//! restarted actor gets the current weights. iceoryx2 delivers history only when the
+//! publisher updates its connections, so a new [`PolicySubscriber`] announces itself on the
+//! learner's event service and [`super::LearnerEndpoint`] answers with
+//! [`PolicyPublisher::update_connections`].
+
+use super::Ipc;
+use super::error::TransportError;
+use super::node::{TransportNode, service_name};
+use super::wake::{
+    Direction, Waker, actor_events, deadline_after, event_service, learner_events, notifier,
+    notify, remaining,
+};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::{AllocationStrategy, ZeroCopySend};
+use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use std::time::Duration;
+
+/// First field of every [`PolicyHeader`]: the bytes `PMPW` as a little-endian `u32`.
+pub const POLICY_MAGIC: u32 = u32::from_le_bytes(*b"PMPW");
+
+/// Version of the policy header layout.
+pub const POLICY_LAYOUT_VERSION: u32 = 1;
+
+/// The header next to every published weight vector. 32 bytes, no padding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("pegmarl.PolicyHeader.v1")]
+#[repr(C)]
+pub struct PolicyHeader {
+    /// Always [`POLICY_MAGIC`].
+    pub magic: u32,
+    /// Always [`POLICY_LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`super::run_id_hash`] of the learner's run id.
+    pub run_id_hash: u64,
+    /// Version of these weights; chunks collected with them carry it.
+    pub policy_version: u64,
+    /// Number of `f32` weights in the payload.
+    pub num_params: u64,
+}
+
+/// Why an actor ignored a published weight vector.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PolicyRejected {
+    /// The header does not start with [`POLICY_MAGIC`].
+    #[error("wrong policy magic: got = {got:#010x}")]
+    WrongMagic {
+        /// The header's value.
+        got: u32,
+    },
+    /// The header layout version differs from [`POLICY_LAYOUT_VERSION`].
+    #[error("wrong policy layout version: expected = {expected}, got = {got}")]
+    WrongLayoutVersion {
+        /// [`POLICY_LAYOUT_VERSION`].
+        expected: u32,
+        /// The header's value.
+        got: u32,
+    },
+    /// Weights of another run.
+    #[error("policy from another run: expected_run_hash = {expected:#018x}, got = {got:#018x}")]
+    WrongRun {
+        /// The actor's run hash.
+        expected: u64,
+        /// The header's value.
+        got: u64,
+    },
+    /// The parameter count differs from the actor's networks.
+    #[error(
+        "policy parameter count mismatch: expected = {expected}, header = {header}, payload = {payload}"
+    )]
+    ParamCount {
+        /// The actor's parameter count.
+        expected: usize,
+        /// [`PolicyHeader::num_params`].
+        header: u64,
+        /// Length of the received slice.
+        payload: usize,
+    },
+    /// A NaN or infinity among the weights.
+    #[error("non-finite policy weight: index = {index}, value = {value}")]
+    NonFinite {
+        /// Index of the first bad weight.
+        index: usize,
+        /// Its value.
+        value: f32,
+    },
+}
+
+/// An actor's policy counters.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct PolicyCounters {
+    /// Weight vectors taken from shared memory.
+    pub received: u64,
+    /// Of those, accepted.
+    pub accepted: u64,
+    /// Of those, rejected (see [`PolicySubscriber::last_rejection`]).
+    pub rejected: u64,
+}
+
+type PolicyService = PortFactory<Ipc, [f32], PolicyHeader>;
+
+fn policy_service(node: &TransportNode) -> Result<(PolicyService, String), TransportError> {
+    let name = node.names().policy.clone();
+    let factory = node
+        .node()
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<PolicyHeader>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        // The weights in use plus the next ones being taken.
+        .subscriber_max_borrowed_samples(2)
+        // A learner and its restarted successor until the dead one is cleaned up.
+        .max_publishers(2)
+        .max_subscribers(node.max_actors())
+        .max_nodes(node.max_actors() + 2)
+        .open_or_create()
+        .map_err(|e| TransportError::Service {
+            service: name.clone(),
+            reason: e.to_string(),
+        })?;
+    Ok((factory, name))
+}
+
+/// The learner's end of the policy stream.
+#[derive(Debug)]
+pub struct PolicyPublisher {
+    publisher: Publisher<Ipc, [f32], PolicyHeader>,
+    notifier: Notifier<Ipc>,
+    _service: PolicyService,
+    _event_service: EventFactory<Ipc>,
+    service: String,
+    event_service: String,
+    run_id_hash: u64,
+    num_params: usize,
+    published: u64,
+}
+
+impl PolicyPublisher {
+    /// Creates the publisher for weight vectors of exactly `num_params` values.
+    pub fn create(
+        node: &TransportNode,
+        num_params: usize,
+    ) -> Result<PolicyPublisher, TransportError> {
+        if num_params == 0 {
+            return Err(TransportError::WeightsLength {
+                expected: 1,
+                got: 0,
+            });
+        }
+        let (factory, service) = policy_service(node)?;
+        let publisher = factory
+            .publisher_builder()
+            .initial_max_slice_len(num_params)
+            .allocation_strategy(AllocationStrategy::Static)
+            .create()
+            .map_err(|e| TransportError::Port {
+                port: "publisher",
+                service: service.clone(),
+                reason: e.to_string(),
+            })?;
+        let (event_factory, event_service) = event_service(node, Direction::ToActors)?;
+        let notifier = notifier(&event_factory, &event_service)?;
+        Ok(PolicyPublisher {
+            publisher,
+            notifier,
+            _service: factory,
+            _event_service: event_factory,
+            service,
+            event_service,
+            run_id_hash: node.run_id_hash(),
+            num_params,
+            published: 0,
+        })
+    }
+
+    /// The parameter count of every weight vector.
+    pub fn num_params(&self) -> usize {
+        self.num_params
+    }
+
+    /// Weight vectors published so far.
+    pub fn published(&self) -> u64 {
+        self.published
+    }
+
+    /// Publishes `weights` as `version` and wakes the actors; returns how many subscribers
+    /// got it. Zero is not an error: the history keeps the weights for actors that join later.
+    pub fn publish(&mut self, version: u64, weights: &[f32]) -> Result<usize, TransportError> {
+        if weights.len() != self.num_params {
+            return Err(TransportError::WeightsLength {
+                expected: self.num_params,
+                got: weights.len(),
+            });
+        }
+        if let Some(index) = weights.iter().position(|w| !w.is_finite()) {
+            return Err(TransportError::NonFiniteWeights {
+                index,
+                value: weights[index],
+            });
+        }
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(weights.len())
+            .map_err(|e| TransportError::Loan {
+                service: self.service.clone(),
+                reason: e.to_string(),
+            })?
+            .write_from_slice(weights);
+        *sample.user_header_mut() = PolicyHeader {
+            magic: POLICY_MAGIC,
+            layout_version: POLICY_LAYOUT_VERSION,
+            run_id_hash: self.run_id_hash,
+            policy_version: version,
+            num_params: weights.len() as u64,
+        };
+        let receivers = sample.send().map_err(|e| TransportError::Send {
+            service: self.service.clone(),
+            reason: e.to_string(),
+        })?;
+        self.published += 1;
+        notify(
+            &self.notifier,
+            actor_events::POLICY_PUBLISHED,
+            &self.event_service,
+        )?;
+        Ok(receivers)
+    }
+
+    /// Connects subscribers that joined since the last publish and hands them the latest
+    /// weights (the history), then wakes them.
+    pub fn update_connections(&self) -> Result<(), TransportError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| TransportError::Send {
+                service: self.service.clone(),
+                reason: e.to_string(),
+            })?;
+        notify(
+            &self.notifier,
+            actor_events::POLICY_PUBLISHED,
+            &self.event_service,
+        )
+    }
+}
+
+/// A validated weight vector, borrowed from the subscriber.
+#[derive(Debug, Clone, Copy)]
+pub struct PolicyView<'a> {
+    header: &'a PolicyHeader,
+    weights: &'a [f32],
+}
+
+impl<'a> PolicyView<'a> {
+    /// The policy version.
+    pub fn version(&self) -> u64 {
+        self.header.policy_version
+    }
+
+    /// The flat weights.
+    pub fn weights(&self) -> &'a [f32] {
+        self.weights
+    }
+
+    /// The header.
+    pub fn header(&self) -> &'a PolicyHeader {
+        self.header
+    }
+}
+
+/// An actor's end of the policy stream: keeps the newest valid weights.
+#[derive(Debug)]
+pub struct PolicySubscriber {
+    subscriber: Subscriber<Ipc, [f32], PolicyHeader>,
+    waker: Waker,
+    latest: Option<Sample<Ipc, [f32], PolicyHeader>>,
+    _service: PolicyService,
+    _event_service: EventFactory<Ipc>,
+    _learner_event_service: EventFactory<Ipc>,
+    service: String,
+    run_id_hash: u64,
+    num_params: usize,
+    counters: PolicyCounters,
+    last_rejection: Option<PolicyRejected>,
+}
+
+impl PolicySubscriber {
+    /// Subscribes to weight vectors of `num_params` values and tells the learner (if one is
+    /// listening) to hand over the latest ones.
+    pub fn create(
+        node: &TransportNode,
+        num_params: usize,
+    ) -> Result<PolicySubscriber, TransportError> {
+        let (factory, service) = policy_service(node)?;
+        let subscriber = factory
+            .subscriber_builder()
+            .buffer_size(1)
+            .history_request(1)
+            .create()
+            .map_err(|e| TransportError::Port {
+                port: "subscriber",
+                service: service.clone(),
+                reason: e.to_string(),
+            })?;
+        let (event_factory, event_name) = event_service(node, Direction::ToActors)?;
+        let waker = Waker::create(&event_factory, &event_name)?;
+        let (learner_factory, learner_event_name) = event_service(node, Direction::ToLearner)?;
+        {
+            // Announced once; a learner that is not listening yet delivers on its first
+            // publish anyway, since sending updates connections.
+            let join = notifier(&learner_factory, &learner_event_name)?;
+            notify(
+                &join,
+                learner_events::POLICY_SUBSCRIBER_JOINED,
+                &learner_event_name,
+            )?;
+        }
+        Ok(PolicySubscriber {
+            subscriber,
+            waker,
+            latest: None,
+            _service: factory,
+            _event_service: event_factory,
+            _learner_event_service: learner_factory,
+            service,
+            run_id_hash: node.run_id_hash(),
+            num_params,
+            counters: PolicyCounters::default(),
+            last_rejection: None,
+        })
+    }
+
+    /// Policy counters.
+    pub fn counters(&self) -> &PolicyCounters {
+        &self.counters
+    }
+
+    /// The most recent rejection, if any.
+    pub fn last_rejection(&self) -> Option<&PolicyRejected> {
+        self.last_rejection.as_ref()
+    }
+
+    fn check(&self, header: &PolicyHeader, payload: &[f32]) -> Result<(), PolicyRejected> {
+        if header.magic != POLICY_MAGIC {
+            return Err(PolicyRejected::WrongMagic { got: header.magic });
+        }
+        if header.layout_version != POLICY_LAYOUT_VERSION {
+            return Err(PolicyRejected::WrongLayoutVersion {
+                expected: POLICY_LAYOUT_VERSION,
+                got: header.layout_version,
+            });
+        }
+        if header.run_id_hash != self.run_id_hash {
+            return Err(PolicyRejected::WrongRun {
+                expected: self.run_id_hash,
+                got: header.run_id_hash,
+            });
+        }
+        if header.num_params != self.num_params as u64 || payload.len() != self.num_params {
+            return Err(PolicyRejected::ParamCount {
+                expected: self.num_params,
+                header: header.num_params,
+                payload: payload.len(),
+            });
+        }
+        if let Some(index) = payload.iter().position(|w| !w.is_finite()) {
+            return Err(PolicyRejected::NonFinite {
+                index,
+                value: payload[index],
+            });
+        }
+        Ok(())
+    }
+
+    /// Takes everything queued, keeping the newest valid weights (the newest by arrival: a
+    /// learner restarted from an older checkpoint is followed, not ignored).
+    fn take_queued(&mut self) -> Result<(), TransportError> {
+        self.waker.drain(|_| {})?;
+        loop {
+            let sample = match self.subscriber.receive() {
+                Ok(Some(sample)) => sample,
+                Ok(None) => return Ok(()),
+                Err(e) => {
+                    return Err(TransportError::Receive {
+                        service: self.service.clone(),
+                        reason: e.to_string(),
+                    });
+                }
+            };
+            self.counters.received += 1;
+            match self.check(sample.user_header(), sample.payload()) {
+                Ok(()) => {
+                    self.counters.accepted += 1;
+                    self.latest = Some(sample);
+                }
+                Err(reason) => {
+                    self.counters.rejected += 1;
+                    tracing::warn!(
+                        policy_version = sample.user_header().policy_version,
+                        "rejected policy weights: {reason}"
+                    );
+                    self.last_rejection = Some(reason);
+                }
+            }
+        }
+    }
+
+    fn latest_view(&self) -> Option<PolicyView<'_>> {
+        self.latest.as_ref().map(|s| PolicyView {
+            header: s.user_header(),
+            weights: s.payload(),
+        })
+    }
+
+    /// The newest valid weights received so far, without blocking.
+    pub fn latest(&mut self) -> Result<Option<PolicyView<'_>>, TransportError> {
+        self.take_queued()?;
+        Ok(self.latest_view())
+    }
+
+    /// Blocks (on a WaitSet) until weights of version `>= min_version` are here or `timeout`
+    /// passed; `Ok(None)` on timeout.
+    pub fn wait_for_version(
+        &mut self,
+        min_version: u64,
+        timeout: Duration,
+    ) -> Result<Option<PolicyView<'_>>, TransportError> {
+        let deadline = deadline_after(timeout);
+        loop {
+            self.take_queued()?;
+            let ready = self
+                .latest
+                .as_ref()
+                .is_some_and(|s| s.user_header().policy_version >= min_version);
+            if ready {
+                return Ok(self.latest_view());
+            }
+            let left = remaining(deadline);
+            if left.is_zero() {
+                return Ok(None);
+            }
+            self.waker.wait(left)?;
+        }
+    }
+}

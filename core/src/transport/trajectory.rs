@@ -1,0 +1,453 @@
+//! `pegmarl/<run-id>/trajectories`: actors publish chunks, the learner receives and validates
+//! them.
+//!
+//! The stream is lossless: safe overflow is off, so a full learner queue makes the actor's
+//! `send` wait (backpressure) instead of overwriting a chunk; the wait is bounded by
+//! `send_timeout_ms`, after which the send fails with a retryable error. A send that reaches
+//! no subscriber is an error too, and neither failure advances the sequence number, so the
+//! learner sees contiguous sequences from every actor. The actor copies each chunk once from
+//! its own buffer into shared memory, so a failed send can be repeated with the same data;
+//! the learner reads chunks in place (zero copy). The shared memory of each publisher is
+//! sized once for its largest chunk with a static allocation strategy, so no chunk is ever
+//! reallocated (iceoryx2 may drop samples when it reallocates a data segment).
+
+use super::Ipc;
+use super::chunk::{
+    CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
+    ChunkRejected, ChunkView, ExpectedChunks, header_is_ours,
+};
+use super::counters::{PublisherCounters, ReceiverCounters};
+use super::error::TransportError;
+use super::node::{TransportNode, service_name};
+use super::wake::{
+    Direction, Waker, deadline_after, event_service, learner_events, notifier, notify, remaining,
+};
+use iceoryx2::identifiers::UniquePublisherId;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo, SendError};
+use iceoryx2::prelude::{AllocationStrategy, BackpressureStrategy, PortFactory as _};
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use std::collections::BTreeMap;
+use std::ops::RangeInclusive;
+use std::time::{Duration, Instant};
+
+/// First pause before re-sending to a subscribed but not yet connected learner.
+const CONNECT_PAUSE_MIN: Duration = Duration::from_micros(50);
+/// Longest such pause; the learner connects on its next receive, so this bounds the delay.
+const CONNECT_PAUSE_MAX: Duration = Duration::from_millis(5);
+
+type ChunkService = PortFactory<Ipc, [f32], ChunkHeader>;
+
+/// Opens (or creates) the trajectory service with the settings both sides agree on.
+fn trajectory_service(node: &TransportNode) -> Result<(ChunkService, String), TransportError> {
+    let name = node.names().trajectories.clone();
+    let config = node.config();
+    let factory = node
+        .node()
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<ChunkHeader>()
+        .enable_safe_overflow(false)
+        .history_size(0)
+        .subscriber_max_buffer_size(config.learner_queue_chunks)
+        .subscriber_max_borrowed_samples(config.learner_max_borrowed_chunks)
+        .max_publishers(node.max_actors())
+        // One learner per run: a second one fails to subscribe instead of splitting the
+        // stream; a restarted learner first cleans up its dead predecessor.
+        .max_subscribers(1)
+        .max_nodes(node.max_actors() + 2)
+        .open_or_create()
+        .map_err(|e| TransportError::Service {
+            service: name.clone(),
+            reason: e.to_string(),
+        })?;
+    Ok((factory, name))
+}
+
+/// An actor's end of the trajectory stream.
+#[derive(Debug)]
+pub struct TrajectoryPublisher {
+    publisher: Publisher<Ipc, [f32], ChunkHeader>,
+    notifier: Notifier<Ipc>,
+    service_factory: ChunkService,
+    _event_service: EventFactory<Ipc>,
+    service: String,
+    event_service: String,
+    run_id_hash: u64,
+    actor_id: u32,
+    max_dims: ChunkDims,
+    send_timeout: Duration,
+    counters: PublisherCounters,
+}
+
+impl TrajectoryPublisher {
+    /// Creates the publisher for `actor_id`; `max_dims.steps_per_env` is the largest chunk it
+    /// will ever send, and its shared memory is sized for exactly that.
+    pub fn create(
+        node: &TransportNode,
+        actor_id: u32,
+        max_dims: ChunkDims,
+    ) -> Result<TrajectoryPublisher, TransportError> {
+        let max_layout = ChunkLayout::new(max_dims)?;
+        let (factory, service) = trajectory_service(node)?;
+        let send_timeout = Duration::from_millis(node.config().send_timeout_ms);
+        let publisher = factory
+            .publisher_builder()
+            .initial_max_slice_len(max_layout.total_len())
+            .allocation_strategy(AllocationStrategy::Static)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(move |info: &BackpressureInfo| {
+                if info.elapsed_time >= send_timeout {
+                    BackpressureAction::DiscardDataAndFail
+                } else {
+                    BackpressureAction::Retry
+                }
+            })
+            .create()
+            .map_err(|e| TransportError::Port {
+                port: "publisher",
+                service: service.clone(),
+                reason: e.to_string(),
+            })?;
+        let (event_factory, event_service) = event_service(node, Direction::ToLearner)?;
+        let notifier = notifier(&event_factory, &event_service)?;
+        Ok(TrajectoryPublisher {
+            publisher,
+            notifier,
+            service_factory: factory,
+            _event_service: event_factory,
+            service,
+            event_service,
+            run_id_hash: node.run_id_hash(),
+            actor_id,
+            max_dims,
+            send_timeout,
+            counters: PublisherCounters::default(),
+        })
+    }
+
+    /// The actor id written into every header.
+    pub fn actor_id(&self) -> u32 {
+        self.actor_id
+    }
+
+    /// The dims of the largest chunk this publisher can send.
+    pub fn max_dims(&self) -> ChunkDims {
+        self.max_dims
+    }
+
+    /// Publishing counters.
+    pub fn counters(&self) -> &PublisherCounters {
+        &self.counters
+    }
+
+    fn layout_for(&self, steps_per_env: u32) -> Result<ChunkLayout, TransportError> {
+        if steps_per_env > self.max_dims.steps_per_env {
+            return Err(TransportError::ChunkTooLarge {
+                steps: steps_per_env,
+                max_steps: self.max_dims.steps_per_env,
+            });
+        }
+        Ok(ChunkLayout::new(self.max_dims.with_steps(steps_per_env))?)
+    }
+
+    /// Copies `payload` (laid out for `steps_per_env` steps, e.g. by
+    /// [`ChunkLayout::sections_mut`]) into shared memory and sends it; returns its sequence
+    /// number. The learner then reads it in place.
+    ///
+    /// The actor keeps its own buffer and pays one copy so that nothing is lost on failure:
+    /// after a retryable error ([`TransportError::is_retryable`]) call it again with the same
+    /// payload. While a learner is subscribed but has not yet connected to this publisher
+    /// (iceoryx2 connects a subscriber to a new publisher on its next receive, and refuses
+    /// to block on a full queue until then) the send is repeated with a short, growing pause
+    /// for up to `send_timeout_ms`.
+    pub fn publish(
+        &mut self,
+        steps_per_env: u32,
+        payload: &[f32],
+        policy_version: u64,
+        flags: ChunkFlags,
+    ) -> Result<u64, TransportError> {
+        let layout = self.layout_for(steps_per_env)?;
+        if payload.len() != layout.total_len() {
+            return Err(TransportError::PayloadLength {
+                expected: layout.total_len(),
+                got: payload.len(),
+            });
+        }
+        let start = Instant::now();
+        let mut pause = CONNECT_PAUSE_MIN;
+        loop {
+            let sample = self
+                .publisher
+                .loan_slice_uninit(layout.total_len())
+                .map_err(|e| TransportError::Loan {
+                    service: self.service.clone(),
+                    reason: e.to_string(),
+                })?
+                .write_from_slice(payload);
+            match self.send_sample(sample, &layout, policy_version, flags) {
+                Err(TransportError::NotDelivered { .. })
+                    if self
+                        .service_factory
+                        .dynamic_config()
+                        .number_of_subscribers()
+                        > 0
+                        && start.elapsed() < self.send_timeout =>
+                {
+                    self.counters.connect_retries += 1;
+                    std::thread::sleep(pause);
+                    pause = (pause * 2).min(CONNECT_PAUSE_MAX);
+                }
+                Err(e @ TransportError::NotDelivered { .. }) => {
+                    self.counters.not_delivered += 1;
+                    return Err(e);
+                }
+                Err(e @ TransportError::DeliveryTimedOut { .. }) => {
+                    self.counters.timed_out += 1;
+                    return Err(e);
+                }
+                result => return result,
+            }
+        }
+    }
+
+    fn send_sample(
+        &mut self,
+        mut sample: SampleMut<Ipc, [f32], ChunkHeader>,
+        layout: &ChunkLayout,
+        policy_version: u64,
+        flags: ChunkFlags,
+    ) -> Result<u64, TransportError> {
+        let sequence = self.counters.published;
+        let dims = layout.dims();
+        *sample.user_header_mut() = ChunkHeader {
+            magic: CHUNK_MAGIC,
+            layout_version: CHUNK_LAYOUT_VERSION,
+            run_id_hash: self.run_id_hash,
+            actor_id: self.actor_id,
+            flags: flags.bits(),
+            policy_version,
+            sequence,
+            num_envs: dims.num_envs,
+            steps_per_env: dims.steps_per_env,
+            num_agents: dims.num_agents,
+            global_state_dim: dims.global_state_dim,
+            obs_dim: dims.obs_dim,
+            personal_dim: dims.personal_dim,
+            num_actions: dims.num_actions,
+            reserved: 0,
+            payload_len: layout.total_len() as u64,
+        };
+        match sample.send() {
+            Ok(0) => Err(TransportError::NotDelivered {
+                service: self.service.clone(),
+                sequence,
+            }),
+            Ok(_) => {
+                self.counters.published += 1;
+                notify(
+                    &self.notifier,
+                    learner_events::CHUNK_PUBLISHED,
+                    &self.event_service,
+                )?;
+                Ok(sequence)
+            }
+            Err(SendError::UnableToDeliver) => Err(TransportError::DeliveryTimedOut {
+                service: self.service.clone(),
+                sequence,
+                waited_ms: self.send_timeout.as_millis() as u64,
+            }),
+            Err(e) => Err(TransportError::Send {
+                service: self.service.clone(),
+                reason: e.to_string(),
+            }),
+        }
+    }
+}
+
+/// A validated chunk, still in shared memory (zero copy). Dropping it returns the memory to
+/// its actor; the learner may hold at most `learner_max_borrowed_chunks` at once.
+#[derive(Debug)]
+pub struct ReceivedChunk {
+    sample: Sample<Ipc, [f32], ChunkHeader>,
+    layout: ChunkLayout,
+}
+
+impl ReceivedChunk {
+    /// The header.
+    pub fn header(&self) -> &ChunkHeader {
+        self.sample.user_header()
+    }
+
+    /// The validated view of header and sections.
+    pub fn view(&self) -> ChunkView<'_> {
+        ChunkView::from_validated(
+            self.sample.user_header(),
+            self.layout,
+            self.sample.payload(),
+        )
+    }
+}
+
+/// The learner's end of the trajectory stream.
+#[derive(Debug)]
+pub struct TrajectoryReceiver {
+    subscriber: Subscriber<Ipc, [f32], ChunkHeader>,
+    waker: Waker,
+    _service: ChunkService,
+    _event_service: EventFactory<Ipc>,
+    service: String,
+    expected: ExpectedChunks,
+    counters: ReceiverCounters,
+    /// Publisher port of the latest chunk of each actor id, to tell a restarted actor.
+    origins: BTreeMap<u32, UniquePublisherId>,
+    last_rejection: Option<ChunkRejected>,
+}
+
+impl TrajectoryReceiver {
+    /// Subscribes to the run's trajectories. `dims.steps_per_env` is the largest chunk
+    /// accepted; `policy_versions` the versions accepted until [`Self::set_policy_versions`].
+    pub fn create(
+        node: &TransportNode,
+        dims: ChunkDims,
+        policy_versions: RangeInclusive<u64>,
+    ) -> Result<TrajectoryReceiver, TransportError> {
+        ChunkLayout::new(dims)?;
+        let (factory, service) = trajectory_service(node)?;
+        let subscriber = factory
+            .subscriber_builder()
+            .buffer_size(node.config().learner_queue_chunks)
+            .create()
+            .map_err(|e| TransportError::Port {
+                port: "subscriber",
+                service: service.clone(),
+                reason: e.to_string(),
+            })?;
+        let (event_factory, event_service) = event_service(node, Direction::ToLearner)?;
+        let waker = Waker::create(&event_factory, &event_service)?;
+        Ok(TrajectoryReceiver {
+            subscriber,
+            waker,
+            _service: factory,
+            _event_service: event_factory,
+            service,
+            expected: ExpectedChunks {
+                run_id_hash: node.run_id_hash(),
+                dims,
+                policy_versions,
+            },
+            counters: ReceiverCounters::default(),
+            origins: BTreeMap::new(),
+            last_rejection: None,
+        })
+    }
+
+    /// Sets the policy versions accepted from now on (on-policy sync: just the current one).
+    pub fn set_policy_versions(&mut self, versions: RangeInclusive<u64>) {
+        self.expected.policy_versions = versions;
+    }
+
+    /// What chunks must look like to be accepted.
+    pub fn expected(&self) -> &ExpectedChunks {
+        &self.expected
+    }
+
+    /// Receive counters.
+    pub fn counters(&self) -> &ReceiverCounters {
+        &self.counters
+    }
+
+    /// The most recent rejection, if any.
+    pub fn last_rejection(&self) -> Option<&ChunkRejected> {
+        self.last_rejection.as_ref()
+    }
+
+    /// Takes queued chunks without blocking until one is accepted; rejected ones are logged,
+    /// counted and released. `None` when the queue is empty.
+    pub fn try_recv(&mut self) -> Result<Option<ReceivedChunk>, TransportError> {
+        loop {
+            let sample = match self.subscriber.receive() {
+                Ok(Some(sample)) => sample,
+                Ok(None) => return Ok(None),
+                Err(e) => {
+                    return Err(TransportError::Receive {
+                        service: self.service.clone(),
+                        reason: e.to_string(),
+                    });
+                }
+            };
+            let header = *sample.user_header();
+            let identified = header_is_ours(&header, self.expected.run_id_hash);
+            let new_publisher = identified && {
+                let origin = sample.origin();
+                self.origins.insert(header.actor_id, origin) != Some(origin)
+            };
+            match ChunkView::parse(&header, sample.payload(), &self.expected) {
+                Ok(view) => {
+                    let layout = *view.layout();
+                    self.counters
+                        .record(&header, identified, new_publisher, Ok(()));
+                    return Ok(Some(ReceivedChunk { sample, layout }));
+                }
+                Err(reason) => {
+                    self.counters
+                        .record(&header, identified, new_publisher, Err(&reason));
+                    tracing::warn!(
+                        actor = header.actor_id,
+                        sequence = header.sequence,
+                        policy_version = header.policy_version,
+                        reason = reason.kind().name(),
+                        "rejected trajectory chunk: {reason}"
+                    );
+                    self.last_rejection = Some(reason);
+                }
+            }
+        }
+    }
+
+    /// Blocks (on a WaitSet, without polling) until a chunk is accepted or `timeout` passed;
+    /// `Ok(None)` on timeout. Notifications that an actor joined the policy stream are
+    /// counted and otherwise ignored here; [`super::LearnerEndpoint::recv_timeout`] answers
+    /// them with the latest weights.
+    pub fn recv_timeout(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<ReceivedChunk>, TransportError> {
+        self.recv_timeout_with(timeout, &mut || Ok(()))
+    }
+
+    /// [`Self::recv_timeout`], calling `on_join` whenever a policy subscriber announced itself.
+    pub(crate) fn recv_timeout_with(
+        &mut self,
+        timeout: Duration,
+        on_join: &mut dyn FnMut() -> Result<(), TransportError>,
+    ) -> Result<Option<ReceivedChunk>, TransportError> {
+        let deadline = deadline_after(timeout);
+        loop {
+            let mut joins = 0u64;
+            self.waker.drain(|event| {
+                if event == learner_events::POLICY_SUBSCRIBER_JOINED {
+                    joins += 1;
+                }
+            })?;
+            if joins > 0 {
+                self.counters.policy_joins += joins;
+                on_join()?;
+            }
+            if let Some(chunk) = self.try_recv()? {
+                return Ok(Some(chunk));
+            }
+            let left = remaining(deadline);
+            if left.is_zero() {
+                return Ok(None);
+            }
+            self.waker.wait(left)?;
+        }
+    }
+}
