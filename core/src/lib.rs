@@ -14,7 +14,9 @@
 //! - [`config`]: TOML configuration with documented defaults, validated once at load;
 //! - [`demo`]: personalized demonstration sets (per-agent `(s, a, s')` rows) and their file format;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
-//! - [`process`]: tracing set-up and shutdown signals shared by every binary.
+//! - [`process`]: tracing set-up and shutdown signals shared by every binary;
+//! - [`transport`]: the iceoryx2 shared-memory transport between actors and learner
+//!   (trajectory chunks, policy weights, wake-ups, counters).
 #![deny(missing_docs)]
 
 pub mod checkpoint;
@@ -27,3 +29,4 @@ pub mod policy;
 pub mod process;
 pub mod render;
 pub mod rollout;
+pub mod transport;
