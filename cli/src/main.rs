@@ -27,6 +27,9 @@ enum Command {
     /// Inspect, check and generate run configurations.
     #[command(subcommand)]
     Config(cmd::config::ConfigCommand),
+    /// Measure throughput of the system's components (`--json` for one JSON object).
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -34,5 +37,6 @@ fn main() -> anyhow::Result<()> {
     pegmarl_core::process::init_tracing(cli.log_json);
     match cli.command {
         Command::Config(c) => cmd::config::run(c),
+        Command::Bench(c) => cmd::bench::run(c),
     }
 }

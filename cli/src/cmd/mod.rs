@@ -1,3 +1,4 @@
 //! One module per `pegmarl` subcommand.
 
+pub mod bench;
 pub mod config;

@@ -875,11 +875,14 @@ impl<'a> ChunkView<'a> {
 
 /// Rejects NaN/Inf anywhere, actions that are not integers in `[0, num_actions)`, and dones
 /// that are not 0, 1 or 2.
+///
+/// Each check is one pass that the compiler vectorises (no early exit, no libm call); the
+/// offending index is searched only once a pass failed. This runs on every element of every
+/// chunk the learner receives.
 fn check_values(sections: &ChunkSections<'_>, num_actions: u32) -> Result<(), ChunkRejected> {
     for section in Section::ALL {
         let values = sections.get(section);
-        // One branch-free pass over the section; the position is only searched on failure.
-        if !values.iter().all(|v| v.is_finite()) {
+        if !all_finite(values) {
             let index = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(ChunkRejected::NonFinite {
                 section,
@@ -889,21 +892,45 @@ fn check_values(sections: &ChunkSections<'_>, num_actions: u32) -> Result<(), Ch
         }
     }
     let limit = num_actions as f32;
-    for (index, &value) in sections.actions.iter().enumerate() {
-        if !(value >= 0.0 && value < limit && value.fract() == 0.0) {
-            return Err(ChunkRejected::ActionOutOfRange {
-                index,
-                value,
-                num_actions,
-            });
-        }
+    // In range first, so the cast below is exact for every value that passes.
+    let action_ok = |v: f32| v >= 0.0 && v < limit && (v as u32) as f32 == v;
+    if !sections
+        .actions
+        .iter()
+        .fold(true, |ok, &v| ok & action_ok(v))
+    {
+        let index = sections
+            .actions
+            .iter()
+            .position(|&v| !action_ok(v))
+            .unwrap_or(0);
+        return Err(ChunkRejected::ActionOutOfRange {
+            index,
+            value: sections.actions[index],
+            num_actions,
+        });
     }
-    for (index, &value) in sections.dones.iter().enumerate() {
-        if Done::from_f32(value).is_none() {
-            return Err(ChunkRejected::InvalidDone { index, value });
-        }
+    let done_ok = |v: f32| v == 0.0 || v == 1.0 || v == 2.0;
+    if !sections.dones.iter().fold(true, |ok, &v| ok & done_ok(v)) {
+        let index = sections
+            .dones
+            .iter()
+            .position(|&v| !done_ok(v))
+            .unwrap_or(0);
+        return Err(ChunkRejected::InvalidDone {
+            index,
+            value: sections.dones[index],
+        });
     }
     Ok(())
+}
+
+/// Whether no value is NaN or infinite: an exponent field of all ones marks both.
+fn all_finite(values: &[f32]) -> bool {
+    const EXPONENT: u32 = 0x7f80_0000;
+    values
+        .iter()
+        .fold(true, |ok, v| ok & (v.to_bits() & EXPONENT != EXPONENT))
 }
 
 #[cfg(test)]
@@ -1251,6 +1278,21 @@ mod tests {
         assert_eq!(ChunkFlags::from_bits(1), Some(ChunkFlags::END_OF_SHARE));
         assert_eq!(ChunkFlags::from_bits(2), None);
         assert!(!ChunkFlags::NONE.contains(ChunkFlags::END_OF_SHARE));
+    }
+
+    #[test]
+    fn all_finite_spots_every_special_value() {
+        assert!(all_finite(&[
+            0.0,
+            -0.0,
+            f32::MAX,
+            f32::MIN,
+            f32::MIN_POSITIVE,
+            1e-45
+        ]));
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -f32::NAN] {
+            assert!(!all_finite(&[1.0, bad, 2.0]), "{bad}");
+        }
     }
 
     #[test]

@@ -1,0 +1,90 @@
+//! `pegmarl bench`: throughput measurements, one subcommand per component.
+//!
+//! With `--json` every subcommand prints exactly one JSON object on stdout (numbers only), so runs
+//! can be recorded and compared; without it, a human-readable table.
+
+pub mod transport;
+
+use clap::Subcommand;
+use std::time::{Duration, Instant};
+
+/// Subcommands of `pegmarl bench`.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Transport: one lava-4 trajectory chunk through iceoryx2 (publish, receive, validate).
+    Transport(transport::TransportArgs),
+}
+
+/// Runs a `pegmarl bench` subcommand.
+pub fn run(command: BenchCommand) -> anyhow::Result<()> {
+    match command {
+        BenchCommand::Transport(args) => transport::run(&args),
+    }
+}
+
+/// Longest measurement accepted from `--seconds` (longer runs belong in a profiler).
+const MAX_SECONDS: f64 = 600.0;
+
+/// Validates a `--seconds` value: finite, positive and at most [`MAX_SECONDS`].
+pub fn parse_seconds(raw: &str) -> Result<f64, String> {
+    let seconds: f64 = raw.parse().map_err(|_| format!("not a number: {raw:?}"))?;
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= MAX_SECONDS) {
+        return Err(format!("must be in (0, {MAX_SECONDS}], got {seconds}"));
+    }
+    Ok(seconds)
+}
+
+/// Calls `step` once to warm caches and buffers, then repeatedly until `seconds` have passed;
+/// returns `(calls, elapsed seconds)` of the timed part.
+pub fn measure(seconds: f64, mut step: impl FnMut()) -> (u64, f64) {
+    step();
+    let budget = Duration::from_secs_f64(seconds);
+    let start = Instant::now();
+    let mut calls = 0;
+    loop {
+        step();
+        calls += 1;
+        let elapsed = start.elapsed();
+        if elapsed >= budget {
+            return (calls, elapsed.as_secs_f64());
+        }
+    }
+}
+
+/// Prints named figures as one JSON object (`json`) or as an aligned two-column table.
+pub fn report(figures: &[(String, f64)], json: bool) -> anyhow::Result<()> {
+    if json {
+        let object: serde_json::Map<String, serde_json::Value> = figures
+            .iter()
+            .map(|(name, value)| (name.clone(), serde_json::json!(value)))
+            .collect();
+        println!("{}", serde_json::to_string(&object)?);
+    } else {
+        let width = figures.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
+        for (name, value) in figures {
+            println!("{name:<width$}  {value:>16.0}");
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seconds_must_be_positive_finite_and_bounded() {
+        assert_eq!(parse_seconds("0.5"), Ok(0.5));
+        for bad in ["0", "-1", "nan", "inf", "1e9", "abc"] {
+            assert!(parse_seconds(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn measure_runs_at_least_once_after_warm_up() {
+        let mut count = 0;
+        let (calls, elapsed) = measure(1e-3, || count += 1);
+        assert!(calls >= 1 && elapsed >= 1e-3);
+        assert_eq!(count as u64, calls + 1);
+    }
+}
