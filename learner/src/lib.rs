@@ -4,10 +4,12 @@
 //! and signals, and calls [`run`] with a shutdown future.
 #![deny(missing_docs)]
 
+pub mod local;
 pub mod mappo;
 pub mod metrics;
 pub mod ppo;
 pub mod shaping;
+pub mod trainer;
 
 use pegmarl_core::config::RunConfig;
 use std::future::Future;

@@ -5,6 +5,7 @@
 
 pub mod envs;
 pub mod nn;
+pub mod transport;
 
 use clap::Subcommand;
 use std::time::{Duration, Instant};
@@ -16,6 +17,8 @@ pub enum BenchCommand {
     Nn(nn::NnArgs),
     /// Environment steps per second (random actions, batched and single env, one thread).
     Envs(envs::EnvsArgs),
+    /// Transport: one lava-4 trajectory chunk through iceoryx2 (publish, receive, validate).
+    Transport(transport::TransportArgs),
 }
 
 /// Runs a `pegmarl bench` subcommand.
@@ -23,6 +26,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
         BenchCommand::Nn(args) => nn::run(&args),
         BenchCommand::Envs(args) => envs::run(args),
+        BenchCommand::Transport(args) => transport::run(&args),
     }
 }
 

@@ -1,0 +1,72 @@
+//! Training with the rollout workers inside the learner's process: the same [`Trainer`], fed by
+//! [`RolloutWorker`]s instead of actor processes. Used by tests, by quick experiments
+//! (`pegmarl train --in-process`) and wherever shared memory is not available.
+
+use crate::metrics::{IterationMetrics, MetricsWriter};
+use crate::trainer::{RolloutTimings, Trainer, TrainerError};
+use pegmarl_core::policy::{ActionSelection, PolicySet, PolicyWeightsError};
+use pegmarl_core::rollout::{EpisodeStats, Rollout, RolloutWorker};
+use std::path::Path;
+use std::time::Instant;
+
+/// Why a local run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum LocalRunError {
+    /// The trainer failed.
+    #[error(transparent)]
+    Trainer(#[from] TrainerError),
+    /// An environment failed.
+    #[error(transparent)]
+    Env(#[from] pegmarl_core::env::EnvError),
+    /// Weights could not be loaded into the workers' policies.
+    #[error(transparent)]
+    Weights(#[from] PolicyWeightsError),
+    /// Metrics could not be written.
+    #[error(transparent)]
+    Metrics(#[from] crate::metrics::MetricsError),
+}
+
+/// Steps per env for one worker's share of `buffer_steps` (at least 1).
+pub fn steps_per_env(buffer_steps: u64, workers: u32, envs_per_worker: u32) -> usize {
+    (buffer_steps / (u64::from(workers) * u64::from(envs_per_worker))).max(1) as usize
+}
+
+/// Trains until the step budget is spent, `stop()` says so, or an error. Each iteration every
+/// worker collects its share with the current policy; `on_iteration` sees every metrics row
+/// (progress bars, logs) after it was written to `run_dir`'s metrics files (if given).
+pub async fn train_local(
+    trainer: &mut Trainer,
+    run_dir: Option<&Path>,
+    mut on_iteration: impl FnMut(&IterationMetrics),
+    mut stop: impl FnMut() -> bool,
+) -> Result<(), LocalRunError> {
+    let config = trainer.config().clone();
+    let spec = trainer.spec().clone();
+    let (workers, envs) = (config.actors.count, config.actors.envs_per_actor);
+    let steps = steps_per_env(config.ppo.buffer_steps, workers, envs);
+    let mut pool: Vec<(RolloutWorker, Rollout)> = (0..workers)
+        .map(|w| {
+            let seed = config.seed.wrapping_mul(1000).wrapping_add(u64::from(w));
+            RolloutWorker::new(&config.scenario, envs as usize, seed).map(|worker| (worker, Rollout::new(&spec, envs as usize, steps)))
+        })
+        .collect::<Result<_, _>>()?;
+    let mut policies = PolicySet::from_weights(&trainer.mappo().policy_spec(), spec.num_agents, trainer.policy_weights())?;
+    let mut metrics = run_dir.map(MetricsWriter::open).transpose()?;
+    while !trainer.finished() && !stop() {
+        policies.set_weights(trainer.policy_weights())?;
+        let start = Instant::now();
+        let mut episodes = EpisodeStats::default();
+        for (worker, rollout) in &mut pool {
+            worker.collect(&mut policies, ActionSelection::Sample, rollout)?;
+            episodes.merge(&rollout.episodes);
+        }
+        let timings = RolloutTimings { rollout_s: start.elapsed().as_secs_f64(), ..RolloutTimings::default() };
+        let rollouts: Vec<&Rollout> = pool.iter().map(|(_, r)| r).collect();
+        let row = trainer.iterate(&rollouts, &episodes, timings).await?;
+        if let Some(m) = metrics.as_mut() {
+            m.append(&row)?;
+        }
+        on_iteration(&row);
+    }
+    Ok(())
+}

@@ -1,0 +1,271 @@
+//! The learner's iteration, independent of where rollouts come from: discriminator update and
+//! shaped rewards (unless mode = mappo), GAE and PPO for every agent, metrics, checkpoints.
+//!
+//! The learner process feeds it rollouts received over iceoryx2; tests and experiments may feed
+//! it rollouts collected in-process — the training code is the same.
+
+use crate::mappo::{Mappo, TrainRewards};
+use crate::metrics::IterationMetrics;
+use crate::shaping::{DiscriminatorClient, DiscriminatorStats, ShapingError};
+use pegmarl_core::checkpoint::{Checkpoint, CheckpointError};
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::env::{EnvError, ScenarioSpec, scenario_spec};
+use pegmarl_core::rollout::{EpisodeStats, Rollout};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use std::path::Path;
+use std::time::Instant;
+
+/// Checkpoint kind written by the learner.
+pub const CHECKPOINT_KIND: &str = "pegmarl-learner";
+
+/// Why an iteration or the trainer's set-up failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainerError {
+    /// The scenario is unknown.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// The discriminator service failed or does not match.
+    #[error(transparent)]
+    Shaping(#[from] ShapingError),
+    /// A checkpoint could not be written or restored.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The mode needs a discriminator service but none was given.
+    #[error("mode {0} needs a discriminator service endpoint")]
+    NoDiscriminator(pegmarl_core::mode::Mode),
+    /// A checkpoint belongs to another run configuration.
+    #[error("checkpoint {path} does not fit this run: {reason}")]
+    CheckpointMismatch {
+        /// The file.
+        path: String,
+        /// What differs.
+        reason: String,
+    },
+}
+
+/// Wall-time the caller spent producing an iteration's rollouts.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RolloutTimings {
+    /// Seconds collecting (or waiting for) rollouts.
+    pub rollout_s: f64,
+    /// Seconds receiving and validating chunks.
+    pub transport_s: f64,
+    /// Chunks accepted for this iteration.
+    pub chunks_accepted: u64,
+    /// Chunks rejected while collecting this iteration.
+    pub chunks_rejected: u64,
+}
+
+/// MAPPO with the optional discriminator service, one iteration at a time.
+#[derive(Debug)]
+pub struct Trainer {
+    config: RunConfig,
+    spec: ScenarioSpec,
+    mappo: Mappo,
+    discriminator: Option<DiscriminatorClient>,
+    rng: Xoshiro256PlusPlus,
+    iteration: u64,
+    env_steps: u64,
+    wall_offset_s: f64,
+    started: Instant,
+    weights: Vec<f32>,
+}
+
+impl Trainer {
+    /// Fresh networks for `config.scenario`. `discriminator` is required unless mode = mappo.
+    pub fn new(config: RunConfig, discriminator: Option<DiscriminatorClient>) -> Result<Self, TrainerError> {
+        if config.mode.uses_discriminator() && discriminator.is_none() {
+            return Err(TrainerError::NoDiscriminator(config.mode));
+        }
+        let spec = scenario_spec(&config.scenario)?;
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(config.seed);
+        let mappo = Mappo::new(&spec, &config.ppo, &mut rng);
+        let mut weights = Vec::new();
+        mappo.write_policy_weights(&mut weights);
+        Ok(Trainer {
+            config,
+            spec,
+            mappo,
+            discriminator,
+            rng,
+            iteration: 0,
+            env_steps: 0,
+            wall_offset_s: 0.0,
+            started: Instant::now(),
+            weights,
+        })
+    }
+
+    /// The scenario's dimensions.
+    pub fn spec(&self) -> &ScenarioSpec {
+        &self.spec
+    }
+
+    /// The run configuration.
+    pub fn config(&self) -> &RunConfig {
+        &self.config
+    }
+
+    /// The MAPPO networks.
+    pub fn mappo(&self) -> &Mappo {
+        &self.mappo
+    }
+
+    /// Iterations done; also the version of the current policy weights (0 = initial).
+    pub fn iteration(&self) -> u64 {
+        self.iteration
+    }
+
+    /// Environment steps trained on so far.
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    /// Whether the configured step budget is spent.
+    pub fn finished(&self) -> bool {
+        self.env_steps >= self.config.total_env_steps
+    }
+
+    /// The current policies as the broadcast weight vector (version [`Self::iteration`]).
+    pub fn policy_weights(&self) -> &[f32] {
+        &self.weights
+    }
+
+    /// One iteration on `rollouts` (all collected with the current policy). `episodes` are the
+    /// episodes that ended while collecting them.
+    pub async fn iterate(
+        &mut self,
+        rollouts: &[&Rollout],
+        episodes: &EpisodeStats,
+        timings: RolloutTimings,
+    ) -> Result<IterationMetrics, TrainerError> {
+        let iteration_start = Instant::now();
+        let steps: u64 = rollouts.iter().map(|r| r.rows() as u64).sum();
+
+        let disc_start = Instant::now();
+        let (rewards, disc) = match (&mut self.discriminator, self.config.mode.uses_discriminator()) {
+            (Some(client), true) => {
+                let (rewards, stats) = client.update_and_shape(rollouts).await?;
+                (rewards, Some(stats))
+            }
+            _ => (TrainRewards::team(rollouts), None),
+        };
+        let discriminator_s = disc_start.elapsed().as_secs_f64();
+
+        let ppo_start = Instant::now();
+        let stats = self.mappo.update(rollouts, &rewards, &mut self.rng).mean();
+        self.mappo.write_policy_weights(&mut self.weights);
+        let ppo_s = ppo_start.elapsed().as_secs_f64();
+
+        self.iteration += 1;
+        self.env_steps += steps;
+        let iteration_s = timings.rollout_s + iteration_start.elapsed().as_secs_f64();
+        let mut m = IterationMetrics::empty(self.iteration);
+        m.env_steps = self.env_steps;
+        m.wall_s = self.wall_offset_s + self.started.elapsed().as_secs_f64();
+        m.mean_return = episodes.mean_return();
+        m.success_rate = episodes.success_rate();
+        m.collisions_per_episode = episodes.collisions_per_episode();
+        m.episodes = episodes.count;
+        m.env_steps_per_s = steps as f64 / iteration_s.max(1e-9);
+        m.policy_loss = f64::from(stats.policy_loss);
+        m.value_loss = f64::from(stats.value_loss);
+        m.entropy = f64::from(stats.entropy);
+        m.approx_kl = f64::from(stats.approx_kl);
+        m.clip_fraction = f64::from(stats.clip_fraction);
+        m.explained_variance = f64::from(stats.explained_variance);
+        m.policy_grad_norm = f64::from(stats.policy_grad_norm);
+        m.train_reward_mean = rewards.mean();
+        if let Some(d) = disc {
+            fill_discriminator(&mut m, &d);
+        }
+        m.rollout_s = timings.rollout_s;
+        m.transport_s = timings.transport_s;
+        m.discriminator_s = discriminator_s;
+        m.ppo_s = ppo_s;
+        m.chunks_accepted = timings.chunks_accepted;
+        m.chunks_rejected = timings.chunks_rejected;
+        tracing::info!(
+            iteration = m.iteration,
+            env_steps = m.env_steps,
+            mean_return = m.mean_return,
+            success_rate = m.success_rate,
+            entropy = m.entropy,
+            approx_kl = m.approx_kl,
+            steps_per_s = m.env_steps_per_s,
+            "iteration done"
+        );
+        Ok(m)
+    }
+
+    /// Writes every agent's networks and optimiser state, the counters and the RNG seed stream
+    /// position to `path` atomically.
+    pub fn save_checkpoint(&self, path: &Path) -> Result<(), TrainerError> {
+        let meta = serde_json::json!({
+            "scenario": self.config.scenario,
+            "mode": self.config.mode.as_str(),
+            "seed": self.config.seed,
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "wall_s": self.wall_offset_s + self.started.elapsed().as_secs_f64(),
+        });
+        let mut ckpt = Checkpoint::new(CHECKPOINT_KIND, self.iteration, meta.to_string());
+        for (a, nets) in self.mappo.agents().iter().enumerate() {
+            ckpt.insert_mlp(&format!("agent{a}/policy"), &nets.policy)?;
+            ckpt.insert_mlp(&format!("agent{a}/critic"), &nets.critic)?;
+            ckpt.insert_adam(&format!("agent{a}/policy_adam"), &nets.policy_opt)?;
+            ckpt.insert_adam(&format!("agent{a}/critic_adam"), &nets.critic_opt)?;
+        }
+        ckpt.write_atomic(path)?;
+        Ok(())
+    }
+
+    /// Restores networks, optimiser states and counters from a checkpoint of the same scenario
+    /// and network shapes. The RNG restarts from a stream derived from the iteration, so a
+    /// resumed run is reproducible from its checkpoint.
+    pub fn restore_checkpoint(&mut self, path: &Path) -> Result<(), TrainerError> {
+        let ckpt = Checkpoint::read(path)?;
+        let mismatch = |reason: String| TrainerError::CheckpointMismatch { path: path.display().to_string(), reason };
+        let meta: serde_json::Value =
+            serde_json::from_str(&ckpt.meta).map_err(|e| mismatch(format!("metadata is not JSON: {e}")))?;
+        if meta["scenario"] != self.config.scenario.as_str() {
+            return Err(mismatch(format!("scenario {} vs {}", meta["scenario"], self.config.scenario)));
+        }
+        let iteration = meta["iteration"].as_u64().ok_or_else(|| mismatch("metadata lacks `iteration`".into()))?;
+        let env_steps = meta["env_steps"].as_u64().ok_or_else(|| mismatch("metadata lacks `env_steps`".into()))?;
+        let wall_s = meta["wall_s"].as_f64().unwrap_or(0.0);
+        let mut restored = Vec::new();
+        for (a, nets) in self.mappo.agents().iter().enumerate() {
+            let policy = ckpt.mlp(&format!("agent{a}/policy"), nets.policy.spec())?;
+            let critic = ckpt.mlp(&format!("agent{a}/critic"), nets.critic.spec())?;
+            let policy_opt = ckpt.adam(&format!("agent{a}/policy_adam"), policy.num_params())?;
+            let critic_opt = ckpt.adam(&format!("agent{a}/critic_adam"), critic.num_params())?;
+            restored.push((policy, critic, policy_opt, critic_opt));
+        }
+        for (nets, (policy, critic, policy_opt, critic_opt)) in self.mappo.agents_mut().iter_mut().zip(restored) {
+            nets.policy = policy;
+            nets.critic = critic;
+            nets.policy_opt = policy_opt;
+            nets.critic_opt = critic_opt;
+        }
+        self.iteration = iteration;
+        self.env_steps = env_steps;
+        self.wall_offset_s = wall_s;
+        self.started = Instant::now();
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(self.config.seed ^ iteration.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        self.mappo.write_policy_weights(&mut self.weights);
+        Ok(())
+    }
+}
+
+fn fill_discriminator(m: &mut IterationMetrics, d: &DiscriminatorStats) {
+    m.disc_behavior_loss = d.behavior_loss;
+    m.disc_transition_loss = d.transition_loss;
+    m.disc_behavior_acc_policy = d.behavior_acc_policy;
+    m.disc_behavior_acc_expert = d.behavior_acc_expert;
+    m.disc_transition_acc_policy = d.transition_acc_policy;
+    m.disc_transition_acc_expert = d.transition_acc_expert;
+    m.d_behavior_mean = d.d_behavior_mean;
+    m.d_transition_mean = d.d_transition_mean;
+}
