@@ -1,33 +1,172 @@
-//! PegMARL actor process.
+//! PegMARL rollout actor process.
 //!
-//! The library owns the behaviour; `src/main.rs` only parses the command line, sets up tracing
-//! and signals, and calls [`run`] with a shutdown future.
+//! An actor steps `actors.envs_per_actor` environments with the latest policy it received over
+//! iceoryx2, and publishes its share of each iteration's buffer as one trajectory chunk tagged
+//! with the policy version that produced it (DESIGN §4, on-policy sync). It blocks on iceoryx2
+//! WaitSets — never polls — and may join (or rejoin after a crash) a running learner at any
+//! time: the policy service keeps the latest weights for late subscribers.
+//!
+//! `src/main.rs` only parses the command line, sets up tracing and signals, and calls [`run`].
 #![deny(missing_docs)]
 
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{ConfigError, RunConfig};
+use pegmarl_core::env::{EnvError, scenario_spec};
+use pegmarl_core::nn::MlpSpec;
+use pegmarl_core::policy::{ActionSelection, PolicySet, PolicyWeightsError};
+use pegmarl_core::rollout::{Rollout, RolloutWorker, chunk as rollout_chunk};
+use pegmarl_core::transport::{
+    ChunkFlags, EpisodeSummary, LayoutError, PolicySubscriber, TrajectoryPublisher, TransportError,
+    TransportNode,
+};
 use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// How long one wait for new weights blocks before the stop flag is checked again.
+const STOP_CHECK: Duration = Duration::from_millis(200);
 
 /// Why the actor stopped with an error.
 #[derive(Debug, thiserror::Error)]
 pub enum ActorError {
     /// The configuration was rejected.
     #[error(transparent)]
-    Config(#[from] pegmarl_core::config::ConfigError),
+    Config(#[from] ConfigError),
+    /// The actor id is not below `actors.count`.
+    #[error("actor id {id} is out of range: actors.count = {count}")]
+    ActorId {
+        /// The id given.
+        id: u32,
+        /// The configured actor count.
+        count: u32,
+    },
+    /// The scenario could not be built or stepped.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// Shared memory failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The chunk layout could not be built.
+    #[error(transparent)]
+    Layout(#[from] LayoutError),
+    /// The learner's weights do not fit this actor's policy shape.
+    #[error("weights from the learner do not fit this actor: {0}")]
+    Weights(#[from] PolicyWeightsError),
+    /// The blocking worker thread panicked or was cancelled.
+    #[error("actor worker thread failed: {0}")]
+    Worker(String),
 }
 
-/// Runs the actor until `shutdown` resolves.
-///
-/// The rollout/transport behaviour arrives with the actor–learner issue; today the process
-/// validates its configuration, reports what it would serve and waits for shutdown.
-pub async fn run(config: RunConfig, shutdown: impl Future<Output = ()>) -> Result<(), ActorError> {
+/// What an actor did before it stopped.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ActorReport {
+    /// Chunks delivered to the learner.
+    pub chunks_published: u64,
+    /// Environment steps collected and delivered.
+    pub env_steps: u64,
+    /// Last policy version used.
+    pub last_policy_version: Option<u64>,
+}
+
+/// The policy network shape every agent uses, from the run config (the learner builds the
+/// same one).
+pub fn policy_spec(config: &RunConfig, obs_dim: usize, num_actions: usize) -> MlpSpec {
+    MlpSpec { input: obs_dim, hidden: config.ppo.hidden.clone(), output: num_actions, activation: config.ppo.activation }
+}
+
+/// Steps per env of one actor's share of the iteration buffer.
+pub fn share_steps(config: &RunConfig) -> usize {
+    let envs = u64::from(config.actors.count) * u64::from(config.actors.envs_per_actor);
+    (config.ppo.buffer_steps / envs).max(1) as usize
+}
+
+/// Runs actor `actor_id` until `shutdown` resolves or the transport fails.
+pub async fn run(
+    config: RunConfig,
+    actor_id: u32,
+    shutdown: impl Future<Output = ()>,
+) -> Result<ActorReport, ActorError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let worker = {
+        let stop = stop.clone();
+        tokio::task::spawn_blocking(move || run_blocking(&config, actor_id, &stop))
+    };
+    tokio::pin!(worker);
+    tokio::select! {
+        result = &mut worker => result.map_err(|e| ActorError::Worker(e.to_string()))?,
+        () = shutdown => {
+            stop.store(true, Ordering::Relaxed);
+            worker.await.map_err(|e| ActorError::Worker(e.to_string()))?
+        }
+    }
+}
+
+/// The actor loop on the calling thread; returns when `stop` is set.
+pub fn run_blocking(config: &RunConfig, actor_id: u32, stop: &AtomicBool) -> Result<ActorReport, ActorError> {
     config.validate()?;
+    if actor_id >= config.actors.count {
+        return Err(ActorError::ActorId { id: actor_id, count: config.actors.count });
+    }
+    let spec = scenario_spec(&config.scenario)?;
+    let envs = config.actors.envs_per_actor as usize;
+    let steps = share_steps(config);
+    let node = TransportNode::create(&config.transport, config.actors.count, &format!("actor-{actor_id}"))?;
+    // Every actor explores differently; a restarted actor continues with fresh episodes.
+    let seed = config.seed.wrapping_mul(0x9e37_79b9).wrapping_add(u64::from(actor_id));
+    let mut worker = RolloutWorker::new(&config.scenario, envs, seed)?;
+    let mut rollout = Rollout::new(&spec, envs, steps);
+    let mlp = policy_spec(config, spec.obs_dim, spec.num_actions);
+    let num_params = spec.num_agents * mlp.num_params();
+    let mut subscriber = PolicySubscriber::create(&node, num_params)?;
+    let max_dims = rollout_chunk::dims_of(&rollout, spec.num_actions);
+    let mut publisher = TrajectoryPublisher::create(&node, actor_id, max_dims)?;
+    let mut policies: Option<PolicySet> = None;
+    let mut payload = Vec::new();
+    let mut report = ActorReport::default();
+    let mut next_version = 0u64;
+    tracing::info!(actor_id, scenario = %config.scenario, envs, steps_per_env = steps, "actor started");
+
+    while !stop.load(Ordering::Relaxed) {
+        let Some(view) = subscriber.wait_for_version(next_version, STOP_CHECK)? else {
+            continue;
+        };
+        let version = view.version();
+        match policies.as_mut() {
+            Some(p) => p.set_weights(view.weights())?,
+            None => policies = Some(PolicySet::from_weights(&mlp, spec.num_agents, view.weights())?),
+        }
+        let policy_set = policies.as_mut().expect("set above");
+        worker.collect(policy_set, ActionSelection::Sample, &mut rollout)?;
+        rollout_chunk::write_payload(&rollout, spec.num_actions, worker.current_obs(), &mut payload)?;
+        let e = &rollout.episodes;
+        let summary = EpisodeSummary {
+            episodes: e.count as u32,
+            successes: e.successes as u32,
+            collision_steps: e.collision_steps as u32,
+            return_sum: e.return_sum,
+            length_sum: e.length_sum,
+        };
+        // Retry while no learner listens (it may be restarting); give up only on stop.
+        loop {
+            match publisher.publish_with_summary(steps as u32, &payload, version, ChunkFlags::END_OF_SHARE, summary) {
+                Ok(_) => break,
+                Err(err) if err.is_retryable() && !stop.load(Ordering::Relaxed) => {
+                    tracing::warn!(actor_id, policy_version = version, error = %err, "chunk not delivered, retrying");
+                }
+                Err(err) if err.is_retryable() => return Ok(report),
+                Err(err) => return Err(err.into()),
+            }
+        }
+        report.chunks_published = publisher.counters().published;
+        report.env_steps += rollout.rows() as u64;
+        report.last_policy_version = Some(version);
+        next_version = version + 1;
+    }
     tracing::info!(
-        scenario = %config.scenario,
-        mode = %config.mode,
-        run_id = %config.transport.run_id,
-        "actor started"
+        actor_id,
+        chunks_published = report.chunks_published,
+        env_steps = report.env_steps,
+        "actor stopped"
     );
-    shutdown.await;
-    tracing::info!("actor stopped");
-    Ok(())
+    Ok(report)
 }

@@ -191,6 +191,12 @@ impl RolloutWorker {
         self.env.num_envs()
     }
 
+    /// Every agent's current observation (`E·N·O`): after [`Self::collect`], the observation
+    /// after the rollout's last step.
+    pub fn current_obs(&self) -> &[f32] {
+        &self.out.obs
+    }
+
     /// Steps every env `rollout.steps` times (the rollout must be shaped for this worker) and
     /// records the transitions. Episodes continue across calls.
     pub fn collect(

@@ -29,9 +29,9 @@ pub const MAX_NUM_ACTIONS: u32 = 1 << 24;
 
 /// The header iceoryx2 carries next to the payload of every trajectory chunk.
 ///
-/// 80 bytes, no padding, little-endian on every supported host. Offsets are pinned by a test
+/// 104 bytes, no padding, little-endian on every supported host. Offsets are pinned by a test
 /// and listed in docs/TRANSPORT.md.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("pegmarl.ChunkHeader.v1")]
 #[repr(C)]
 pub struct ChunkHeader {
@@ -63,10 +63,47 @@ pub struct ChunkHeader {
     pub personal_dim: u32,
     /// Number of discrete actions per agent (`A`).
     pub num_actions: u32,
-    /// Zero; keeps `payload_len` 8-byte aligned and leaves room for a later field.
-    pub reserved: u32,
+    /// Episodes that ended inside this chunk ([`EpisodeSummary::episodes`]).
+    pub episodes: u32,
     /// Payload length in `f32` elements; must equal the layout's total and the slice length.
     pub payload_len: u64,
+    /// Of the episodes that ended, how many succeeded.
+    pub successes: u32,
+    /// Steps with a collision, summed over the episodes that ended.
+    pub collision_steps: u32,
+    /// Team returns of the episodes that ended, summed.
+    pub return_sum: f64,
+    /// Lengths of the episodes that ended, summed.
+    pub length_sum: u64,
+}
+
+/// Outcomes of the episodes that ended inside a chunk, carried in its header so the learner
+/// reports returns and success rates without re-tracking episodes across chunks.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EpisodeSummary {
+    /// Episodes that ended.
+    pub episodes: u32,
+    /// Of those, successes.
+    pub successes: u32,
+    /// Collision steps summed over those episodes.
+    pub collision_steps: u32,
+    /// Team returns summed over those episodes.
+    pub return_sum: f64,
+    /// Lengths summed over those episodes.
+    pub length_sum: u64,
+}
+
+impl ChunkHeader {
+    /// The episode outcomes the header carries.
+    pub fn episode_summary(&self) -> EpisodeSummary {
+        EpisodeSummary {
+            episodes: self.episodes,
+            successes: self.successes,
+            collision_steps: self.collision_steps,
+            return_sum: self.return_sum,
+            length_sum: self.length_sum,
+        }
+    }
 }
 
 /// Flags in [`ChunkHeader::flags`].
@@ -976,8 +1013,12 @@ mod tests {
             obs_dim: dims.obs_dim,
             personal_dim: dims.personal_dim,
             num_actions: dims.num_actions,
-            reserved: 0,
+            episodes: 0,
             payload_len: layout.total_len() as u64,
+            successes: 0,
+            collision_steps: 0,
+            return_sum: 0.0,
+            length_sum: 0,
         }
     }
 
@@ -1003,7 +1044,7 @@ mod tests {
 
     #[test]
     fn header_layout_is_pinned() {
-        assert_eq!(size_of::<ChunkHeader>(), 80);
+        assert_eq!(size_of::<ChunkHeader>(), 104);
         assert_eq!(offset_of!(ChunkHeader, magic), 0);
         assert_eq!(offset_of!(ChunkHeader, layout_version), 4);
         assert_eq!(offset_of!(ChunkHeader, run_id_hash), 8);
@@ -1018,8 +1059,12 @@ mod tests {
         assert_eq!(offset_of!(ChunkHeader, obs_dim), 56);
         assert_eq!(offset_of!(ChunkHeader, personal_dim), 60);
         assert_eq!(offset_of!(ChunkHeader, num_actions), 64);
-        assert_eq!(offset_of!(ChunkHeader, reserved), 68);
+        assert_eq!(offset_of!(ChunkHeader, episodes), 68);
         assert_eq!(offset_of!(ChunkHeader, payload_len), 72);
+        assert_eq!(offset_of!(ChunkHeader, successes), 80);
+        assert_eq!(offset_of!(ChunkHeader, collision_steps), 84);
+        assert_eq!(offset_of!(ChunkHeader, return_sum), 88);
+        assert_eq!(offset_of!(ChunkHeader, length_sum), 96);
         assert_eq!(CHUNK_MAGIC.to_le_bytes(), *b"PMTC");
     }
 

@@ -27,7 +27,8 @@ mod wake;
 
 pub use chunk::{
     CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
-    ChunkRejected, ChunkSections, ChunkSectionsMut, ChunkView, Done, ExpectedChunks, LayoutError,
+    ChunkRejected, ChunkSections, ChunkSectionsMut, ChunkView, Done, EpisodeSummary, ExpectedChunks,
+    LayoutError,
     MAX_CHUNK_ELEMENTS, MAX_NUM_ACTIONS, RejectKind, Section, run_id_hash,
 };
 pub use counters::{ActorCounters, PublisherCounters, ReceiverCounters};

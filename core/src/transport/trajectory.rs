@@ -14,7 +14,7 @@
 use super::Ipc;
 use super::chunk::{
     CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
-    ChunkRejected, ChunkView, ExpectedChunks, header_is_ours,
+    ChunkRejected, ChunkView, EpisodeSummary, ExpectedChunks, header_is_ours,
 };
 use super::counters::{PublisherCounters, ReceiverCounters};
 use super::error::TransportError;
@@ -173,6 +173,19 @@ impl TrajectoryPublisher {
         policy_version: u64,
         flags: ChunkFlags,
     ) -> Result<u64, TransportError> {
+        self.publish_with_summary(steps_per_env, payload, policy_version, flags, EpisodeSummary::default())
+    }
+
+    /// [`Self::publish`] with the outcomes of the episodes that ended inside the chunk in its
+    /// header.
+    pub fn publish_with_summary(
+        &mut self,
+        steps_per_env: u32,
+        payload: &[f32],
+        policy_version: u64,
+        flags: ChunkFlags,
+        summary: EpisodeSummary,
+    ) -> Result<u64, TransportError> {
         let layout = self.layout_for(steps_per_env)?;
         if payload.len() != layout.total_len() {
             return Err(TransportError::PayloadLength {
@@ -191,7 +204,7 @@ impl TrajectoryPublisher {
                     reason: e.to_string(),
                 })?
                 .write_from_slice(payload);
-            match self.send_sample(sample, &layout, policy_version, flags) {
+            match self.send_sample(sample, &layout, policy_version, flags, summary) {
                 Err(TransportError::NotDelivered { .. })
                     if self
                         .service_factory
@@ -223,6 +236,7 @@ impl TrajectoryPublisher {
         layout: &ChunkLayout,
         policy_version: u64,
         flags: ChunkFlags,
+        summary: EpisodeSummary,
     ) -> Result<u64, TransportError> {
         let sequence = self.counters.published;
         let dims = layout.dims();
@@ -241,8 +255,12 @@ impl TrajectoryPublisher {
             obs_dim: dims.obs_dim,
             personal_dim: dims.personal_dim,
             num_actions: dims.num_actions,
-            reserved: 0,
+            episodes: summary.episodes,
             payload_len: layout.total_len() as u64,
+            successes: summary.successes,
+            collision_steps: summary.collision_steps,
+            return_sum: summary.return_sum,
+            length_sum: summary.length_sum,
         };
         match sample.send() {
             Ok(0) => Err(TransportError::NotDelivered {
