@@ -396,3 +396,71 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     let counters = actor.join().unwrap();
     assert_eq!((counters.accepted, counters.rejected), (2, 0));
 }
+
+#[test]
+fn foreign_publisher_with_another_layout_version_is_rejected() {
+    use pegmarl_core::transport::{CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkHeader, run_id_hash};
+    let cfg = config("foreign_publisher");
+    let n = node(&cfg, "both");
+    let mut receiver = TrajectoryReceiver::create(&n, dims(3), 0..=0).unwrap();
+    let layout = ChunkLayout::new(dims(3)).unwrap();
+    let good = payload(&layout, 1.0);
+    // What another implementation of the wire format would do, through iceoryx2 directly.
+    let service = n
+        .node()
+        .service_builder(&n.names().trajectories.as_str().try_into().unwrap())
+        .publish_subscribe::<[f32]>()
+        .user_header::<ChunkHeader>()
+        .open()
+        .unwrap();
+    let foreign = service
+        .publisher_builder()
+        .initial_max_slice_len(good.len())
+        .create()
+        .unwrap();
+    let d = dims(3);
+    let header = ChunkHeader {
+        magic: CHUNK_MAGIC,
+        layout_version: CHUNK_LAYOUT_VERSION + 1,
+        run_id_hash: run_id_hash(&cfg.run_id),
+        actor_id: 9,
+        flags: 0,
+        policy_version: 0,
+        sequence: 0,
+        num_envs: d.num_envs,
+        steps_per_env: d.steps_per_env,
+        num_agents: d.num_agents,
+        global_state_dim: d.global_state_dim,
+        obs_dim: d.obs_dim,
+        personal_dim: d.personal_dim,
+        num_actions: d.num_actions,
+        reserved: 0,
+        payload_len: good.len() as u64,
+    };
+    let mut sample = foreign
+        .loan_slice_uninit(good.len())
+        .unwrap()
+        .write_from_slice(&good);
+    *sample.user_header_mut() = header;
+    assert_eq!(sample.send().unwrap(), 1);
+    assert!(receiver.try_recv().unwrap().is_none());
+    let c = receiver.counters();
+    assert_eq!((c.received, c.accepted), (1, 0));
+    assert_eq!(c.rejected(RejectKind::WrongLayoutVersion), 1);
+    // Not attributed to actor 9: the header's identity is not trusted.
+    assert!(!c.per_actor.contains_key(&9));
+
+    // The same data with the right version is accepted.
+    let mut sample = foreign
+        .loan_slice_uninit(good.len())
+        .unwrap()
+        .write_from_slice(&good);
+    *sample.user_header_mut() = ChunkHeader {
+        layout_version: CHUNK_LAYOUT_VERSION,
+        sequence: 1,
+        ..header
+    };
+    assert_eq!(sample.send().unwrap(), 1);
+    let chunk = receiver.try_recv().unwrap().unwrap();
+    assert_eq!(chunk.header().actor_id, 9);
+}
