@@ -95,11 +95,12 @@ fn thousand_chunks_arrive_in_order_through_a_slow_learner() {
                 .expect("a connected learner takes every chunk");
             assert_eq!(sequence, i);
         }
-        publisher.counters().clone()
+        publisher.counters()
     });
 
     // The learner queue holds 2 chunks and the learner checks every value of each chunk
-    // while the actor only copies, so the actor keeps running into backpressure.
+    // while the actor only copies, so the actor runs into backpressure whenever it is ahead
+    // (how often depends on scheduling; the backpressure test pins the mechanism itself).
     let mut next = 0u64;
     while next < CHUNKS {
         let chunk = learner
@@ -162,6 +163,7 @@ fn full_learner_queue_blocks_the_actor_and_a_retry_keeps_the_sequence() {
     );
     assert!(err.is_retryable());
     assert_eq!(publisher.counters().timed_out, 1);
+    assert_eq!(publisher.counters().backpressure_waits, 1);
 
     let first = receiver.recv_timeout(PATIENCE).unwrap().unwrap();
     assert_eq!(first.view().sections().global_state[0], 0.0);

@@ -17,6 +17,9 @@ pub struct PublisherCounters {
     pub timed_out: u64,
     /// Sends repeated because the subscribed learner had not yet connected to this publisher.
     pub connect_retries: u64,
+    /// Sends that found the learner's queue full and waited (backpressure); high values mean
+    /// the learner is the bottleneck.
+    pub backpressure_waits: u64,
 }
 
 /// What the learner saw from one actor id.

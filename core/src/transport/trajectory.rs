@@ -34,6 +34,8 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use std::collections::BTreeMap;
 use std::ops::RangeInclusive;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// First pause before re-sending to a subscribed but not yet connected learner.
@@ -83,6 +85,9 @@ pub struct TrajectoryPublisher {
     max_dims: ChunkDims,
     send_timeout: Duration,
     counters: PublisherCounters,
+    /// Deliveries that found the learner's queue full; counted by the backpressure handler,
+    /// which iceoryx2 owns (hence shared).
+    backpressure_waits: Arc<AtomicU64>,
 }
 
 impl TrajectoryPublisher {
@@ -96,12 +101,18 @@ impl TrajectoryPublisher {
         let max_layout = ChunkLayout::new(max_dims)?;
         let (factory, service) = trajectory_service(node)?;
         let send_timeout = Duration::from_millis(node.config().send_timeout_ms);
+        let backpressure_waits = Arc::new(AtomicU64::new(0));
+        let waits = Arc::clone(&backpressure_waits);
         let publisher = factory
             .publisher_builder()
             .initial_max_slice_len(max_layout.total_len())
             .allocation_strategy(AllocationStrategy::Static)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(move |info: &BackpressureInfo| {
+                // Called once per retry; the first call of a delivery marks one wait.
+                if info.retries == 0 {
+                    waits.fetch_add(1, Ordering::Relaxed);
+                }
                 if info.elapsed_time >= send_timeout {
                     BackpressureAction::DiscardDataAndFail
                 } else {
@@ -128,6 +139,7 @@ impl TrajectoryPublisher {
             max_dims,
             send_timeout,
             counters: PublisherCounters::default(),
+            backpressure_waits,
         })
     }
 
@@ -142,8 +154,11 @@ impl TrajectoryPublisher {
     }
 
     /// Publishing counters.
-    pub fn counters(&self) -> &PublisherCounters {
-        &self.counters
+    pub fn counters(&self) -> PublisherCounters {
+        PublisherCounters {
+            backpressure_waits: self.backpressure_waits.load(Ordering::Relaxed),
+            ..self.counters.clone()
+        }
     }
 
     fn layout_for(&self, steps_per_env: u32) -> Result<ChunkLayout, TransportError> {
