@@ -1,17 +1,22 @@
-//! Learner and actor in two processes: this test binary runs the learner and starts itself
-//! again as the actor (selected by an environment variable), under a prefix of its own.
+//! Learner and actor in separate processes: this test binary runs the learner and starts
+//! itself again as an actor (selected by environment variables), under a prefix of its own.
+//! The first actor is killed with SIGKILL halfway through its share; a replacement cleans up
+//! after it, gets the current weights and delivers the whole share.
 
 use pegmarl_core::config::TransportConfig;
 use pegmarl_core::transport::{
     ChunkDims, ChunkFlags, ChunkLayout, LearnerEndpoint, PolicySubscriber, TrajectoryPublisher,
     TransportNode,
 };
-use std::process::{Command, ExitCode};
+use std::process::{Child, Command, ExitCode};
 use std::time::Duration;
 
 /// Set (to the iceoryx2 prefix) in the child process: it runs the actor.
 const ACTOR_PREFIX_ENV: &str = "PEGMARL_TEST_ACTOR_PREFIX";
+/// Set in a child that is to publish [`CHUNKS_BEFORE_KILL`] chunks and then wait to be killed.
+const ACTOR_DOOMED_ENV: &str = "PEGMARL_TEST_ACTOR_DOOMED";
 const CHUNKS: u64 = 200;
+const CHUNKS_BEFORE_KILL: u64 = 3;
 const PARAMS: usize = 64;
 /// Bound for waits that end as soon as the other process acts.
 const PATIENCE: Duration = Duration::from_secs(30);
@@ -43,7 +48,7 @@ fn weights(version: u64) -> Vec<f32> {
         .collect()
 }
 
-fn actor(prefix: String) {
+fn actor(prefix: String, doomed: bool) {
     let node = TransportNode::create(&config(prefix), 1, "actor-0").unwrap();
     let mut policy = PolicySubscriber::create(&node, PARAMS).unwrap();
     let current = policy.wait_for_version(1, PATIENCE).unwrap().unwrap();
@@ -51,7 +56,8 @@ fn actor(prefix: String) {
     let mut publisher = TrajectoryPublisher::create(&node, 0, dims()).unwrap();
     let layout = ChunkLayout::new(dims()).unwrap();
     let mut data = vec![0.0; layout.total_len()];
-    for i in 0..CHUNKS {
+    let share = if doomed { CHUNKS_BEFORE_KILL } else { CHUNKS };
+    for i in 0..share {
         layout
             .sections_mut(&mut data)
             .unwrap()
@@ -64,22 +70,28 @@ fn actor(prefix: String) {
         };
         assert_eq!(publisher.publish(8, &data, 1, flags).unwrap(), i);
     }
+    if doomed {
+        // Never published: the learner kills this process while it waits.
+        let _ = policy.wait_for_version(u64::MAX, PATIENCE);
+        return;
+    }
     // Version 2 is the learner's answer to the whole share: only then may the actor go.
     let next = policy.wait_for_version(2, PATIENCE).unwrap().unwrap();
     assert_eq!(next.weights(), &weights(2)[..]);
 }
 
-fn learner() {
-    let prefix = format!("pp{}_", std::process::id());
-    let node = TransportNode::create(&config(prefix.clone()), 1, "learner").unwrap();
-    let mut learner = LearnerEndpoint::create(&node, dims(), 1..=1, PARAMS).unwrap();
-    learner.publish_policy(1, &weights(1)).unwrap();
-    let mut child = Command::new(std::env::current_exe().unwrap())
-        .env(ACTOR_PREFIX_ENV, &prefix)
-        .spawn()
-        .unwrap();
-    let mut next = 0;
-    loop {
+fn spawn_actor(prefix: &str, doomed: bool) -> Child {
+    let mut command = Command::new(std::env::current_exe().unwrap());
+    command.env(ACTOR_PREFIX_ENV, prefix);
+    if doomed {
+        command.env(ACTOR_DOOMED_ENV, "1");
+    }
+    command.spawn().unwrap()
+}
+
+/// Receives chunks `0..count` of one actor process in order.
+fn receive_share(learner: &mut LearnerEndpoint, count: u64) {
+    for next in 0..count {
         let chunk = learner
             .recv_timeout(PATIENCE)
             .unwrap()
@@ -87,27 +99,45 @@ fn learner() {
         let view = chunk.view();
         assert_eq!(view.header().sequence, next);
         assert!(view.sections().rewards.iter().all(|&r| r == next as f32));
-        next += 1;
-        if view.flags().contains(ChunkFlags::END_OF_SHARE) {
-            break;
-        }
+        assert_eq!(
+            view.flags().contains(ChunkFlags::END_OF_SHARE),
+            next + 1 == CHUNKS
+        );
     }
-    assert_eq!(next, CHUNKS);
+}
+
+fn learner() {
+    let prefix = format!("pp{}_", std::process::id());
+    let node = TransportNode::create(&config(prefix.clone()), 1, "learner").unwrap();
+    let mut learner = LearnerEndpoint::create(&node, dims(), 1..=1, PARAMS).unwrap();
+    learner.publish_policy(1, &weights(1)).unwrap();
+
+    let mut doomed = spawn_actor(&prefix, true);
+    receive_share(&mut learner, CHUNKS_BEFORE_KILL);
+    doomed.kill().unwrap();
+    doomed.wait().unwrap();
+
+    let mut replacement = spawn_actor(&prefix, false);
+    receive_share(&mut learner, CHUNKS);
     learner.publish_policy(2, &weights(2)).unwrap();
-    let status = child.wait().unwrap();
+    let status = replacement.wait().unwrap();
     assert!(status.success(), "actor process failed: {status}");
+
     let counters = learner.trajectories().counters();
-    assert_eq!((counters.received, counters.accepted), (CHUNKS, CHUNKS));
-    assert_eq!(counters.per_actor[&0].sequence_gaps, 0);
-    assert!(counters.policy_joins >= 1);
+    let total = CHUNKS_BEFORE_KILL + CHUNKS;
+    assert_eq!((counters.received, counters.accepted), (total, total));
+    let actor0 = &counters.per_actor[&0];
+    assert_eq!(actor0.restarts, 1);
+    assert_eq!(actor0.sequence_gaps, 0);
+    assert!(counters.policy_joins >= 2);
 }
 
 fn main() -> ExitCode {
     match std::env::var(ACTOR_PREFIX_ENV) {
-        Ok(prefix) => actor(prefix),
+        Ok(prefix) => actor(prefix, std::env::var_os(ACTOR_DOOMED_ENV).is_some()),
         Err(_) => {
             learner();
-            println!("test learner_and_actor_in_two_processes ... ok");
+            println!("test killed_actor_is_replaced_while_the_learner_keeps_receiving ... ok");
         }
     }
     ExitCode::SUCCESS
