@@ -108,3 +108,66 @@ impl TransportConfig {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ConfigError;
+
+    fn field_of(config: &TransportConfig) -> String {
+        match config.check() {
+            Err(ConfigError::Invalid { field, .. }) => field,
+            other => panic!("expected an invalid field, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn defaults_are_valid() {
+        TransportConfig::default().check().unwrap();
+    }
+
+    #[test]
+    fn limits_name_their_field() {
+        let d = TransportConfig::default;
+        let cases = [
+            (
+                TransportConfig {
+                    learner_queue_chunks: 0,
+                    ..d()
+                },
+                "transport.learner_queue_chunks",
+            ),
+            (
+                TransportConfig {
+                    learner_max_borrowed_chunks: 0,
+                    ..d()
+                },
+                "transport.learner_max_borrowed_chunks",
+            ),
+            (
+                TransportConfig {
+                    send_timeout_ms: 0,
+                    ..d()
+                },
+                "transport.send_timeout_ms",
+            ),
+            (
+                TransportConfig {
+                    publisher_headroom: 5000,
+                    ..d()
+                },
+                "transport.publisher_headroom",
+            ),
+            (
+                TransportConfig {
+                    run_id: "a/b".to_owned(),
+                    ..d()
+                },
+                "transport.run_id",
+            ),
+        ];
+        for (config, field) in cases {
+            assert_eq!(field_of(&config), field);
+        }
+    }
+}
