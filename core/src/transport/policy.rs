@@ -230,11 +230,14 @@ impl PolicyPublisher {
             reason: e.to_string(),
         })?;
         self.published += 1;
-        notify(
+        // The weights are published; a lost wake-up only delays actors until their next wake.
+        if let Err(e) = notify(
             &self.notifier,
             actor_events::POLICY_PUBLISHED,
             &self.event_service,
-        )?;
+        ) {
+            tracing::warn!(policy_version = version, "policy wake-up lost: {e}");
+        }
         Ok(receivers)
     }
 

@@ -266,11 +266,15 @@ impl TrajectoryPublisher {
             }),
             Ok(_) => {
                 self.counters.published += 1;
-                notify(
+                // The chunk is delivered; a lost wake-up only delays the learner until its
+                // next wake, while an error here would make the caller send it twice.
+                if let Err(e) = notify(
                     &self.notifier,
                     learner_events::CHUNK_PUBLISHED,
                     &self.event_service,
-                )?;
+                ) {
+                    tracing::warn!(actor = self.actor_id, sequence, "chunk wake-up lost: {e}");
+                }
                 Ok(sequence)
             }
             Err(SendError::UnableToDeliver) => Err(TransportError::DeliveryTimedOut {
