@@ -466,3 +466,30 @@ fn foreign_publisher_with_another_layout_version_is_rejected() {
     let chunk = receiver.try_recv().unwrap().unwrap();
     assert_eq!(chunk.header().actor_id, 9);
 }
+
+/// CPU time (user + system, in clock ticks) this thread has used so far.
+#[cfg(target_os = "linux")]
+fn thread_cpu_ticks() -> u64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let after_name = &stat[stat.rfind(')').unwrap() + 2..];
+    let fields: Vec<&str> = after_name.split_whitespace().collect();
+    fields[11].parse::<u64>().unwrap() + fields[12].parse::<u64>().unwrap()
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn waiting_learner_and_actor_do_not_burn_cpu() {
+    let cfg = config("no_busy_wait");
+    let n = node(&cfg, "both");
+    let mut learner = LearnerEndpoint::create(&n, dims(2), 0..=0, 4).unwrap();
+    let mut actor = PolicySubscriber::create(&n, 4).unwrap();
+    let wait = Duration::from_millis(400);
+    let before = thread_cpu_ticks();
+    assert!(learner.recv_timeout(wait).unwrap().is_none());
+    assert!(actor.wait_for_version(1, wait).unwrap().is_none());
+    // 800 ms of waiting; polling would use most of it (tens of 10 ms ticks even when
+    // sharing a busy core), blocking uses next to none.
+    let used = thread_cpu_ticks() - before;
+    assert!(used <= 3, "waiting used {used} CPU ticks");
+}
