@@ -95,11 +95,12 @@ fn thousand_chunks_arrive_in_order_through_a_slow_learner() {
                 .expect("a connected learner takes every chunk");
             assert_eq!(sequence, i);
         }
-        publisher.counters().clone()
+        publisher.counters()
     });
 
     // The learner queue holds 2 chunks and the learner checks every value of each chunk
-    // while the actor only copies, so the actor keeps running into backpressure.
+    // while the actor only copies, so the actor runs into backpressure whenever it is ahead
+    // (how often depends on scheduling; the backpressure test pins the mechanism itself).
     let mut next = 0u64;
     while next < CHUNKS {
         let chunk = learner
@@ -162,6 +163,7 @@ fn full_learner_queue_blocks_the_actor_and_a_retry_keeps_the_sequence() {
     );
     assert!(err.is_retryable());
     assert_eq!(publisher.counters().timed_out, 1);
+    assert_eq!(publisher.counters().backpressure_waits, 1);
 
     let first = receiver.recv_timeout(PATIENCE).unwrap().unwrap();
     assert_eq!(first.view().sections().global_state[0], 0.0);
@@ -395,4 +397,99 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     assert_eq!(learner.publish_policy(4, &weights(4)).unwrap(), 1);
     let counters = actor.join().unwrap();
     assert_eq!((counters.accepted, counters.rejected), (2, 0));
+}
+
+#[test]
+fn foreign_publisher_with_another_layout_version_is_rejected() {
+    use pegmarl_core::transport::{CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkHeader, run_id_hash};
+    let cfg = config("foreign_publisher");
+    let n = node(&cfg, "both");
+    let mut receiver = TrajectoryReceiver::create(&n, dims(3), 0..=0).unwrap();
+    let layout = ChunkLayout::new(dims(3)).unwrap();
+    let good = payload(&layout, 1.0);
+    // What another implementation of the wire format would do, through iceoryx2 directly.
+    let service = n
+        .node()
+        .service_builder(&n.names().trajectories.as_str().try_into().unwrap())
+        .publish_subscribe::<[f32]>()
+        .user_header::<ChunkHeader>()
+        .open()
+        .unwrap();
+    let foreign = service
+        .publisher_builder()
+        .initial_max_slice_len(good.len())
+        .create()
+        .unwrap();
+    let d = dims(3);
+    let header = ChunkHeader {
+        magic: CHUNK_MAGIC,
+        layout_version: CHUNK_LAYOUT_VERSION + 1,
+        run_id_hash: run_id_hash(&cfg.run_id),
+        actor_id: 9,
+        flags: 0,
+        policy_version: 0,
+        sequence: 0,
+        num_envs: d.num_envs,
+        steps_per_env: d.steps_per_env,
+        num_agents: d.num_agents,
+        global_state_dim: d.global_state_dim,
+        obs_dim: d.obs_dim,
+        personal_dim: d.personal_dim,
+        num_actions: d.num_actions,
+        reserved: 0,
+        payload_len: good.len() as u64,
+    };
+    let mut sample = foreign
+        .loan_slice_uninit(good.len())
+        .unwrap()
+        .write_from_slice(&good);
+    *sample.user_header_mut() = header;
+    assert_eq!(sample.send().unwrap(), 1);
+    assert!(receiver.try_recv().unwrap().is_none());
+    let c = receiver.counters();
+    assert_eq!((c.received, c.accepted), (1, 0));
+    assert_eq!(c.rejected(RejectKind::WrongLayoutVersion), 1);
+    // Not attributed to actor 9: the header's identity is not trusted.
+    assert!(!c.per_actor.contains_key(&9));
+
+    // The same data with the right version is accepted.
+    let mut sample = foreign
+        .loan_slice_uninit(good.len())
+        .unwrap()
+        .write_from_slice(&good);
+    *sample.user_header_mut() = ChunkHeader {
+        layout_version: CHUNK_LAYOUT_VERSION,
+        sequence: 1,
+        ..header
+    };
+    assert_eq!(sample.send().unwrap(), 1);
+    let chunk = receiver.try_recv().unwrap().unwrap();
+    assert_eq!(chunk.header().actor_id, 9);
+}
+
+/// CPU time (user + system, in clock ticks) this thread has used so far.
+#[cfg(target_os = "linux")]
+fn thread_cpu_ticks() -> u64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let after_name = &stat[stat.rfind(')').unwrap() + 2..];
+    let fields: Vec<&str> = after_name.split_whitespace().collect();
+    fields[11].parse::<u64>().unwrap() + fields[12].parse::<u64>().unwrap()
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn waiting_learner_and_actor_do_not_burn_cpu() {
+    let cfg = config("no_busy_wait");
+    let n = node(&cfg, "both");
+    let mut learner = LearnerEndpoint::create(&n, dims(2), 0..=0, 4).unwrap();
+    let mut actor = PolicySubscriber::create(&n, 4).unwrap();
+    let wait = Duration::from_millis(400);
+    let before = thread_cpu_ticks();
+    assert!(learner.recv_timeout(wait).unwrap().is_none());
+    assert!(actor.wait_for_version(1, wait).unwrap().is_none());
+    // 800 ms of waiting; polling would use most of it (tens of 10 ms ticks even when
+    // sharing a busy core), blocking uses next to none.
+    let used = thread_cpu_ticks() - before;
+    assert!(used <= 3, "waiting used {used} CPU ticks");
 }
