@@ -9,6 +9,8 @@
 //! `src/main.rs` only parses the command line, sets up tracing and signals, and calls [`run`].
 #![deny(missing_docs)]
 
+pub mod cli;
+
 use pegmarl_core::config::{ConfigError, RunConfig};
 use pegmarl_core::env::{EnvError, scenario_spec};
 use pegmarl_core::nn::MlpSpec;

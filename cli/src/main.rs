@@ -35,12 +35,26 @@ enum Command {
     EvalExperts(cmd::eval_experts::EvalExpertsArgs),
     /// Render an episode (GIF, PNG, ASCII) or a state-visitation heatmap (PNG).
     Render(cmd::render::RenderArgs),
+    /// Train: launch the discriminator service, the learner and N actors as local processes.
+    Train(cmd::train::TrainArgs),
+    /// Plot learning curves of run directories (mean ± std across seeds, per mode).
+    Plot(cmd::plot::PlotArgs),
+    /// Run the learner process on its own (what `train` launches).
+    Learner(pegmarl_learner::cli::LearnerArgs),
+    /// Run one actor process on its own (what `train` launches; start more to scale).
+    Actor(pegmarl_actor::cli::ActorArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     pegmarl_core::process::init_tracing(cli.log_json);
+    let runtime = || tokio::runtime::Runtime::new().map_err(anyhow::Error::from);
+    let shutdown = pegmarl_core::process::shutdown_signal;
     match cli.command {
+        Command::Train(a) => runtime()?.block_on(cmd::train::run(a)),
+        Command::Plot(a) => cmd::plot::run(a),
+        Command::Learner(a) => runtime()?.block_on(pegmarl_learner::cli::run_cli(a, shutdown())),
+        Command::Actor(a) => runtime()?.block_on(pegmarl_actor::cli::run_cli(a, shutdown())),
         Command::Bench(c) => cmd::bench::run(c),
         Command::Config(c) => cmd::config::run(c),
         Command::EvalExperts(a) => cmd::eval_experts::run(a),

@@ -8,6 +8,7 @@
 //! - [`env`]: the paper's environments (lava, door, coopnav-wall and every personalized MDP),
 //!   batched and seeded, with BFS experts and scripted oracle plans;
 //! - [`render`]: ASCII frames, PNG frames, animated GIFs and visitation heatmaps;
+//! - [`plot`]: learning-curve PNGs (mean ± std across seeds);
 //! - [`policy`]: the agents' policies as actors run them and the broadcast weight layout;
 //! - [`rollout`]: on-policy rollout collection into time-major buffers;
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
@@ -25,6 +26,7 @@ pub mod demo;
 pub mod env;
 pub mod mode;
 pub mod nn;
+pub mod plot;
 pub mod policy;
 pub mod process;
 pub mod render;

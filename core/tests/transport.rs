@@ -436,8 +436,8 @@ fn foreign_publisher_with_another_layout_version_is_rejected() {
         obs_dim: d.obs_dim,
         personal_dim: d.personal_dim,
         num_actions: d.num_actions,
-        reserved: 0,
         payload_len: good.len() as u64,
+        ..ChunkHeader::default()
     };
     let mut sample = foreign
         .loan_slice_uninit(good.len())

@@ -1,43 +1,25 @@
 //! PegMARL learner process.
 //!
-//! The library owns the behaviour; `src/main.rs` only parses the command line, sets up tracing
-//! and signals, and calls [`run`] with a shutdown future.
+//! The learner assembles each on-policy iteration from the chunks its actors stream over
+//! iceoryx2 (DESIGN §4), asks the discriminator service to update and to shape the rewards
+//! (unless mode = mappo), runs MAPPO, publishes the new weights, writes metrics and
+//! checkpoints. `src/main.rs` only parses the command line, sets up tracing and signals, and
+//! calls [`run`].
+//!
+//! Modules: [`ppo`] (GAE, losses, the per-agent update), [`mappo`] (all agents, an iteration),
+//! [`shaping`] (the discriminator-service client), [`trainer`] (an iteration with metrics and
+//! checkpoints, independent of where rollouts come from), [`local`] (in-process rollout
+//! workers), [`metrics`] (metrics.csv/jsonl), [`process`] (the learner process over iceoryx2).
 #![deny(missing_docs)]
 
+pub mod cli;
 pub mod local;
 pub mod mappo;
 pub mod metrics;
 pub mod ppo;
+pub mod process;
 pub mod shaping;
 pub mod trainer;
 
-use pegmarl_core::config::RunConfig;
-use std::future::Future;
 
-/// Why the learner stopped with an error.
-#[derive(Debug, thiserror::Error)]
-pub enum LearnerError {
-    /// The configuration was rejected.
-    #[error(transparent)]
-    Config(#[from] pegmarl_core::config::ConfigError),
-}
-
-/// Runs the learner until `shutdown` resolves.
-///
-/// The rollout/transport behaviour arrives with the actor–learner issue; today the process
-/// validates its configuration, reports what it would serve and waits for shutdown.
-pub async fn run(
-    config: RunConfig,
-    shutdown: impl Future<Output = ()>,
-) -> Result<(), LearnerError> {
-    config.validate()?;
-    tracing::info!(
-        scenario = %config.scenario,
-        mode = %config.mode,
-        run_id = %config.transport.run_id,
-        "learner started"
-    );
-    shutdown.await;
-    tracing::info!("learner stopped");
-    Ok(())
-}
+pub use process::{LearnerOptions, LearnerReport, run};

@@ -1,17 +1,14 @@
 //! `pegmarl-learner`: CLI, tracing and signals around [`pegmarl_learner::run`].
 
 use clap::Parser;
-use pegmarl_core::config::RunConfig;
 use pegmarl_core::process::{init_tracing, shutdown_signal};
-use std::path::PathBuf;
+use pegmarl_learner::cli::{LearnerArgs, run_cli};
 
-/// PegMARL learner process.
 #[derive(Debug, Parser)]
-#[command(version, about)]
+#[command(version, about = "PegMARL MAPPO learner (see `pegmarl learner --help`)")]
 struct Args {
-    /// Run configuration (TOML). Without it the defaults are used.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    learner: LearnerArgs,
     /// Log JSON lines instead of human-readable ones.
     #[arg(long)]
     log_json: bool,
@@ -21,10 +18,5 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     init_tracing(args.log_json);
-    let config = match &args.config {
-        Some(path) => RunConfig::load(path)?,
-        None => RunConfig::default(),
-    };
-    pegmarl_learner::run(config, shutdown_signal()).await?;
-    Ok(())
+    run_cli(args.learner, shutdown_signal()).await
 }

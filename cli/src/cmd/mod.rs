@@ -3,4 +3,6 @@
 pub mod bench;
 pub mod config;
 pub mod eval_experts;
+pub mod plot;
 pub mod render;
+pub mod train;

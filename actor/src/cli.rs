@@ -1,0 +1,43 @@
+//! The actor's command line, shared by the `pegmarl-actor` binary and `pegmarl actor`.
+
+use pegmarl_core::config::RunConfig;
+use std::future::Future;
+use std::path::PathBuf;
+
+/// PegMARL rollout actor: steps vectorised environments with the learner's latest policy and
+/// streams trajectory chunks to it over iceoryx2 shared memory. Start `actors.count` of them
+/// (ids 0..count) against one learner; a restarted actor rejoins on its own.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ActorArgs {
+    /// Run configuration (TOML); must be the learner's. Without it the defaults are used.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// This actor's id, in 0..actors.count.
+    #[arg(long, default_value_t = 0)]
+    pub actor_id: u32,
+    /// Print the final counters as one JSON object on stdout when stopping.
+    #[arg(long)]
+    pub report_json: bool,
+}
+
+/// Loads the config and runs the actor until `shutdown`.
+pub async fn run_cli(args: ActorArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let config = match &args.config {
+        Some(path) => RunConfig::load(path)?,
+        None => RunConfig::default(),
+    };
+    let report = crate::run(config, args.actor_id, shutdown).await?;
+    if args.report_json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "report": "actor",
+                "actor_id": args.actor_id,
+                "chunks_published": report.chunks_published,
+                "env_steps": report.env_steps,
+                "last_policy_version": report.last_policy_version,
+            })
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,96 @@
+//! `pegmarl plot`: learning curves (mean ± std across seeds) of one or more run directories,
+//! grouped by mode; `pegmarl train` also draws one for its own run.
+
+use anyhow::{Context, bail};
+use clap::Args;
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::plot::{CurveGroup, CurvePlot, draw_curves};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `pegmarl plot`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// Run directories (each with config.toml and metrics.csv); runs of the same mode are one
+    /// curve with mean ± std across them.
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// Column of metrics.csv to plot against env_steps.
+    #[arg(long, default_value = "mean_return")]
+    metric: String,
+    /// Output PNG.
+    #[arg(long)]
+    out: PathBuf,
+    /// Title (default: the scenario).
+    #[arg(long)]
+    title: Option<String>,
+}
+
+/// `(env_steps, metric)` of every row of a run's metrics.csv.
+pub fn read_metric(run_dir: &Path, metric: &str) -> anyhow::Result<Vec<(f64, f64)>> {
+    let path = run_dir.join("metrics.csv");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("metrics.csv is empty")?.split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .with_context(|| format!("{}: no column `{name}`", path.display()))
+    };
+    let (xc, yc) = (col("env_steps")?, col(metric)?);
+    let mut points = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells.len() != header.len() {
+            bail!("{} line {}: {} cells, header has {}", path.display(), i + 2, cells.len(), header.len());
+        }
+        let x: f64 = cells[xc].parse().with_context(|| format!("{} line {}: env_steps", path.display(), i + 2))?;
+        let y = if cells[yc].is_empty() { f64::NAN } else { cells[yc].parse().with_context(|| format!("{} line {}: {metric}", path.display(), i + 2))? };
+        points.push((x, y));
+    }
+    Ok(points)
+}
+
+/// Draws `learning_curve.png` (mean return) and `success_rate.png` of one run into its directory.
+pub fn plot_run(run_dir: &Path, config: &RunConfig) -> anyhow::Result<()> {
+    let oracle = pegmarl_core::env::scenario_spec(&config.scenario)?.oracle_return.map(f64::from);
+    for (metric, file, label) in [("mean_return", "learning_curve.png", "mean return"), ("success_rate", "success_rate.png", "success rate")] {
+        let points = read_metric(run_dir, metric)?;
+        if !points.iter().any(|p| p.1.is_finite()) {
+            continue;
+        }
+        let groups = [CurveGroup { label: config.mode.to_string(), runs: vec![points] }];
+        let title = format!("{} — {} (seed {})", config.scenario, config.mode, config.seed);
+        let reference = if metric == "mean_return" { oracle.map(|o| (o, "oracle")) } else { None };
+        draw_curves(
+            &run_dir.join(file),
+            &CurvePlot { title: &title, x_label: "env steps", y_label: label, groups: &groups, reference },
+            (800, 480),
+        )?;
+    }
+    Ok(())
+}
+
+/// Runs `pegmarl plot`.
+pub fn run(args: PlotArgs) -> anyhow::Result<()> {
+    let mut by_mode: BTreeMap<String, Vec<Vec<(f64, f64)>>> = BTreeMap::new();
+    let mut scenario = None;
+    for run in &args.runs {
+        let config = RunConfig::load(&run.join("config.toml"))?;
+        scenario.get_or_insert(config.scenario.clone());
+        by_mode.entry(config.mode.to_string()).or_default().push(read_metric(run, &args.metric)?);
+    }
+    let scenario = scenario.unwrap_or_default();
+    let oracle = pegmarl_core::env::scenario_spec(&scenario).ok().and_then(|s| s.oracle_return).map(f64::from);
+    let groups: Vec<CurveGroup> = by_mode.into_iter().map(|(label, runs)| CurveGroup { label, runs }).collect();
+    let title = args.title.unwrap_or_else(|| scenario.clone());
+    let reference = if args.metric == "mean_return" { oracle.map(|o| (o, "oracle")) } else { None };
+    draw_curves(
+        &args.out,
+        &CurvePlot { title: &title, x_label: "env steps", y_label: &args.metric, groups: &groups, reference },
+        (900, 540),
+    )?;
+    println!("{}", args.out.display());
+    Ok(())
+}

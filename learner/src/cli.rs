@@ -1,0 +1,61 @@
+//! The learner's command line, shared by the `pegmarl-learner` binary and `pegmarl learner`.
+
+use crate::process::LearnerOptions;
+use pegmarl_core::config::RunConfig;
+use std::future::Future;
+use std::path::PathBuf;
+
+/// PegMARL MAPPO learner: receives trajectory chunks from the actors over iceoryx2, asks the
+/// discriminator service for shaped rewards (unless mode = mappo), updates every agent's
+/// policy and critic, and publishes the new weights.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LearnerArgs {
+    /// Run configuration (TOML). Without it the defaults are used.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Run directory for config.toml, metrics.csv/jsonl and checkpoints/.
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// Discriminator service endpoint, e.g. http://127.0.0.1:50051 (required unless mode = mappo).
+    #[arg(long)]
+    pub discriminator: Option<String>,
+    /// Continue from <run-dir>/checkpoints/learner.ckpt.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print every metrics row as one JSON line on stdout.
+    #[arg(long)]
+    pub progress_json: bool,
+    /// Print the final counters as one JSON object on stdout when stopping.
+    #[arg(long)]
+    pub report_json: bool,
+}
+
+/// Loads the config and runs the learner until done or `shutdown`.
+pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let config = match &args.config {
+        Some(path) => RunConfig::load(path)?,
+        None => RunConfig::default(),
+    };
+    let options = LearnerOptions {
+        run_dir: args.run_dir,
+        discriminator: args.discriminator,
+        resume: args.resume,
+        progress_json: args.progress_json,
+    };
+    let report = crate::run(config, options, shutdown).await?;
+    if args.report_json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "report": "learner",
+                "iterations": report.iterations,
+                "env_steps": report.env_steps,
+                "chunks_received": report.chunks_received,
+                "chunks_accepted": report.chunks_accepted,
+                "chunks_rejected": report.chunks_rejected,
+                "accepted_per_actor": report.accepted_per_actor,
+            })
+        );
+    }
+    Ok(())
+}

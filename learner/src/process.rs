@@ -1,0 +1,267 @@
+//! The learner process: iterations assembled from actor chunks received over iceoryx2.
+
+use crate::metrics::{IterationMetrics, MetricsError, MetricsWriter};
+use crate::shaping::{DiscriminatorClient, ShapingError};
+use crate::trainer::{RolloutTimings, Trainer, TrainerError};
+use pegmarl_core::config::{ConfigError, RunConfig};
+use pegmarl_core::env::{EnvError, scenario_spec};
+use pegmarl_core::rollout::{EpisodeStats, Rollout, chunk as rollout_chunk};
+use pegmarl_core::transport::{LearnerEndpoint, TransportError, TransportNode};
+use std::collections::BTreeSet;
+use std::future::Future;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long one wait for chunks blocks before the stop flag is checked again.
+const STOP_CHECK: Duration = Duration::from_millis(200);
+
+/// File name of the learner's checkpoint inside `<run-dir>/checkpoints/`.
+pub const CHECKPOINT_FILE: &str = "learner.ckpt";
+
+/// Why the learner stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// The configuration was rejected.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The scenario is unknown.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// The discriminator service failed or does not fit the run.
+    #[error(transparent)]
+    Shaping(#[from] ShapingError),
+    /// Training failed.
+    #[error(transparent)]
+    Trainer(#[from] TrainerError),
+    /// Shared memory failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// Metrics could not be written.
+    #[error(transparent)]
+    Metrics(#[from] MetricsError),
+    /// The run directory could not be prepared.
+    #[error("cannot prepare run directory {}: {source}", path.display())]
+    RunDir {
+        /// The directory.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The blocking worker thread panicked.
+    #[error("learner worker thread failed: {0}")]
+    Worker(String),
+}
+
+/// Where the learner writes and what it connects to.
+#[derive(Debug, Clone)]
+pub struct LearnerOptions {
+    /// Run directory: `config.toml`, `metrics.csv`, `metrics.jsonl`, `checkpoints/`.
+    pub run_dir: PathBuf,
+    /// Discriminator service endpoint (`http://127.0.0.1:50051`); required unless mode = mappo.
+    pub discriminator: Option<String>,
+    /// Continue from `<run-dir>/checkpoints/learner.ckpt`.
+    pub resume: bool,
+    /// Print every metrics row as one JSON line on stdout (the `pegmarl train` launcher reads
+    /// them for its progress bar).
+    pub progress_json: bool,
+}
+
+/// What the learner did, for logs and tests.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LearnerReport {
+    /// Iterations completed (including those before a resume).
+    pub iterations: u64,
+    /// Environment steps trained on.
+    pub env_steps: u64,
+    /// Chunks taken from shared memory.
+    pub chunks_received: u64,
+    /// Chunks accepted.
+    pub chunks_accepted: u64,
+    /// Chunks rejected (any reason).
+    pub chunks_rejected: u64,
+    /// Accepted chunks per actor id.
+    pub accepted_per_actor: Vec<(u32, u64)>,
+}
+
+/// Path of the learner checkpoint in a run directory.
+pub fn checkpoint_path(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints").join(CHECKPOINT_FILE)
+}
+
+/// Runs the learner until the step budget is spent or `shutdown` resolves; writes a final
+/// checkpoint either way.
+pub async fn run(
+    config: RunConfig,
+    options: LearnerOptions,
+    shutdown: impl Future<Output = ()>,
+) -> Result<LearnerReport, LearnerError> {
+    config.validate()?;
+    let spec = scenario_spec(&config.scenario)?;
+    let client = match (&options.discriminator, config.mode.uses_discriminator()) {
+        (Some(endpoint), true) => Some(
+            DiscriminatorClient::connect(
+                endpoint,
+                config.service.token.clone(),
+                config.service.max_message_bytes,
+                &spec,
+                config.mode,
+            )
+            .await?,
+        ),
+        _ => None,
+    };
+    let trainer = Trainer::new(config, client)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let handle = tokio::runtime::Handle::current();
+    let worker = {
+        let stop = stop.clone();
+        tokio::task::spawn_blocking(move || run_blocking(trainer, &options, &stop, &handle))
+    };
+    tokio::pin!(worker);
+    tokio::select! {
+        result = &mut worker => result.map_err(|e| LearnerError::Worker(e.to_string()))?,
+        () = shutdown => {
+            stop.store(true, Ordering::Relaxed);
+            worker.await.map_err(|e| LearnerError::Worker(e.to_string()))?
+        }
+    }
+}
+
+fn prepare_run_dir(trainer: &Trainer, run_dir: &Path) -> Result<(), LearnerError> {
+    let io = |source| LearnerError::RunDir { path: run_dir.to_path_buf(), source };
+    std::fs::create_dir_all(run_dir.join("checkpoints")).map_err(io)?;
+    std::fs::write(run_dir.join("config.toml"), trainer.config().to_toml_string()).map_err(io)?;
+    Ok(())
+}
+
+fn run_blocking(
+    mut trainer: Trainer,
+    options: &LearnerOptions,
+    stop: &AtomicBool,
+    handle: &tokio::runtime::Handle,
+) -> Result<LearnerReport, LearnerError> {
+    let config = trainer.config().clone();
+    prepare_run_dir(&trainer, &options.run_dir)?;
+    let ckpt = checkpoint_path(&options.run_dir);
+    if options.resume && ckpt.exists() {
+        trainer.restore_checkpoint(&ckpt)?;
+        tracing::info!(iteration = trainer.iteration(), env_steps = trainer.env_steps(), "resumed from checkpoint");
+    }
+    let spec = trainer.spec().clone();
+    let actors = config.actors.count as usize;
+    let envs = config.actors.envs_per_actor as usize;
+    let steps = (config.ppo.buffer_steps / (actors as u64 * envs as u64)).max(1) as usize;
+    let mut pool: Vec<Rollout> = (0..actors).map(|_| Rollout::new(&spec, envs, steps)).collect();
+    let max_dims = rollout_chunk::dims_of(&pool[0], spec.num_actions);
+
+    let node = TransportNode::create(&config.transport, config.actors.count, "learner")?;
+    let version = trainer.iteration();
+    let mut endpoint = LearnerEndpoint::create(&node, max_dims, version..=version, trainer.policy_weights().len())?;
+    endpoint.publish_policy(version, trainer.policy_weights())?;
+    let mut metrics = MetricsWriter::open(&options.run_dir)?;
+    let timeout = Duration::from_millis(config.transport.actor_timeout_ms);
+    tracing::info!(
+        scenario = %config.scenario,
+        mode = %config.mode,
+        actors,
+        steps_per_env = steps,
+        policy_version = version,
+        "learner started"
+    );
+
+    'training: while !trainer.finished() {
+        let version = trainer.iteration();
+        endpoint.trajectories_mut().set_policy_versions(version..=version);
+        let rejected_before = rejected_total(&endpoint);
+        let start = Instant::now();
+        let mut transport_s = 0.0;
+        let mut got: BTreeSet<u32> = BTreeSet::new();
+        let mut used = 0usize;
+        let mut episodes = EpisodeStats::default();
+        let mut first_at: Option<Instant> = None;
+        while got.len() < actors {
+            if stop.load(Ordering::Relaxed) {
+                break 'training;
+            }
+            let wait = match first_at {
+                None => STOP_CHECK,
+                Some(t) => timeout.saturating_sub(t.elapsed()).min(STOP_CHECK),
+            };
+            match endpoint.recv_timeout(wait)? {
+                Some(chunk) => {
+                    let t0 = Instant::now();
+                    let actor = chunk.header().actor_id;
+                    if !got.insert(actor) || used == pool.len() {
+                        tracing::warn!(actor_id = actor, policy_version = version, "second share from one actor ignored");
+                        continue;
+                    }
+                    rollout_chunk::read_view(&chunk.view(), &mut pool[used]);
+                    let s = chunk.header().episode_summary();
+                    episodes.merge(&EpisodeStats {
+                        count: u64::from(s.episodes),
+                        return_sum: s.return_sum,
+                        successes: u64::from(s.successes),
+                        collision_steps: u64::from(s.collision_steps),
+                        length_sum: s.length_sum,
+                    });
+                    used += 1;
+                    first_at.get_or_insert_with(Instant::now);
+                    transport_s += t0.elapsed().as_secs_f64();
+                }
+                None => {
+                    if first_at.is_some_and(|t| t.elapsed() >= timeout) {
+                        let missing: Vec<u32> = (0..actors as u32).filter(|a| !got.contains(a)).collect();
+                        tracing::warn!(policy_version = version, ?missing, "actors silent past the timeout are left out of this iteration");
+                        break;
+                    }
+                }
+            }
+        }
+        let rollout_s = start.elapsed().as_secs_f64() - transport_s;
+        let timings = RolloutTimings {
+            rollout_s,
+            transport_s,
+            chunks_accepted: used as u64,
+            chunks_rejected: rejected_total(&endpoint) - rejected_before,
+        };
+        let refs: Vec<&Rollout> = pool[..used].iter().collect();
+        let row: IterationMetrics = handle.block_on(trainer.iterate(&refs, &episodes, timings))?;
+        metrics.append(&row)?;
+        if options.progress_json {
+            println!("{}", serde_json::to_string(&row).expect("metrics rows serialise"));
+        }
+        // After the last iteration no actor needs new weights: publishing them would only make
+        // actors collect a share nobody trains on.
+        if !trainer.finished() {
+            endpoint.publish_policy(trainer.iteration(), trainer.policy_weights())?;
+        }
+        if trainer.iteration() % config.checkpoint_every == 0 {
+            trainer.save_checkpoint(&ckpt)?;
+        }
+    }
+    trainer.save_checkpoint(&ckpt)?;
+    let c = endpoint.trajectories().counters();
+    let report = LearnerReport {
+        iterations: trainer.iteration(),
+        env_steps: trainer.env_steps(),
+        chunks_received: c.received,
+        chunks_accepted: c.accepted,
+        chunks_rejected: c.received - c.accepted,
+        accepted_per_actor: c.per_actor.iter().map(|(&a, s)| (a, s.accepted)).collect(),
+    };
+    tracing::info!(
+        iterations = report.iterations,
+        env_steps = report.env_steps,
+        chunks_received = report.chunks_received,
+        chunks_rejected = report.chunks_rejected,
+        "learner stopped"
+    );
+    Ok(report)
+}
+
+fn rejected_total(endpoint: &LearnerEndpoint) -> u64 {
+    let c = endpoint.trajectories().counters();
+    c.received - c.accepted
+}
