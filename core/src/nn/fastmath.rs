@@ -7,8 +7,8 @@
 //! Derivation. `e^x = 2^n · e^r` with `n = round(x · log2 e)` and
 //! `r = x - n ln 2 ∈ [-½ ln 2, ½ ln 2]`; `n ln 2` is subtracted in two parts (Cody–Waite: a
 //! `LN2_HI` with few mantissa bits so `n · LN2_HI` is exact, then the remainder `LN2_LO`), so `r`
-//! carries no rounding error from the reduction. `e^r` is its Taylor series to degree 7; the
-//! remainder is at most `(½ ln 2)^8 / 8! ≈ 5e-9` relative, below f32 resolution. `2^n` is built
+//! carries no rounding error from the reduction. `e^r` is its Taylor series to degree 6; the
+//! remainder is at most `(½ ln 2)^7 / 7! ≈ 1.2e-7` relative, about one f32 ulp. `2^n` is built
 //! directly in the exponent bits. The rounding uses the `1.5 · 2^23` trick: adding it to
 //! `|y| < 2^22` leaves `round(y)` in the low mantissa bits, from where it is read as an integer
 //! without a float-to-int conversion.
@@ -31,13 +31,12 @@ const EXP_MAX: f32 = 88.0;
 const LN2_HI: f32 = 0.693_359_4;
 const LN2_LO: f32 = -2.121_944_4e-4;
 
-/// `1 / k!` for k = 2..=7 (Taylor coefficients of `e^r`).
+/// `1 / k!` for k = 2..=6 (Taylor coefficients of `e^r`).
 const C2: f32 = 1.0 / 2.0;
 const C3: f32 = 1.0 / 6.0;
 const C4: f32 = 1.0 / 24.0;
 const C5: f32 = 1.0 / 120.0;
 const C6: f32 = 1.0 / 720.0;
-const C7: f32 = 1.0 / 5040.0;
 
 /// `e^x` for `x ∈ [-87, 88]` (inputs outside are clamped to that range), relative error ~2e-7.
 #[inline(always)]
@@ -46,11 +45,17 @@ pub fn exp(x: f32) -> f32 {
     // through and yields NaN).
     let x = if x < EXP_MIN { EXP_MIN } else { x };
     let x = if x > EXP_MAX { EXP_MAX } else { x };
+    exp_in_range(x)
+}
+
+/// [`exp`] without the clamp, for callers whose `x` is already inside `[-87, 88]`.
+#[inline(always)]
+fn exp_in_range(x: f32) -> f32 {
     let t = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
     let n_f = t - ROUND_MAGIC;
     let r = (x - n_f * LN2_HI) - n_f * LN2_LO;
     let n = t.to_bits().wrapping_sub(ROUND_MAGIC_BITS) as i32;
-    let p = 1.0 + r * (1.0 + r * (C2 + r * (C3 + r * (C4 + r * (C5 + r * (C6 + r * C7))))));
+    let p = 1.0 + r * (1.0 + r * (C2 + r * (C3 + r * (C4 + r * (C5 + r * C6)))));
     // Biased exponent n + 127 ∈ [1, 254] for the clamped range: a normal power of two.
     let scale = f32::from_bits((n.wrapping_add(127) as u32) << 23);
     p * scale
@@ -61,23 +66,27 @@ pub fn exp(x: f32) -> f32 {
 pub fn tanh(x: f32) -> f32 {
     let x = if x < -TANH_CLAMP { -TANH_CLAMP } else { x };
     let x = if x > TANH_CLAMP { TANH_CLAMP } else { x };
-    let e = exp(2.0 * x);
+    // |2x| <= 18, well inside exp's range.
+    let e = exp_in_range(2.0 * x);
     (e - 1.0) / (e + 1.0)
 }
 
 /// Applies [`tanh`] to every element in place, with the widest SIMD the CPU offers.
 ///
 /// The build targets baseline x86-64 (SSE2, 4 lanes); on CPUs with AVX2 or AVX-512 the same loop
-/// compiled for 8 or 16 lanes is chosen at run time. Rust never fuses a multiply and an add
-/// behind the programmer's back, so every variant performs the same IEEE operations and returns
-/// bit-identical results.
+/// compiled for 8 or 16 lanes is chosen at run time (AVX-512 only when the compiler is Rust 1.89
+/// or newer, see `build.rs`). Rust never fuses a multiply and an add behind the programmer's back,
+/// so every variant performs the same IEEE operations and returns bit-identical results.
 pub fn tanh_in_place(values: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", pegmarl_avx512))]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F, checked just above.
             return unsafe { simd::tanh_in_place_avx512(values) };
         }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
             return unsafe { simd::tanh_in_place_avx2(values) };
@@ -94,16 +103,21 @@ fn tanh_in_place_portable(values: &mut [f32]) {
     }
 }
 
-/// Copies of the tanh loop compiled with wider vector instruction sets.
+/// The tanh loop compiled for wider vector instruction sets.
 #[cfg(target_arch = "x86_64")]
 mod simd {
+    /// # Safety
+    /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) fn tanh_in_place_avx2(values: &mut [f32]) {
+    pub(super) unsafe fn tanh_in_place_avx2(values: &mut [f32]) {
         super::tanh_in_place_portable(values);
     }
 
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    #[cfg(pegmarl_avx512)]
     #[target_feature(enable = "avx512f")]
-    pub(super) fn tanh_in_place_avx512(values: &mut [f32]) {
+    pub(super) unsafe fn tanh_in_place_avx512(values: &mut [f32]) {
         super::tanh_in_place_portable(values);
     }
 }

@@ -3,12 +3,13 @@
 //! Layout. Parameters live in one `Vec<f32>`, layer after layer: the weight matrix `W` (out x in,
 //! column-major, so column `j` holds the weights leaving input `j`), then the bias `b` (out).
 //! Activations are `features x batch` column-major, so every sample is one contiguous column and
-//! a batch of rows `input[i*in..(i+1)*in]` is used as-is. A layer is then one matrix product
-//! `Z = W · X + b·1ᵀ` over the whole batch.
+//! a batch of rows `input[i*in..(i+1)*in]` is used as-is. A layer computes `Z = W · X + b·1ᵀ`
+//! column by column with the bias and activation fused in (see [`super::dense`]); the weight
+//! gradient `δ · Xᵀ`, a sum over the batch, is one GEMM.
 
 use super::Activation;
+use super::dense;
 use super::error::{NnError, first_non_finite};
-use super::fastmath;
 use super::gemm::{MatMut, MatRef, gemm};
 use super::init::orthogonal;
 use serde::{Deserialize, Serialize};
@@ -199,24 +200,20 @@ impl Mlp {
             let (before, after) = ws.activations.split_at_mut(ws.offsets[l + 1] * batch);
             let x = &before[ws.offsets[l] * batch..];
             let z = &mut after[..layer.outputs * batch];
-            let bias = &self.params[layer.bias_offset..layer.bias_offset + layer.outputs];
-            for column in z.chunks_exact_mut(layer.outputs) {
-                column.copy_from_slice(bias);
-            }
             let weights = &self.params[layer.weight_offset..layer.bias_offset];
-            gemm(
-                1.0,
-                MatRef::col_major(weights, layer.outputs, layer.inputs),
-                MatRef::col_major(x, layer.inputs, batch),
-                1.0,
-                MatMut::col_major(z, layer.outputs, batch),
-            );
-            if l != last {
-                match self.spec.activation {
-                    Activation::Tanh => fastmath::tanh_in_place(z),
-                    Activation::Relu => z.iter_mut().for_each(|v| *v = v.max(0.0)),
-                }
+            let transposed = &mut ws.transposed[..layer.outputs * layer.inputs];
+            if dense::needs_transpose(layer.outputs) {
+                dense::transpose_into(weights, layer.outputs, layer.inputs, transposed);
             }
+            let product = dense::Product {
+                a: weights,
+                a_t: transposed,
+                rows: layer.outputs,
+                cols: layer.inputs,
+                bias: Some(&self.params[layer.bias_offset..layer.bias_offset + layer.outputs]),
+                activation: (l != last).then_some(self.spec.activation),
+            };
+            dense::apply(&product, x, z);
         }
         ws.batch = Some(batch);
         let out_start = ws.offsets[self.layers.len()] * batch;
@@ -266,6 +263,7 @@ impl Mlp {
             offsets,
             delta,
             delta_next,
+            transposed,
             ..
         } = ws;
         delta[..grad_output.len()].copy_from_slice(grad_output);
@@ -302,11 +300,6 @@ impl Mlp {
                 grad_b.iter_mut().zip(column).for_each(|(g, v)| *g += v);
             }
             // d loss / d x = Wᵀ · δ, into the next buffer or the caller's grad_input.
-            let weights = MatRef::col_major(
-                &self.params[layer.weight_offset..layer.bias_offset],
-                layer.outputs,
-                layer.inputs,
-            );
             let target: &mut [f32] = if l > 0 {
                 &mut delta_next[..layer.inputs * batch]
             } else if let Some(gi) = grad_input.as_deref_mut() {
@@ -314,13 +307,18 @@ impl Mlp {
             } else {
                 break;
             };
-            gemm(
-                1.0,
-                weights.t(),
-                MatRef::col_major(d, layer.outputs, batch),
-                0.0,
-                MatMut::col_major(target, layer.inputs, batch),
-            );
+            let weights = &self.params[layer.weight_offset..layer.bias_offset];
+            let transposed = &mut transposed[..layer.outputs * layer.inputs];
+            dense::transpose_into(weights, layer.outputs, layer.inputs, transposed);
+            let product = dense::Product {
+                a: transposed,
+                a_t: weights,
+                rows: layer.inputs,
+                cols: layer.outputs,
+                bias: None,
+                activation: None,
+            };
+            dense::apply(&product, d, target);
             std::mem::swap(delta, delta_next);
         }
     }
@@ -353,6 +351,8 @@ pub struct MlpWorkspace {
     /// Backward scratch: gradient w.r.t. the current layer's output, and the one below.
     delta: Vec<f32>,
     delta_next: Vec<f32>,
+    /// A transposed weight matrix (narrow layers read weights row by row).
+    transposed: Vec<f32>,
     /// Batch size of the last forward (`None` before the first).
     batch: Option<usize>,
 }
@@ -368,7 +368,9 @@ impl MlpWorkspace {
         self.offsets.push(0);
         let mut total = layers[0].inputs;
         let mut widest = layers[0].inputs;
+        let mut largest = 0;
         for layer in layers {
+            largest = largest.max(layer.inputs * layer.outputs);
             self.offsets.push(total);
             total += layer.outputs;
             widest = widest.max(layer.outputs);
@@ -378,6 +380,7 @@ impl MlpWorkspace {
         self.activations.resize(total * batch, 0.0);
         self.delta.resize(widest * batch, 0.0);
         self.delta_next.resize(widest * batch, 0.0);
+        self.transposed.resize(largest, 0.0);
         self.batch = None;
     }
 }

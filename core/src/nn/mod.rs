@@ -7,6 +7,7 @@
 mod adam;
 pub mod categorical;
 mod clip;
+mod dense;
 mod error;
 pub mod fastmath;
 mod gemm;

@@ -34,11 +34,33 @@ pub fn parse_seconds(raw: &str) -> Result<f64, String> {
     Ok(seconds)
 }
 
-/// Calls `step` once to warm caches and buffers, then repeatedly until `seconds` have passed;
-/// returns `(calls, elapsed seconds)` of the timed part.
-pub fn measure(seconds: f64, mut step: impl FnMut()) -> (u64, f64) {
+/// One timed measurement.
+#[derive(Debug, Clone, Copy)]
+pub struct Measurement {
+    /// Calls of the measured step.
+    pub calls: u64,
+    /// Wall-clock seconds they took.
+    pub wall_s: f64,
+    /// Seconds this thread actually ran on a CPU meanwhile (Linux only): on a shared machine the
+    /// wall-clock rate includes time spent waiting for a core, this one does not.
+    pub cpu_s: Option<f64>,
+}
+
+/// Seconds this thread has run on a CPU, from `/proc/thread-self/schedstat` (nanosecond
+/// resolution); `None` where that file is unavailable or unreadable.
+fn thread_cpu_seconds() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: u64 = text.split_whitespace().next()?.parse().ok()?;
+    // Kernels without schedstats report 0 here.
+    (ns > 0).then_some(ns as f64 * 1e-9)
+}
+
+/// Calls `step` once to warm caches and buffers, then repeatedly until `seconds` of wall-clock
+/// time have passed.
+pub fn measure(seconds: f64, mut step: impl FnMut()) -> Measurement {
     step();
     let budget = Duration::from_secs_f64(seconds);
+    let cpu_start = thread_cpu_seconds();
     let start = Instant::now();
     let mut calls = 0;
     loop {
@@ -46,7 +68,15 @@ pub fn measure(seconds: f64, mut step: impl FnMut()) -> (u64, f64) {
         calls += 1;
         let elapsed = start.elapsed();
         if elapsed >= budget {
-            return (calls, elapsed.as_secs_f64());
+            let cpu_s = cpu_start
+                .zip(thread_cpu_seconds())
+                .map(|(a, b)| b - a)
+                .filter(|&d| d > 0.0);
+            return Measurement {
+                calls,
+                wall_s: elapsed.as_secs_f64(),
+                cpu_s,
+            };
         }
     }
 }
@@ -83,8 +113,16 @@ mod tests {
     #[test]
     fn measure_runs_at_least_once_after_warm_up() {
         let mut count = 0;
-        let (calls, elapsed) = measure(1e-3, || count += 1);
-        assert!(calls >= 1 && elapsed >= 1e-3);
-        assert_eq!(count as u64, calls + 1);
+        let m = measure(1e-3, || count += 1);
+        assert!(m.calls >= 1 && m.wall_s >= 1e-3);
+        assert_eq!(count as u64, m.calls + 1);
+        if let Some(cpu) = m.cpu_s {
+            // A busy loop cannot run longer on a CPU than on the wall clock (plus clock slack).
+            assert!(
+                cpu > 0.0 && cpu <= m.wall_s + 1e-2,
+                "cpu {cpu} wall {}",
+                m.wall_s
+            );
+        }
     }
 }
