@@ -362,6 +362,9 @@ mod tests {
         // Narrow (dot form) and wide (column form), with and without column remainders.
         for &(rows, cols) in &[
             (1, 64),
+            (7, 20),
+            (4, 8),
+            (6, 16),
             (5, 64),
             (3, 7),
             (64, 8),

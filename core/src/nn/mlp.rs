@@ -452,9 +452,9 @@ mod tests {
 
     /// Analytic f32 gradients (parameters and inputs) against central differences of the f64
     /// reference network (h = 1e-5, truncation error ~1e-10).
-    fn gradient_check(activation: Activation, seed: u64) {
+    fn gradient_check(spec: MlpSpec, seed: u64) {
+        let activation = spec.activation;
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        let spec = spec(activation);
         let mut net = Mlp::new(spec.clone(), 1.4, 1.0, &mut rng);
         // Non-zero biases so they are exercised too.
         for p in net.params_mut() {
@@ -510,36 +510,60 @@ mod tests {
 
     #[test]
     fn tanh_gradients_match_finite_differences() {
-        gradient_check(Activation::Tanh, 11);
+        gradient_check(spec(Activation::Tanh), 11);
     }
 
     #[test]
     fn relu_gradients_match_finite_differences() {
-        gradient_check(Activation::Relu, 12);
+        gradient_check(spec(Activation::Relu), 12);
+    }
+
+    /// Layers of 16 and 12 units take the wide (column) kernels, forward and backward; the single
+    /// output and the 9 inputs take the narrow (dot product) ones.
+    fn wide_spec(activation: Activation) -> MlpSpec {
+        MlpSpec {
+            input: 9,
+            hidden: vec![16, 12],
+            output: 1,
+            activation,
+        }
+    }
+
+    #[test]
+    fn wide_layer_gradients_match_finite_differences() {
+        gradient_check(wide_spec(Activation::Tanh), 13);
+        gradient_check(wide_spec(Activation::Relu), 14);
     }
 
     #[test]
     fn forward_matches_the_f64_reference_for_every_sample() {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
         for activation in [Activation::Tanh, Activation::Relu] {
-            let spec = spec(activation);
-            let net = Mlp::new(spec.clone(), 1.0, 1.0, &mut rng);
-            let batch = 37;
-            let inputs: Vec<f32> = (0..batch * 3)
-                .map(|_| rng.random_range(-2.0..2.0))
-                .collect();
-            let mut ws = MlpWorkspace::new();
-            let out = net.forward(&inputs, batch, &mut ws).to_vec();
-            assert_eq!(out.len(), batch * 2);
-            let p64: Vec<f64> = net.params().iter().map(|&v| f64::from(v)).collect();
-            for i in 0..batch {
-                let x: Vec<f64> = inputs[i * 3..(i + 1) * 3]
-                    .iter()
-                    .map(|&v| f64::from(v))
+            for spec in [spec(activation), wide_spec(activation)] {
+                let (n_in, n_out) = (spec.input, spec.output);
+                let net = Mlp::new(spec.clone(), 1.0, 1.0, &mut rng);
+                let batch = 37;
+                let inputs: Vec<f32> = (0..batch * n_in)
+                    .map(|_| rng.random_range(-2.0..2.0))
                     .collect();
-                let expect = reference_forward(&spec, &p64, &x);
-                for o in 0..2 {
-                    assert!((f64::from(out[i * 2 + o]) - expect[o]).abs() < 1e-5);
+                let mut ws = MlpWorkspace::new();
+                let out = net.forward(&inputs, batch, &mut ws).to_vec();
+                assert_eq!(out.len(), batch * n_out);
+                let p64: Vec<f64> = net.params().iter().map(|&v| f64::from(v)).collect();
+                for i in 0..batch {
+                    let x: Vec<f64> = inputs[i * n_in..(i + 1) * n_in]
+                        .iter()
+                        .map(|&v| f64::from(v))
+                        .collect();
+                    let expect = reference_forward(&spec, &p64, &x);
+                    for o in 0..n_out {
+                        let got = f64::from(out[i * n_out + o]);
+                        assert!(
+                            (got - expect[o]).abs() < 1e-5,
+                            "{spec:?} sample {i}: {got} vs {}",
+                            expect[o]
+                        );
+                    }
                 }
             }
         }
