@@ -5,8 +5,8 @@
 //! 8 inputs of depth). Instead every sample column is handled on its own while it sits in L1:
 //! `z_j = act(A x_j + b)`, vectorised along the output when the layer is wide (sum of scaled
 //! columns of `A`) and along the input when it is narrow (one 8-lane dot product per output row,
-//! all rows sharing each load of `x_j`). The weight-gradient product `δ Xᵀ` sums over the batch
-//! and stays a real GEMM.
+//! all rows sharing each load of `x_j`). Layers that are large in both directions (64 x 64) and
+//! the weight-gradient product `δ Xᵀ`, which sums over the batch, stay real GEMMs.
 //!
 //! The loops are compiled for baseline SSE2, AVX2 and (with Rust 1.89 or newer, see `build.rs`)
 //! AVX-512, picked at run time. Every variant performs the same IEEE operations in the same order —
@@ -15,10 +15,14 @@
 
 use super::Activation;
 use super::fastmath;
+use super::gemm::{MatMut, MatRef, gemm};
 
 /// Layers with at least this many outputs are vectorised along the output; narrower ones (at
 /// most `WIDE_OUTPUTS - 1` rows) along the input.
 const WIDE_OUTPUTS: usize = 8;
+/// Layers with at least this many inputs and outputs (the discriminator's 64 x 64) go through
+/// GEMM: there matrixmultiply's register-blocked FMA kernels beat the per-sample loops.
+const GEMM_MIN: usize = 16;
 /// Lanes of each dot-product accumulator (one AVX2 register).
 const LANES: usize = 8;
 
@@ -73,6 +77,9 @@ pub(crate) fn apply(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
         z.len() / p.rows,
         "dense: batch sizes differ"
     );
+    if p.rows >= GEMM_MIN && p.cols >= GEMM_MIN {
+        return apply_gemm(p, x, z);
+    }
     #[cfg(all(target_arch = "x86_64", pegmarl_avx512))]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
@@ -88,6 +95,35 @@ pub(crate) fn apply(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
         }
     }
     apply_portable(p, x, z);
+}
+
+/// Large layers: `Z = A X + b 1ᵀ` as one GEMM over the batch, then the activation in place.
+fn apply_gemm(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
+    let batch = x.len() / p.cols;
+    let z = &mut z[..p.rows * batch];
+    let beta = match p.bias {
+        Some(b) => {
+            for column in z.chunks_exact_mut(p.rows) {
+                column.copy_from_slice(b);
+            }
+            1.0
+        }
+        None => 0.0,
+    };
+    gemm(
+        1.0,
+        MatRef::col_major(p.a, p.rows, p.cols),
+        MatRef::col_major(&x[..p.cols * batch], p.cols, batch),
+        beta,
+        MatMut::col_major(z, p.rows, batch),
+    );
+    match p.activation {
+        None => {}
+        Some(Activation::Tanh) => fastmath::tanh_in_place(z),
+        Some(Activation::Relu) => z
+            .iter_mut()
+            .for_each(|v| *v = if *v > 0.0 { *v } else { 0.0 }),
+    }
 }
 
 /// Calls `$kernel::<R>(args…)` with the const `R` equal to the runtime row count (1 to 7), so each
@@ -362,6 +398,9 @@ mod tests {
         // Narrow (dot form) and wide (column form), with and without column remainders.
         for &(rows, cols) in &[
             (1, 64),
+            (16, 16),
+            (64, 64),
+            (20, 33),
             (7, 20),
             (4, 8),
             (6, 16),
@@ -400,12 +439,15 @@ mod tests {
                         "{rows}x{cols} {act:?}: {got} vs {want}"
                     );
                 }
-                let mut portable = vec![0.0; rows * batch];
-                apply_portable(&p, &x, &mut portable);
-                assert_eq!(
-                    z, portable,
-                    "{rows}x{cols}: dispatched loop differs from portable"
-                );
+                // Large layers go through GEMM, whose summation order is its own.
+                if rows < GEMM_MIN || cols < GEMM_MIN {
+                    let mut portable = vec![0.0; rows * batch];
+                    apply_portable(&p, &x, &mut portable);
+                    assert_eq!(
+                        z, portable,
+                        "{rows}x{cols}: dispatched loop differs from portable"
+                    );
+                }
             }
         }
     }

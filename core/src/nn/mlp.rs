@@ -518,12 +518,12 @@ mod tests {
         gradient_check(spec(Activation::Relu), 12);
     }
 
-    /// Layers of 16 and 12 units take the wide (column) kernels, forward and backward; the single
-    /// output and the 9 inputs take the narrow (dot product) ones.
+    /// The 9 -> 16 layer takes the wide (column) kernel, the 16 -> 16 one the GEMM path, the single
+    /// output the narrow (dot product) kernel, forward and backward.
     fn wide_spec(activation: Activation) -> MlpSpec {
         MlpSpec {
             input: 9,
-            hidden: vec![16, 12],
+            hidden: vec![16, 16],
             output: 1,
             activation,
         }
