@@ -59,7 +59,14 @@ impl MlpSpec {
 
     /// Length of the flat parameter vector of a network with this spec.
     pub fn num_params(&self) -> usize {
-        self.widths().windows(2).map(|w| w[1] * w[0] + w[1]).sum()
+        // Layer by layer without building the width list: this runs on every set_params.
+        let mut total = 0;
+        let mut inputs = self.input;
+        for &width in self.hidden.iter().chain(std::iter::once(&self.output)) {
+            total += width * inputs + width;
+            inputs = width;
+        }
+        total
     }
 }
 
@@ -238,11 +245,13 @@ impl Mlp {
             .expect("mlp backward: the workspace holds no forward pass");
         assert!(
             ws.offsets.len() == self.layers.len() + 2
+                && ws.offsets[1] == self.spec.input
                 && ws
                     .offsets
                     .windows(2)
-                    .zip(self.spec.widths())
-                    .all(|(o, w)| o[1] - o[0] == w),
+                    .skip(1)
+                    .zip(&self.layers)
+                    .all(|(o, layer)| o[1] - o[0] == layer.outputs),
             "mlp backward: the workspace's last forward was of a different network"
         );
         assert_eq!(
@@ -598,6 +607,55 @@ mod tests {
             );
         }
         assert!(net.forward(&[], 0, &mut ws).is_empty());
+    }
+
+    #[test]
+    fn workspace_stops_allocating_once_grown() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(8);
+        let net = Mlp::new(wide_spec(Activation::Tanh), 1.0, 1.0, &mut rng);
+        let mut ws = MlpWorkspace::new();
+        let input = vec![0.1; 64 * 9];
+        let mut grads = vec![0.0; net.num_params()];
+        net.forward(&input, 64, &mut ws);
+        net.backward(&mut ws, &[1.0; 64], &mut grads, None);
+        let buffers = |ws: &MlpWorkspace| {
+            [
+                ws.activations.as_ptr(),
+                ws.delta.as_ptr(),
+                ws.delta_next.as_ptr(),
+                ws.transposed.as_ptr(),
+            ]
+        };
+        // delta and delta_next swap roles in backward; compare as a set.
+        let mut before = buffers(&ws);
+        for batch in [64, 17, 64, 1] {
+            net.forward(&input[..batch * 9], batch, &mut ws);
+            net.backward(&mut ws, &vec![1.0; batch], &mut grads, None);
+        }
+        let mut after = buffers(&ws);
+        before.sort();
+        after.sort();
+        assert_eq!(before, after, "a buffer was reallocated");
+    }
+
+    #[test]
+    #[should_panic(expected = "different network")]
+    fn backward_refuses_a_workspace_of_another_network() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(8);
+        let a = Mlp::new(spec(Activation::Tanh), 1.0, 1.0, &mut rng);
+        let b = Mlp::new(
+            MlpSpec {
+                hidden: vec![6, 4],
+                ..spec(Activation::Tanh)
+            },
+            1.0,
+            1.0,
+            &mut rng,
+        );
+        let mut ws = MlpWorkspace::new();
+        a.forward(&[0.0; 3], 1, &mut ws);
+        let mut grads = vec![0.0; b.num_params()];
+        b.backward(&mut ws, &[0.0; 2], &mut grads, None);
     }
 
     #[test]
