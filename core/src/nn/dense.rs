@@ -8,13 +8,14 @@
 //! all rows sharing each load of `x_j`). Layers that are large in both directions (64 x 64) and
 //! the weight-gradient product `δ Xᵀ`, which sums over the batch, stay real GEMMs.
 //!
-//! The loops are compiled for baseline SSE2, AVX2 and (with Rust 1.89 or newer, see `build.rs`)
-//! AVX-512, picked at run time. Every variant performs the same IEEE operations in the same order —
-//! lane-wise products and sums, and a fixed reduction tree that the AVX2 horizontal adds
-//! reproduce — so they give bit-identical results.
+//! The loops are compiled for baseline SSE2, AVX2 + FMA and (with Rust 1.89 or newer, see
+//! `build.rs`) AVX-512, picked at run time. The SIMD variants use fused multiply-adds in the wide
+//! layers and in tanh, so they round slightly differently from the baseline one; the narrow
+//! kernels perform the same operations in the same order everywhere (lane-wise products and sums,
+//! and a fixed reduction tree that the AVX2 horizontal adds reproduce).
 
 use super::Activation;
-use super::fastmath;
+use super::fastmath::{self, madd};
 use super::gemm::{MatMut, MatRef, gemm};
 
 /// Layers with at least this many outputs are vectorised along the output; narrower ones (at
@@ -82,15 +83,18 @@ pub(crate) fn apply(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
     }
     #[cfg(all(target_arch = "x86_64", pegmarl_avx512))]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked just above.
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
             return unsafe { simd::apply_avx512(p, x, z) };
         }
     }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
             return unsafe { simd::apply_avx2(p, x, z) };
         }
     }
@@ -145,7 +149,7 @@ macro_rules! by_rows {
 
 #[inline(always)]
 fn apply_portable(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
-    apply_with(p, x, z, |rows, a_t, cols, xj, out| {
+    apply_with::<false>(p, x, z, |rows, a_t, cols, xj, out| {
         by_rows!(rows, narrow_portable, a_t, cols, xj, out)
     });
 }
@@ -153,7 +157,7 @@ fn apply_portable(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
 /// The sample loop shared by every instruction set; `narrow(rows, a_t, cols, x_j, z_j)` computes
 /// a narrow layer's products for one sample.
 #[inline(always)]
-fn apply_with(
+fn apply_with<const FMA: bool>(
     p: &Product<'_>,
     x: &[f32],
     z: &mut [f32],
@@ -169,11 +173,13 @@ fn apply_with(
                 }
             }
         } else {
-            wide_column(p.a, rows, cols, p.bias, xj, zj);
+            wide_column::<FMA>(p.a, rows, cols, p.bias, xj, zj);
         }
         match p.activation {
             None => {}
-            Some(Activation::Tanh) => zj.iter_mut().for_each(|v| *v = fastmath::tanh(*v)),
+            Some(Activation::Tanh) => zj
+                .iter_mut()
+                .for_each(|v| *v = fastmath::tanh_with::<FMA>(*v)),
             Some(Activation::Relu) => zj
                 .iter_mut()
                 .for_each(|v| *v = if *v > 0.0 { *v } else { 0.0 }),
@@ -184,7 +190,7 @@ fn apply_with(
 /// `z_j = b + Σ_c A[:, c] x_j[c]` for a wide layer, four columns of `A` per pass over `z_j`; the
 /// first pass also adds the bias, so `z_j` is written without being cleared first.
 #[inline(always)]
-fn wide_column(
+fn wide_column<const FMA: bool>(
     a: &[f32],
     rows: usize,
     cols: usize,
@@ -195,16 +201,16 @@ fn wide_column(
     match bias {
         Some(b) => {
             let b = &b[..rows];
-            wide_column_from(a, rows, cols, |i| b[i], xj, zj);
+            wide_column_from::<FMA>(a, rows, cols, |i| b[i], xj, zj);
         }
-        None => wide_column_from(a, rows, cols, |_| 0.0, xj, zj),
+        None => wide_column_from::<FMA>(a, rows, cols, |_| 0.0, xj, zj),
     }
 }
 
 /// [`wide_column`] with the initial value of output `i` given by `init(i)`. Index loops over
 /// slices cut to exactly `rows` let the compiler drop bounds checks and vectorise.
 #[inline(always)]
-fn wide_column_from(
+fn wide_column_from<const FMA: bool>(
     a: &[f32],
     rows: usize,
     cols: usize,
@@ -226,18 +232,42 @@ fn wide_column_from(
         let (x0, x1, x2, x3) = (xj[c], xj[c + 1], xj[c + 2], xj[c + 3]);
         if block == 0 {
             for i in 0..rows {
-                zj[i] = init(i) + ((a0[i] * x0 + a1[i] * x1) + (a2[i] * x2 + a3[i] * x3));
+                zj[i] = if FMA {
+                    madd::<true>(
+                        a3[i],
+                        x3,
+                        madd::<true>(
+                            a2[i],
+                            x2,
+                            madd::<true>(a1[i], x1, madd::<true>(a0[i], x0, init(i))),
+                        ),
+                    )
+                } else {
+                    init(i) + ((a0[i] * x0 + a1[i] * x1) + (a2[i] * x2 + a3[i] * x3))
+                };
             }
         } else {
             for i in 0..rows {
-                zj[i] += (a0[i] * x0 + a1[i] * x1) + (a2[i] * x2 + a3[i] * x3);
+                zj[i] = if FMA {
+                    madd::<true>(
+                        a3[i],
+                        x3,
+                        madd::<true>(
+                            a2[i],
+                            x2,
+                            madd::<true>(a1[i], x1, madd::<true>(a0[i], x0, zj[i])),
+                        ),
+                    )
+                } else {
+                    zj[i] + ((a0[i] * x0 + a1[i] * x1) + (a2[i] * x2 + a3[i] * x3))
+                };
             }
         }
     }
     for (c, &xc) in xj.iter().enumerate().take(cols).skip(blocks * 4) {
         let ac = column(c);
         for i in 0..rows {
-            zj[i] += ac[i] * xc;
+            zj[i] = madd::<FMA>(ac[i], xc, zj[i]);
         }
     }
 }
@@ -292,24 +322,25 @@ mod simd {
     };
 
     /// # Safety
-    /// The CPU must support AVX2.
-    #[target_feature(enable = "avx2")]
+    /// The CPU must support AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn apply_avx2(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
-        apply_with(p, x, z, |rows, a_t, cols, xj, out| {
+        apply_with::<true>(p, x, z, |rows, a_t, cols, xj, out| {
             // SAFETY: this runs inside `apply_avx2`, whose precondition is AVX2.
             unsafe { by_rows!(rows, narrow_avx2, a_t, cols, xj, out) }
         });
     }
 
     /// The same loops with 16-lane AVX-512 for the wide layers and tanh; the narrow kernel stays
-    /// the AVX2 one (AVX-512F implies AVX2), so results match the other variants bit for bit.
+    /// the AVX2 one (AVX-512F implies AVX2), so AVX2 and AVX-512 machines give bit-identical
+    /// results.
     ///
     /// # Safety
-    /// The CPU must support AVX-512F.
+    /// The CPU must support AVX-512F and FMA.
     #[cfg(pegmarl_avx512)]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,fma")]
     pub(super) unsafe fn apply_avx512(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
-        apply_with(p, x, z, |rows, a_t, cols, xj, out| {
+        apply_with::<true>(p, x, z, |rows, a_t, cols, xj, out| {
             // SAFETY: AVX-512F (this function's precondition) includes AVX2.
             unsafe { by_rows!(rows, narrow_avx2, a_t, cols, xj, out) }
         });
@@ -439,14 +470,20 @@ mod tests {
                         "{rows}x{cols} {act:?}: {got} vs {want}"
                     );
                 }
-                // Large layers go through GEMM, whose summation order is its own.
-                if rows < GEMM_MIN || cols < GEMM_MIN {
-                    let mut portable = vec![0.0; rows * batch];
-                    apply_portable(&p, &x, &mut portable);
+                // Narrow kernels without tanh do the same operations in every variant; wide
+                // layers and tanh use fused multiply-adds in the SIMD variants, and large layers
+                // go through GEMM, so those only agree to rounding.
+                let mut portable = vec![0.0; rows * batch];
+                apply_portable(&p, &x, &mut portable);
+                if needs_transpose(rows) && act != Some(Activation::Tanh) {
                     assert_eq!(
                         z, portable,
-                        "{rows}x{cols}: dispatched loop differs from portable"
+                        "{rows}x{cols}: narrow kernel differs from portable"
                     );
+                } else {
+                    for (a, b) in z.iter().zip(&portable) {
+                        assert!((a - b).abs() < 1e-5, "{rows}x{cols} {act:?}: {a} vs {b}");
+                    }
                 }
             }
         }

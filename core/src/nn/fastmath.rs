@@ -45,17 +45,30 @@ pub fn exp(x: f32) -> f32 {
     // through and yields NaN).
     let x = if x < EXP_MIN { EXP_MIN } else { x };
     let x = if x > EXP_MAX { EXP_MAX } else { x };
-    exp_in_range(x)
+    exp_in_range::<false>(x)
+}
+
+/// `a · b + c`, as one fused multiply-add (one rounding) when `FMA`, else a multiply and an add.
+/// Only code compiled with the `fma` target feature may pass `FMA = true`: elsewhere
+/// `f32::mul_add` is a slow library call.
+#[inline(always)]
+pub(crate) fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
 }
 
 /// [`exp`] without the clamp, for callers whose `x` is already inside `[-87, 88]`.
 #[inline(always)]
-fn exp_in_range(x: f32) -> f32 {
-    let t = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
+fn exp_in_range<const FMA: bool>(x: f32) -> f32 {
+    let t = madd::<FMA>(x, std::f32::consts::LOG2_E, ROUND_MAGIC);
     let n_f = t - ROUND_MAGIC;
-    let r = (x - n_f * LN2_HI) - n_f * LN2_LO;
+    let r = madd::<FMA>(-n_f, LN2_LO, madd::<FMA>(-n_f, LN2_HI, x));
     let n = t.to_bits().wrapping_sub(ROUND_MAGIC_BITS) as i32;
-    let p = 1.0 + r * (1.0 + r * (C2 + r * (C3 + r * (C4 + r * (C5 + r * C6)))));
+    let p = madd::<FMA>(C6, r, C5);
+    let p = madd::<FMA>(p, r, C4);
+    let p = madd::<FMA>(p, r, C3);
+    let p = madd::<FMA>(p, r, C2);
+    let p = madd::<FMA>(p, r, 1.0);
+    let p = madd::<FMA>(p, r, 1.0);
     // Biased exponent n + 127 ∈ [1, 254] for the clamped range: a normal power of two.
     let scale = f32::from_bits((n.wrapping_add(127) as u32) << 23);
     p * scale
@@ -64,61 +77,70 @@ fn exp_in_range(x: f32) -> f32 {
 /// Hyperbolic tangent, absolute error below 2e-7 over all of f32 (NaN maps to NaN).
 #[inline(always)]
 pub fn tanh(x: f32) -> f32 {
+    tanh_with::<false>(x)
+}
+
+/// [`tanh`], with fused multiply-adds when `FMA` (see [`madd`]).
+#[inline(always)]
+pub(crate) fn tanh_with<const FMA: bool>(x: f32) -> f32 {
     let x = if x < -TANH_CLAMP { -TANH_CLAMP } else { x };
     let x = if x > TANH_CLAMP { TANH_CLAMP } else { x };
     // |2x| <= 18, well inside exp's range.
-    let e = exp_in_range(2.0 * x);
+    let e = exp_in_range::<FMA>(2.0 * x);
     (e - 1.0) / (e + 1.0)
 }
 
 /// Applies [`tanh`] to every element in place, with the widest SIMD the CPU offers.
 ///
-/// The build targets baseline x86-64 (SSE2, 4 lanes); on CPUs with AVX2 or AVX-512 the same loop
-/// compiled for 8 or 16 lanes is chosen at run time (AVX-512 only when the compiler is Rust 1.89
-/// or newer, see `build.rs`). Rust never fuses a multiply and an add behind the programmer's back,
-/// so every variant performs the same IEEE operations and returns bit-identical results.
+/// The build targets baseline x86-64 (SSE2, 4 lanes); on CPUs with AVX2 + FMA or AVX-512 the same
+/// loop compiled for 8 or 16 lanes with fused multiply-adds is chosen at run time (AVX-512 only
+/// when the compiler is Rust 1.89 or newer, see `build.rs`). The fused variants round differently
+/// from [`tanh`] in the last bit or so; every variant stays within 2e-7 of the exact value.
 pub fn tanh_in_place(values: &mut [f32]) {
     #[cfg(all(target_arch = "x86_64", pegmarl_avx512))]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked just above.
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
             return unsafe { simd::tanh_in_place_avx512(values) };
         }
     }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
             return unsafe { simd::tanh_in_place_avx2(values) };
         }
     }
-    tanh_in_place_portable(values);
+    tanh_in_place_portable::<false>(values);
 }
 
 /// The loop every variant of [`tanh_in_place`] compiles.
 #[inline(always)]
-fn tanh_in_place_portable(values: &mut [f32]) {
+fn tanh_in_place_portable<const FMA: bool>(values: &mut [f32]) {
     for v in values {
-        *v = tanh(*v);
+        *v = tanh_with::<FMA>(*v);
     }
 }
 
-/// The tanh loop compiled for wider vector instruction sets.
+/// The tanh loop compiled for wider vector instruction sets, with fused multiply-adds.
 #[cfg(target_arch = "x86_64")]
 mod simd {
     /// # Safety
-    /// The CPU must support AVX2.
-    #[target_feature(enable = "avx2")]
+    /// The CPU must support AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn tanh_in_place_avx2(values: &mut [f32]) {
-        super::tanh_in_place_portable(values);
+        super::tanh_in_place_portable::<true>(values);
     }
 
     /// # Safety
-    /// The CPU must support AVX-512F.
+    /// The CPU must support AVX-512F and FMA.
     #[cfg(pegmarl_avx512)]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,fma")]
     pub(super) unsafe fn tanh_in_place_avx512(values: &mut [f32]) {
-        super::tanh_in_place_portable(values);
+        super::tanh_in_place_portable::<true>(values);
     }
 }
 
@@ -160,15 +182,19 @@ mod tests {
     }
 
     #[test]
-    fn tanh_in_place_equals_scalar_and_saturates() {
+    fn tanh_in_place_is_accurate_and_saturates() {
         let mut xs: Vec<f32> = grid().collect();
         let expect: Vec<f32> = xs.iter().map(|&x| tanh(x)).collect();
         tanh_in_place(&mut xs);
-        // The run-time-dispatched SIMD loop is bit-identical to the scalar function.
-        assert_eq!(xs, expect);
+        // The portable loop is the scalar function; the dispatched (fused multiply-add) loop
+        // rounds differently but is as accurate.
         let mut ys: Vec<f32> = grid().collect();
-        tanh_in_place_portable(&mut ys);
+        tanh_in_place_portable::<false>(&mut ys);
         assert_eq!(ys, expect);
+        for (x, got) in grid().zip(&xs) {
+            let err = (f64::from(*got) - f64::from(x).tanh()).abs();
+            assert!(err < 2e-7, "dispatched tanh({x}) off by {err}");
+        }
         assert_eq!(tanh(1e30), 1.0);
         assert_eq!(tanh(-1e30), -1.0);
         assert!(tanh(0.5) > 0.0 && tanh(-0.5) < 0.0);
