@@ -101,6 +101,97 @@ pub(crate) fn apply(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
     apply_portable(p, x, z);
 }
 
+/// `grad_w += Σ_j δ_j x_jᵀ` (the weight gradient of a layer): `delta` is `rows x batch`, `x` is
+/// `cols x batch`, `grad_w` is `rows x cols`, all column-major. `scratch` (at least `rows * cols`)
+/// holds the transposed sum for narrow layers.
+///
+/// Large layers use GEMM. Otherwise each sample adds its outer product while the whole gradient
+/// sits in L1, vectorised along the longer of the two vectors: along `δ_j` into the columns of
+/// `grad_w` for wide layers, along `x_j` into the columns of `grad_wᵀ` for narrow ones.
+///
+/// # Panics
+/// If a slice is too short for the shapes.
+pub(crate) fn accumulate_outer(
+    delta: &[f32],
+    x: &[f32],
+    rows: usize,
+    cols: usize,
+    grad_w: &mut [f32],
+    scratch: &mut [f32],
+) {
+    assert!(rows > 0 && cols > 0, "dense: empty layer");
+    let batch = delta.len() / rows;
+    assert_eq!(x.len() / cols, batch, "dense: batch sizes differ");
+    assert_eq!(grad_w.len(), rows * cols, "dense: gradient length");
+    if rows >= GEMM_MIN && cols >= GEMM_MIN {
+        gemm(
+            1.0,
+            MatRef::col_major(delta, rows, batch),
+            MatRef::col_major(x, cols, batch).t(),
+            1.0,
+            MatMut::col_major(grad_w, rows, cols),
+        );
+        return;
+    }
+    let scratch = &mut scratch[..rows * cols];
+    #[cfg(all(target_arch = "x86_64", pegmarl_avx512))]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
+            return unsafe { simd::outer_avx512(delta, x, rows, cols, grad_w, scratch) };
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return unsafe { simd::outer_avx2(delta, x, rows, cols, grad_w, scratch) };
+        }
+    }
+    outer_with::<false>(delta, x, rows, cols, grad_w, scratch);
+}
+
+/// The sample loop of [`accumulate_outer`] for layers below the GEMM size.
+#[inline(always)]
+fn outer_with<const FMA: bool>(
+    delta: &[f32],
+    x: &[f32],
+    rows: usize,
+    cols: usize,
+    grad_w: &mut [f32],
+    scratch: &mut [f32],
+) {
+    if needs_transpose(rows) {
+        // Sum into grad_wᵀ (cols x rows): column r gathers x_j scaled by δ_j[r].
+        scratch.fill(0.0);
+        for (dj, xj) in delta.chunks_exact(rows).zip(x.chunks_exact(cols)) {
+            for (r, &d) in dj.iter().enumerate() {
+                let column = &mut scratch[r * cols..(r + 1) * cols];
+                for (g, &v) in column.iter_mut().zip(xj) {
+                    *g = madd::<FMA>(v, d, *g);
+                }
+            }
+        }
+        for c in 0..cols {
+            for r in 0..rows {
+                grad_w[c * rows + r] += scratch[r * cols + c];
+            }
+        }
+    } else {
+        for (dj, xj) in delta.chunks_exact(rows).zip(x.chunks_exact(cols)) {
+            for (c, &v) in xj.iter().enumerate() {
+                let column = &mut grad_w[c * rows..(c + 1) * rows];
+                for (g, &d) in column.iter_mut().zip(dj) {
+                    *g = madd::<FMA>(d, v, *g);
+                }
+            }
+        }
+    }
+}
+
 /// Large layers: `Z = A X + b 1ᵀ` as one GEMM over the batch, then the activation in place.
 fn apply_gemm(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
     let batch = x.len() / p.cols;
@@ -324,6 +415,35 @@ mod simd {
     /// # Safety
     /// The CPU must support AVX2 and FMA.
     #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn outer_avx2(
+        delta: &[f32],
+        x: &[f32],
+        rows: usize,
+        cols: usize,
+        grad_w: &mut [f32],
+        scratch: &mut [f32],
+    ) {
+        super::outer_with::<true>(delta, x, rows, cols, grad_w, scratch);
+    }
+
+    /// # Safety
+    /// The CPU must support AVX-512F and FMA.
+    #[cfg(pegmarl_avx512)]
+    #[target_feature(enable = "avx512f,fma")]
+    pub(super) unsafe fn outer_avx512(
+        delta: &[f32],
+        x: &[f32],
+        rows: usize,
+        cols: usize,
+        grad_w: &mut [f32],
+        scratch: &mut [f32],
+    ) {
+        super::outer_with::<true>(delta, x, rows, cols, grad_w, scratch);
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn apply_avx2(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
         apply_with::<true>(p, x, z, |rows, a_t, cols, xj, out| {
             // SAFETY: this runs inside `apply_avx2`, whose precondition is AVX2.
@@ -484,6 +604,40 @@ mod tests {
                     for (a, b) in z.iter().zip(&portable) {
                         assert!((a - b).abs() < 1e-5, "{rows}x{cols} {act:?}: {a} vs {b}");
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn outer_products_accumulate_onto_the_gradient() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(22);
+        // Narrow (transposed scratch), wide (direct) and GEMM-sized layers.
+        for &(rows, cols) in &[(5, 64), (1, 9), (64, 8), (9, 3), (16, 16), (64, 64)] {
+            let batch = 13;
+            let delta: Vec<f32> = (0..rows * batch)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let x: Vec<f32> = (0..cols * batch)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let start: Vec<f32> = (0..rows * cols)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let mut grad = start.clone();
+            let mut scratch = vec![f32::NAN; rows * cols];
+            accumulate_outer(&delta, &x, rows, cols, &mut grad, &mut scratch);
+            for c in 0..cols {
+                for r in 0..rows {
+                    let want = f64::from(start[c * rows + r])
+                        + (0..batch)
+                            .map(|j| f64::from(delta[j * rows + r]) * f64::from(x[j * cols + c]))
+                            .sum::<f64>();
+                    let got = f64::from(grad[c * rows + r]);
+                    assert!(
+                        (got - want).abs() < 1e-5,
+                        "{rows}x{cols} [{r},{c}]: {got} vs {want}"
+                    );
                 }
             }
         }

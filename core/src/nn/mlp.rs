@@ -4,13 +4,12 @@
 //! column-major, so column `j` holds the weights leaving input `j`), then the bias `b` (out).
 //! Activations are `features x batch` column-major, so every sample is one contiguous column and
 //! a batch of rows `input[i*in..(i+1)*in]` is used as-is. A layer computes `Z = W · X + b·1ᵀ`
-//! column by column with the bias and activation fused in (see [`super::dense`]); the weight
-//! gradient `δ · Xᵀ`, a sum over the batch, is one GEMM.
+//! and its backward `δ · Xᵀ` and `Wᵀ · δ` with the kernels of [`super::dense`]: per sample with the
+//! bias and activation fused in for narrow layers, as GEMMs over the batch for large ones.
 
 use super::Activation;
 use super::dense;
 use super::error::{NnError, first_non_finite};
-use super::gemm::{MatMut, MatRef, gemm};
 use super::init::orthogonal;
 use serde::{Deserialize, Serialize};
 
@@ -81,7 +80,7 @@ struct Layer {
     bias_offset: usize,
 }
 
-/// Parameters stored as ONE flat Vec<f32> (layer by layer: W column-major (out x in), then b).
+/// Parameters stored as ONE flat `Vec<f32>` (layer by layer: W column-major (out x in), then b).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mlp {
     spec: MlpSpec,
@@ -297,13 +296,7 @@ impl Mlp {
             let (grad_w, grad_b) = grads[layer.weight_offset..layer.bias_offset + layer.outputs]
                 .split_at_mut(layer.bias_offset - layer.weight_offset);
             // dW += δ · Xᵀ
-            gemm(
-                1.0,
-                MatRef::col_major(d, layer.outputs, batch),
-                MatRef::col_major(x, layer.inputs, batch).t(),
-                1.0,
-                MatMut::col_major(grad_w, layer.outputs, layer.inputs),
-            );
+            dense::accumulate_outer(d, x, layer.outputs, layer.inputs, grad_w, transposed);
             // db += Σ_samples δ
             for column in d.chunks_exact(layer.outputs) {
                 grad_b.iter_mut().zip(column).for_each(|(g, v)| *g += v);
