@@ -50,12 +50,32 @@ impl From<(f64, &AdamSettings)> for AdamConfig {
 ///
 /// Per step `t` (from 1): `m ← β₁m + (1-β₁)g`, `v ← β₂v + (1-β₂)g²`,
 /// `p ← p - lr · (m / (1-β₁ᵗ)) / (sqrt(v / (1-β₂ᵗ)) + ε)`.
+///
+/// Deserialising validates the state like [`Adam::from_state`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "AdamFields")]
 pub struct Adam {
     m: Vec<f32>,
     v: Vec<f32>,
     t: u64,
     config: AdamConfig,
+}
+
+/// The serialised fields of [`Adam`], checked by [`Adam::from_state`] before use.
+#[derive(Deserialize)]
+struct AdamFields {
+    m: Vec<f32>,
+    v: Vec<f32>,
+    t: u64,
+    config: AdamConfig,
+}
+
+impl TryFrom<AdamFields> for Adam {
+    type Error = NnError;
+
+    fn try_from(f: AdamFields) -> Result<Self, NnError> {
+        Adam::from_state(f.config, f.m, f.v, f.t)
+    }
 }
 
 impl Adam {
@@ -220,6 +240,17 @@ mod tests {
             Adam::from_state(cfg, vec![0.0; 2], vec![-1.0, 0.0], 1),
             Err(NnError::NegativeSecondMoment { index: 0 })
         );
+    }
+
+    #[test]
+    fn serde_round_trip_validates_the_state() {
+        let mut a = Adam::new(2, AdamConfig::default());
+        a.step(&mut [1.0, 2.0], &[0.5, -0.5]);
+        let json = serde_json::to_string(&a).unwrap();
+        assert_eq!(serde_json::from_str::<Adam>(&json).unwrap(), a);
+        let bad = json.replacen("\"v\":[", "\"v\":[1.0,", 1);
+        let err = serde_json::from_str::<Adam>(&bad).unwrap_err().to_string();
+        assert!(err.contains("wrong parameter vector length"), "{err}");
     }
 
     #[test]
