@@ -452,8 +452,8 @@ mod simd {
     }
 
     /// The same loops with 16-lane AVX-512 for the wide layers and tanh; the narrow kernel stays
-    /// the AVX2 one (AVX-512F implies AVX2), so AVX2 and AVX-512 machines give bit-identical
-    /// results.
+    /// the AVX2 one (AVX-512F implies AVX2), so the per-sample paths give bit-identical results
+    /// on AVX2 and AVX-512 machines (the GEMM path follows matrixmultiply's own kernels).
     ///
     /// # Safety
     /// The CPU must support AVX-512F and FMA.
