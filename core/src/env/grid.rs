@@ -479,30 +479,55 @@ impl GridBatch {
     /// Steps every env with `actions` (env-major, already validated), auto-resetting
     /// finished episodes.
     pub fn step(&mut self, actions: &[u8], out: &mut StepOutput) {
-        let n = self.n;
+        // One monomorphised loop per agent count: the per-agent loops unroll and every copy
+        // has a fixed size.
+        match self.n {
+            1 => self.step_n::<1>(actions, out),
+            2 => self.step_n::<2>(actions, out),
+            3 => self.step_n::<3>(actions, out),
+            _ => self.step_n::<4>(actions, out),
+        }
+    }
+
+    fn step_n<const N: usize>(&mut self, actions: &[u8], out: &mut StepOutput) {
+        debug_assert_eq!(N, self.n);
         let limit = self.layout.episode_limit as u16;
         let num_perms = self.perms.len() as u64;
-        for e in 0..self.envs.len() {
-            let acts = &actions[e * n..e * n + n];
-            let s = &mut self.envs[e];
+        let reset_door_open = self
+            .door
+            .is_some_and(|(_, h)| self.start[h] == self.goal[h]);
+        let GridBatch {
+            envs,
+            norm,
+            move_table,
+            perms,
+            lava: lava_mask,
+            door,
+            goal,
+            start,
+            success_mask,
+            ..
+        } = self;
+        let gd = 2 * N;
+        for (e, (s, acts)) in envs.iter_mut().zip(actions.chunks_exact(N)).enumerate() {
             // Lemire's multiply-shift maps 32 random bits onto the permutations; the bias
             // (< 24 / 2^32) is far below anything a test or a learner can see.
             let r = s.rng.next_u64() >> 32;
-            let perm = self.perms[((r * num_perms) >> 32) as usize];
+            let perm = perms[((r * num_perms) >> 32) as usize];
             let mut occ = 0u128;
-            for &p in &s.pos[..n] {
+            for &p in &s.pos[..N] {
                 occ |= 1u128 << p;
             }
-            let closed = match self.door {
+            let closed = match *door {
                 Some((cell, _)) if !s.door_open => 1u128 << cell,
                 _ => 0,
             };
             let mut collision = false;
             let mut lava = false;
-            for &agent in &perm[..n] {
+            for &agent in &perm[..N] {
                 let agent = agent as usize;
                 let from = s.pos[agent];
-                let to = self.move_table[from as usize * NUM_ACTIONS + acts[agent] as usize];
+                let to = move_table[from as usize * NUM_ACTIONS + acts[agent] as usize];
                 let to_bit = 1u128 << to;
                 if to == from || closed & to_bit != 0 {
                     continue;
@@ -513,17 +538,17 @@ impl GridBatch {
                 }
                 occ ^= (1u128 << from) | to_bit;
                 s.pos[agent] = to;
-                lava |= self.lava & to_bit != 0;
+                lava |= *lava_mask & to_bit != 0;
             }
             s.t += 1;
-            if let Some((_, h)) = self.door {
-                s.door_open = s.pos[h] == self.goal[h];
+            if let Some((_, h)) = *door {
+                s.door_open = s.pos[h] == goal[h];
             }
             let mut on_goal = 0u8;
-            for a in 0..n {
-                on_goal |= u8::from(s.pos[a] == self.goal[a]) << a;
+            for (a, (&p, &g)) in s.pos[..N].iter().zip(&goal[..N]).enumerate() {
+                on_goal |= u8::from(p == g) << a;
             }
-            let success = !lava && on_goal & self.success_mask == self.success_mask;
+            let success = !lava && on_goal & *success_mask == *success_mask;
             let reward = if lava {
                 0.0
             } else if success {
@@ -542,19 +567,35 @@ impl GridBatch {
             out.truncated[e] = truncated;
             out.success[e] = success;
             out.collision[e] = collision;
-            let next_personal = &mut out.next_personal[e * n * 2..(e + 1) * n * 2];
-            for a in 0..n {
-                next_personal[2 * a..2 * a + 2].copy_from_slice(&self.norm[s.pos[a] as usize]);
+            let mut reached = [[0.0f32; 2]; N];
+            for (r, &p) in reached.iter_mut().zip(&s.pos[..N]) {
+                *r = norm[p as usize];
             }
+            out.next_personal[e * gd..(e + 1) * gd].copy_from_slice(reached.as_flattened());
+            let mut current = reached;
             if terminated || truncated {
-                out.terminal_global_state[e * 2 * n..(e + 1) * 2 * n]
-                    .copy_from_slice(next_personal);
+                out.terminal_global_state[e * gd..(e + 1) * gd]
+                    .copy_from_slice(reached.as_flattened());
                 out.episode_return[e] = s.ret;
                 out.episode_length[e] = u32::from(s.t);
                 out.episode_collisions[e] = s.collisions;
-                self.reset_env(e);
+                s.pos = *start;
+                s.t = 0;
+                s.ret = 0.0;
+                s.collisions = 0;
+                s.door_open = reset_door_open;
+                for (c, &p) in current.iter_mut().zip(&s.pos[..N]) {
+                    *c = norm[p as usize];
+                }
             }
-            self.write_current(e, out);
+            // Gridworld: the global state, every agent's observation and the personal states
+            // are all the same 2N numbers.
+            let flat = current.as_flattened();
+            out.global_state[e * gd..(e + 1) * gd].copy_from_slice(flat);
+            out.personal[e * gd..(e + 1) * gd].copy_from_slice(flat);
+            for chunk in out.obs[e * N * gd..(e + 1) * N * gd].chunks_exact_mut(gd) {
+                chunk.copy_from_slice(flat);
+            }
         }
     }
 }

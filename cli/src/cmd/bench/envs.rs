@@ -76,8 +76,13 @@ fn measure(scenario: &str, num_envs: usize, seconds: f64, seed: u64) -> anyhow::
     Ok(steps as f64 / elapsed.as_secs_f64())
 }
 
-/// Runs `pegmarl bench envs`.
-pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
+/// One table row: scenario, batched steps/s, single-env steps/s.
+type Row = (&'static str, f64, f64);
+
+/// Measures every scenario; returns the JSON report and the table rows.
+fn measure_all(
+    args: &EnvsArgs,
+) -> anyhow::Result<(serde_json::Map<String, serde_json::Value>, Vec<Row>)> {
     ensure!(
         args.envs >= 1,
         "--envs must be at least 1, got {}",
@@ -102,6 +107,12 @@ pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
         report.insert(format!("{key}_b1_steps_per_s"), single.round().into());
         rows.push((scenario, batched, single));
     }
+    Ok((report, rows))
+}
+
+/// Runs `pegmarl bench envs`.
+pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
+    let (report, rows) = measure_all(&args)?;
     if args.json {
         println!("{}", serde_json::Value::Object(report));
     } else {
@@ -116,4 +127,34 @@ pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn report_has_every_documented_key_with_positive_rates() {
+        let args = EnvsArgs {
+            json: true,
+            envs: 4,
+            seconds: 0.01,
+            seed: 0,
+        };
+        let (report, rows) = measure_all(&args).unwrap();
+        assert_eq!(rows.len(), 3);
+        for key in [
+            "lava_4_steps_per_s",
+            "door_hard_steps_per_s",
+            "coopnav_wall_steps_per_s",
+            "lava_4_b1_steps_per_s",
+            "door_hard_b1_steps_per_s",
+            "coopnav_wall_b1_steps_per_s",
+        ] {
+            let v = report[key].as_f64().unwrap();
+            assert!(v > 0.0, "{key} = {v}");
+        }
+        let bad = EnvsArgs { envs: 0, ..args };
+        assert!(measure_all(&bad).is_err());
+    }
 }
