@@ -386,7 +386,11 @@ impl GridBatch {
     /// Puts the agents of env `env` on `positions` (same episode and step counter), then
     /// updates the door. For tests and scripted set-ups; the output buffers are refreshed by
     /// the caller.
-    pub fn place_agents(&mut self, env: usize, positions: &[(usize, usize)]) -> Result<(), String> {
+    pub(crate) fn place_agents(
+        &mut self,
+        env: usize,
+        positions: &[(usize, usize)],
+    ) -> Result<(), String> {
         if positions.len() != self.n {
             return Err(format!(
                 "expected {} positions, got {}",
@@ -957,6 +961,71 @@ mod tests {
         assert!(layout.from_personal(&[0.3, 0.0]).is_err());
         assert!(layout.from_personal(&[1.25, 0.0]).is_err());
         assert!(layout.from_personal(&[0.5]).is_err());
+    }
+
+    #[test]
+    fn random_play_keeps_every_invariant() {
+        use rand::{Rng, SeedableRng};
+        // 20 000 env steps per scenario with random actions: agents stay on distinct free cells,
+        // move at most one cell, enter the door only while it is open, and only the step that
+        // enters lava ends in it.
+        for name in [
+            "lava-2",
+            "lava-3",
+            "lava-4",
+            "door-easy",
+            "door-hard",
+            "door-hard:agent0",
+        ] {
+            let mut env = make_vec_env(name, 20, 17).unwrap();
+            let layout = env.grid_layout().unwrap().clone();
+            let n = layout.num_agents();
+            let mut out = env.new_output();
+            env.reset(&mut out).unwrap();
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+            let mut actions = vec![0u8; 20 * n];
+            for _ in 0..1000 {
+                let before: Vec<GridSnapshot> = (0..20)
+                    .map(|e| match env.snapshot(e) {
+                        crate::env::vec::Snapshot::Grid(g) => g,
+                        crate::env::vec::Snapshot::CoopNav(_) => unreachable!(),
+                    })
+                    .collect();
+                for a in &mut actions {
+                    *a = rng.random_range(0..5);
+                }
+                env.step(&actions, &mut out).unwrap();
+                for (e, b) in before.iter().enumerate() {
+                    let after: Vec<(usize, usize)> = (0..n)
+                        .map(|a| layout.from_personal(out.next_personal_of(e, a)).unwrap())
+                        .collect();
+                    let mut seen = after.clone();
+                    seen.sort();
+                    seen.dedup();
+                    assert_eq!(seen.len(), n, "{name}: agents share a cell: {after:?}");
+                    let mut entered_lava = false;
+                    for (a, (&p, &q)) in b.positions.iter().zip(&after).enumerate() {
+                        assert!(!layout.is_wall(q), "{name}: agent {a} on a wall");
+                        assert!(p.0.abs_diff(q.0) + p.1.abs_diff(q.1) <= 1);
+                        let expected = layout.moved(p, actions[e * n + a]);
+                        assert!(
+                            q == p || q == expected,
+                            "{name}: agent {a} moved off its action"
+                        );
+                        if let Some(d) = &layout.door {
+                            if q == d.cell && p != d.cell {
+                                assert!(b.door_open, "{name}: entered the closed door");
+                            }
+                        }
+                        entered_lava |= layout.is_lava(q);
+                    }
+                    assert_eq!(entered_lava, out.terminated[e] && !out.success[e], "{name}");
+                    if entered_lava {
+                        assert_eq!(out.reward[e], 0.0);
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -32,4 +32,4 @@ pub use expert::{
 };
 pub use registry::{make_vec_env, scenario_names, scenario_spec};
 pub use spec::{EnvError, ScenarioKind, ScenarioSpec};
-pub use vec::{StepOutput, VecEnv};
+pub use vec::{Snapshot, StepOutput, VecEnv};

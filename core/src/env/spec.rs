@@ -138,6 +138,15 @@ pub enum EnvError {
         /// What was asked for.
         what: &'static str,
     },
+    /// Agents cannot be placed as asked (off the grid, on a wall, two on one cell, wrong count,
+    /// env out of range, not a gridworld).
+    #[error("cannot place agents in env {env}: {reason}")]
+    InvalidPlacement {
+        /// Env index in the batch.
+        env: usize,
+        /// What is wrong.
+        reason: String,
+    },
     /// A personal-view vector does not lie on a cell of the grid.
     #[error("personal state {values:?} is not a cell of the {rows}x{cols} grid")]
     NotACell {

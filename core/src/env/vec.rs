@@ -327,22 +327,22 @@ impl VecEnv {
         env: usize,
         positions: &[(usize, usize)],
         out: &mut StepOutput,
-    ) -> Result<(), String> {
-        out.check(&self.spec, self.num_envs)
-            .map_err(|e| e.to_string())?;
+    ) -> Result<(), EnvError> {
+        out.check(&self.spec, self.num_envs)?;
+        let invalid = |reason: String| EnvError::InvalidPlacement { env, reason };
         if env >= self.num_envs {
-            return Err(format!(
-                "env = {env} is not in a batch of {}",
-                self.num_envs
-            ));
+            return Err(invalid(format!("the batch has {} envs", self.num_envs)));
         }
         match &mut self.batch {
             Batch::Grid(b) => {
-                b.place_agents(env, positions)?;
+                b.place_agents(env, positions).map_err(invalid)?;
                 b.refresh(env, out);
                 Ok(())
             }
-            Batch::CoopNav(_) => Err(format!("scenario `{}` is not a gridworld", self.spec.name)),
+            Batch::CoopNav(_) => Err(invalid(format!(
+                "scenario `{}` is not a gridworld",
+                self.spec.name
+            ))),
         }
     }
 }

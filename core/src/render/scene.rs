@@ -146,7 +146,7 @@ pub fn draw_coopnav_map() -> Canvas {
     c
 }
 
-/// Draws the landmarks (with a faint ring of the reward radius' agent-size disc).
+/// Draws the landmarks as small dark discs.
 pub fn draw_landmarks(c: &mut Canvas) {
     let scale = COOPNAV_PX as f32 / (2.0 * COOPNAV_EXTENT);
     for l in LANDMARKS {
