@@ -159,3 +159,69 @@ fn heatmap(
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(scenario: &str, policy: ScriptedPolicy, out: Option<PathBuf>) -> RenderArgs {
+        RenderArgs {
+            scenario: scenario.into(),
+            policy,
+            seed: 0,
+            out,
+            ascii: false,
+            heatmap: false,
+            episodes: 5,
+            delay_cs: 30,
+        }
+    }
+
+    #[test]
+    fn writes_gif_png_and_heatmap_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let gif = dir.path().join("episode.gif");
+        run(args("door-hard", ScriptedPolicy::Oracle, Some(gif.clone()))).unwrap();
+        assert_eq!(&std::fs::read(&gif).unwrap()[..6], b"GIF89a");
+        let png = dir.path().join("frame.png");
+        run(args(
+            "coopnav-wall",
+            ScriptedPolicy::Random,
+            Some(png.clone()),
+        ))
+        .unwrap();
+        assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+        let heat = dir.path().join("heat.png");
+        let mut a = args("lava-4:agent1", ScriptedPolicy::Bfs, Some(heat.clone()));
+        a.heatmap = true;
+        run(a).unwrap();
+        assert_eq!(&std::fs::read(&heat).unwrap()[1..4], b"PNG");
+    }
+
+    #[test]
+    fn rejects_bad_requests_before_doing_work() {
+        let dir = tempfile::tempdir().unwrap();
+        let txt = dir.path().join("x.txt");
+        assert!(run(args("lava-4", ScriptedPolicy::Bfs, Some(txt))).is_err());
+        assert!(run(args("lava-9", ScriptedPolicy::Bfs, None)).is_err());
+        assert!(
+            run(args("lava-4", ScriptedPolicy::Bfs, None)).is_err(),
+            "nothing to do"
+        );
+        let gif = dir.path().join("x.gif");
+        let mut a = args("lava-4", ScriptedPolicy::Bfs, Some(gif.clone()));
+        a.heatmap = true;
+        assert!(run(a).is_err(), "heatmap into a gif");
+        let mut a = args(
+            "lava-4",
+            ScriptedPolicy::Bfs,
+            Some(dir.path().join("h.png")),
+        );
+        a.heatmap = true;
+        a.episodes = 0;
+        assert!(run(a).is_err());
+        let e = run(args("coopnav-wall", ScriptedPolicy::Bfs, Some(gif.clone()))).unwrap_err();
+        assert!(e.to_string().contains("gridworlds"), "{e}");
+        assert!(!gif.exists());
+    }
+}

@@ -8,7 +8,8 @@ pub const NUM_ACTIONS: usize = 5;
 pub const MAX_AGENTS: usize = 4;
 
 /// Family of a scenario, with what a renderer or expert needs to know about its geometry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum ScenarioKind {
     /// A gridworld of `rows × cols` cells (lava, door).
     Grid {
@@ -22,7 +23,7 @@ pub enum ScenarioKind {
 }
 
 /// Dimensions and limits of one scenario (joint or personalized), as a learner sees them.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct ScenarioSpec {
     /// Full name, e.g. `lava-4` or `lava-4:agent2`.
     pub name: String,

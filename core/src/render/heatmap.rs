@@ -84,7 +84,8 @@ fn intensity(count: u64, max: u64) -> f32 {
 }
 
 /// One heat panel per agent: visited cells coloured by frequency, walls and lava as on the
-/// map, the agent's start marked by a small disc and its goal by an outline in its colour.
+/// map, the door outlined in brown, the agent's start marked by a small disc and its goal by
+/// an outline in its colour.
 pub fn grid_heatmap(layout: &GridLayout, visits: &GridVisits, slots: &[usize]) -> Canvas {
     let panels: Vec<Canvas> = visits
         .counts
@@ -109,6 +110,10 @@ pub fn grid_heatmap(layout: &GridLayout, visits: &GridVisits, slots: &[usize]) -
                     c.fill_rect(x, y, x + CELL_PX, y + CELL_PX, fill);
                     c.outline_rect(x, y, x + CELL_PX, y + CELL_PX, 1, color::GRID);
                 }
+            }
+            if let Some(door) = &layout.door {
+                let (x, y) = cell_origin(layout, door.cell);
+                c.outline_rect(x, y, x + CELL_PX, y + CELL_PX, 3, color::DOOR_CLOSED);
             }
             let slot = slots.get(a).copied().unwrap_or(a) as u8;
             if let Some(&goal) = layout.goals.get(a) {
