@@ -5,7 +5,7 @@
 //!
 //! - [`nn`]: small MLPs on nalgebra (batched forward/backward, orthogonal init, Adam, clipping,
 //!   categorical distribution, BCE with logits, flat parameter vectors);
-//! - [`env`]: the paper's environments (lava, door, coopnav-wall and every personalized MDP),
+//! - [`env`](mod@env): the paper's environments (lava, door, coopnav-wall and every personalized MDP),
 //!   batched and seeded, with BFS experts and scripted oracle plans;
 //! - [`render`]: ASCII frames, PNG frames, animated GIFs and visitation heatmaps;
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;

@@ -223,7 +223,8 @@ pub fn coopnav_reward(pos: &[[f32; 2]]) -> (f32, u32) {
     (n as f32 * shared - 2.0 * contacts as f32, contacts)
 }
 
-/// A batch of coopnav envs.
+/// A batch of coopnav envs. Built and stepped through [`VecEnv`](super::VecEnv), which
+/// validates actions and buffers first.
 #[derive(Debug, Clone)]
 pub struct CoopNavBatch {
     layout: CoopNavLayout,
@@ -233,7 +234,7 @@ pub struct CoopNavBatch {
 
 impl CoopNavBatch {
     /// Builds `num_envs` envs of `layout`.
-    pub fn new(layout: CoopNavLayout, num_envs: usize) -> Self {
+    pub(crate) fn new(layout: CoopNavLayout, num_envs: usize) -> Self {
         let n = layout.starts.len();
         assert!((1..=MAX_AGENTS).contains(&n));
         let mut b = CoopNavBatch {
@@ -347,7 +348,7 @@ impl CoopNavBatch {
     }
 
     /// Resets every env and writes the first states.
-    pub fn reset(&mut self, out: &mut StepOutput) {
+    pub(crate) fn reset(&mut self, out: &mut StepOutput) {
         for e in 0..self.envs.len() {
             self.reset_env(e);
             self.write_current(e, out);
@@ -358,7 +359,7 @@ impl CoopNavBatch {
 
     /// Steps every env with `actions` (env-major, already validated), auto-resetting
     /// finished episodes.
-    pub fn step(&mut self, actions: &[u8], out: &mut StepOutput) {
+    pub(crate) fn step(&mut self, actions: &[u8], out: &mut StepOutput) {
         let n = self.n;
         for e in 0..self.envs.len() {
             let acts = &actions[e * n..e * n + n];

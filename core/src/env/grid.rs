@@ -274,7 +274,8 @@ pub struct GridSnapshot {
     pub t: usize,
 }
 
-/// A batch of envs of one gridworld layout.
+/// A batch of envs of one gridworld layout. Built and stepped through [`VecEnv`](super::VecEnv),
+/// which validates actions and buffers first.
 #[derive(Debug, Clone)]
 pub struct GridBatch {
     layout: GridLayout,
@@ -297,7 +298,7 @@ pub struct GridBatch {
 impl GridBatch {
     /// Builds `num_envs` envs of `layout`; env `k` gets the `k`-th jump of a Xoshiro256++
     /// stream seeded with `seed`, so streams never overlap and the batch is reproducible.
-    pub fn new(layout: GridLayout, num_envs: usize, seed: u64) -> Self {
+    pub(crate) fn new(layout: GridLayout, num_envs: usize, seed: u64) -> Self {
         layout.validate();
         let n = layout.num_agents();
         let cells = layout.rows * layout.cols;
@@ -471,7 +472,7 @@ impl GridBatch {
     }
 
     /// Resets every env and writes the first states.
-    pub fn reset(&mut self, out: &mut StepOutput) {
+    pub(crate) fn reset(&mut self, out: &mut StepOutput) {
         for e in 0..self.envs.len() {
             self.reset_env(e);
             self.write_current(e, out);
@@ -482,7 +483,7 @@ impl GridBatch {
 
     /// Steps every env with `actions` (env-major, already validated), auto-resetting
     /// finished episodes.
-    pub fn step(&mut self, actions: &[u8], out: &mut StepOutput) {
+    pub(crate) fn step(&mut self, actions: &[u8], out: &mut StepOutput) {
         // One monomorphised loop per agent count: the per-agent loops unroll and every copy
         // has a fixed size.
         match self.n {

@@ -10,7 +10,7 @@
 //! - [`grid`]: gridworld mechanics shared by lava and door (moves, collisions, rewards);
 //! - [`lava`], [`door`]: the gridworld maps;
 //! - [`coopnav`]: the continuous particle world with a wall;
-//! - [`vec`]: [`VecEnv`], the batched reset/step API writing into a caller-owned [`StepOutput`];
+//! - [`vec`](mod@vec): [`VecEnv`], the batched reset/step API writing into a caller-owned [`StepOutput`];
 //! - [`registry`]: scenario names, `<scenario>:agent<i>` parsing, construction;
 //! - [`expert`]: the exact BFS shortest-path expert of every gridworld personalized task,
 //!   expert rollouts (demonstrations) and the independent-experts evaluation;

@@ -54,6 +54,16 @@ impl ScenarioSpec {
     pub fn is_personalized(&self) -> bool {
         self.personal_agent.is_some()
     }
+
+    /// The personal projection, declared per scenario: the range of `agent`'s observation that
+    /// is its personal state `s_i` (gridworld: its own `(i, j)` inside the global state;
+    /// coopnav: the first 8 dims). `StepOutput::personal` holds exactly these values.
+    pub fn personal_range(&self, agent: usize) -> std::ops::Range<usize> {
+        match self.kind {
+            ScenarioKind::Grid { .. } => 2 * agent..2 * agent + 2,
+            ScenarioKind::Continuous => 0..self.personal_dim,
+        }
+    }
 }
 
 /// Why an environment could not be built or stepped.

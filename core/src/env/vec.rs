@@ -409,6 +409,37 @@ mod tests {
     }
 
     #[test]
+    fn personal_states_are_the_declared_projection_of_the_observations() {
+        for name in [
+            "lava-3",
+            "door-hard",
+            "coopnav-wall",
+            "coopnav-wall:agent1",
+            "lava-2:agent1",
+        ] {
+            let mut env = make_vec_env(name, 3, 2).unwrap();
+            let spec = env.spec().clone();
+            let mut out = env.new_output();
+            env.reset(&mut out).unwrap();
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+            let mut actions = vec![0u8; 3 * spec.num_agents];
+            for _ in 0..60 {
+                for a in &mut actions {
+                    *a = rng.random_range(0..5);
+                }
+                env.step(&actions, &mut out).unwrap();
+                for e in 0..3 {
+                    for a in 0..spec.num_agents {
+                        let range = spec.personal_range(a);
+                        assert_eq!(range.len(), spec.personal_dim);
+                        assert_eq!(out.personal_of(e, a), &out.obs_of(e, a)[range], "{name}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn bad_actions_and_buffers_are_errors_not_panics() {
         let mut env = make_vec_env("lava-4", 3, 0).unwrap();
         let mut out = env.new_output();
