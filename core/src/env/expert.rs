@@ -275,15 +275,21 @@ pub fn evaluate_independent_experts(
     let mut out = env.new_output();
     env.reset(&mut out)?;
     let mut actions = vec![0u8; num_envs * spec.num_agents];
+    // Each env plays a quota fixed in advance. Counting the first `episodes` completions instead
+    // would under-count long (failing) episodes, still running when the count is reached.
+    let mut quota: Vec<usize> = (0..num_envs)
+        .map(|e| episodes / num_envs + usize::from(e < episodes % num_envs))
+        .collect();
     let (mut done, mut collided, mut lava, mut timeout, mut success) = (0usize, 0, 0, 0, 0);
     let (mut ret_sum, mut coll_sum) = (0.0f64, 0.0f64);
     while done < episodes {
         expert.actions_from_personal(&out.personal, &mut rng, &mut actions)?;
         env.step(&actions, &mut out)?;
-        for e in 0..num_envs {
-            if !out.done(e) || done >= episodes {
+        for (e, left) in quota.iter_mut().enumerate() {
+            if !out.done(e) || *left == 0 {
                 continue;
             }
+            *left -= 1;
             done += 1;
             collided += usize::from(out.episode_collisions[e] > 0);
             success += usize::from(out.success[e]);
