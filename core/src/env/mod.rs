@@ -5,6 +5,22 @@
 //! every scenario, named `<scenario>:agent<i>` with `i` counted from 0 (`lava-4:agent2`,
 //! `door-hard:agent1`). [`registry`] resolves names; [`make_vec_env`] builds a batch.
 //!
+//! ```
+//! use pegmarl_core::env::{StepOutput, make_vec_env};
+//!
+//! let mut env = make_vec_env("lava-4", 8, 42)?;
+//! let spec = env.spec().clone();
+//! let mut out = StepOutput::new(&spec, env.num_envs());
+//! env.reset(&mut out)?;
+//! let actions = vec![4u8; env.num_envs() * spec.num_agents]; // everyone stays
+//! env.step(&actions, &mut out)?;
+//! assert_eq!(out.global_state.len(), 8 * spec.global_state_dim);
+//! assert!(out.reward.iter().all(|&r| r == 0.0));
+//! // s_i' of agent 3 in env 0: its start (9, 0), normalised.
+//! assert_eq!(out.next_personal_of(0, 3), &[1.0, 0.0]);
+//! # Ok::<(), pegmarl_core::env::EnvError>(())
+//! ```
+//!
 //! Modules, one concept each:
 //! - [`spec`]: the [`ScenarioSpec`] (dimensions a learner needs) and the [`EnvError`] type;
 //! - [`grid`]: gridworld mechanics shared by lava and door (moves, collisions, rewards);
