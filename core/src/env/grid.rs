@@ -534,16 +534,16 @@ impl GridBatch {
                 let from = s.pos[agent];
                 let to = move_table[from as usize * NUM_ACTIONS + acts[agent] as usize];
                 let to_bit = 1u128 << to;
-                if to == from || closed & to_bit != 0 {
-                    continue;
-                }
-                if occ & to_bit != 0 {
-                    collision = true;
-                    continue;
-                }
-                occ ^= (1u128 << from) | to_bit;
-                s.pos[agent] = to;
-                lava |= *lava_mask & to_bit != 0;
+                // Branch-free: with random actions these outcomes are unpredictable, and a
+                // mispredicted branch costs more than evaluating every case.
+                let walled = (to == from) | (closed & to_bit != 0);
+                let occupied = occ & to_bit != 0;
+                let moves = !walled & !occupied;
+                collision |= !walled & occupied;
+                let mask = u128::from(moves).wrapping_neg();
+                occ ^= ((1u128 << from) | to_bit) & mask;
+                s.pos[agent] = if moves { to } else { from };
+                lava |= moves & (*lava_mask & to_bit != 0);
             }
             s.t += 1;
             if let Some((_, h)) = *door {

@@ -4,6 +4,11 @@
 //! An "env step" is one step of one env (all its agents move). Random actions are drawn before
 //! the clock starts (a pool of 64 joint actions per env, cycled) so the figure measures the
 //! environments, not the action sampler.
+//!
+//! Two clocks: `<scenario>_steps_per_s` divides by the measuring thread's CPU time (what the
+//! code costs on one core, whatever else the machine runs), `<scenario>_wall_steps_per_s` by
+//! wall-clock time (what this run got, which on a shared machine includes waiting for a core).
+//! On an otherwise idle core the two agree.
 
 use anyhow::{Context, ensure};
 use clap::Args;
@@ -39,8 +44,37 @@ pub struct EnvsArgs {
     pub seed: u64,
 }
 
-/// Env steps per second of `scenario` with `num_envs` envs over about `seconds`.
-fn measure(scenario: &str, num_envs: usize, seconds: f64, seed: u64) -> anyhow::Result<f64> {
+/// CPU time consumed so far by the calling thread.
+#[cfg(target_os = "linux")]
+fn thread_cpu_time() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always supported on
+    // Linux, and the call writes nothing else.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return Duration::ZERO;
+    }
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// Without a thread CPU clock, CPU time is not measured (the report then uses wall time).
+#[cfg(not(target_os = "linux"))]
+fn thread_cpu_time() -> Duration {
+    Duration::ZERO
+}
+
+/// One measurement: env steps per second of thread CPU time and of wall time.
+#[derive(Debug, Clone, Copy)]
+struct Rate {
+    cpu: f64,
+    wall: f64,
+}
+
+/// Env steps per second of `scenario` with `num_envs` envs over about `seconds` of wall time.
+fn measure(scenario: &str, num_envs: usize, seconds: f64, seed: u64) -> anyhow::Result<Rate> {
     let mut env = make_vec_env(scenario, num_envs, seed)?;
     let spec = env.spec().clone();
     let mut out = env.new_output();
@@ -50,11 +84,12 @@ fn measure(scenario: &str, num_envs: usize, seconds: f64, seed: u64) -> anyhow::
     let pool: Vec<u8> = (0..ACTION_POOL_STEPS * per_step)
         .map(|_| rng.random_range(0..spec.num_actions as u8))
         .collect();
-    // Check the clock every `block` steps so a single env is not dominated by `Instant::now`.
+    // Check the clock every `block` steps so a single env is not dominated by reading it.
     let block = (65_536 / num_envs).max(1);
     let mut k = 0usize;
-    let mut run_for = |duration: Duration| -> anyhow::Result<(u64, Duration)> {
+    let mut run_for = |duration: Duration| -> anyhow::Result<(u64, Duration, Duration)> {
         let start = Instant::now();
+        let cpu_start = thread_cpu_time();
         let mut steps = 0u64;
         loop {
             for _ in 0..block {
@@ -65,19 +100,25 @@ fn measure(scenario: &str, num_envs: usize, seconds: f64, seed: u64) -> anyhow::
             steps += (block * num_envs) as u64;
             let elapsed = start.elapsed();
             if elapsed >= duration {
-                return Ok((steps, elapsed));
+                return Ok((steps, elapsed, thread_cpu_time().saturating_sub(cpu_start)));
             }
         }
     };
     run_for(Duration::from_secs_f64(seconds / 10.0))?;
-    let (steps, elapsed) = run_for(Duration::from_secs_f64(seconds))?;
+    let (steps, wall, cpu) = run_for(Duration::from_secs_f64(seconds))?;
     // Keep the outputs observable so the work cannot be optimised away.
     std::hint::black_box(&out);
-    Ok(steps as f64 / elapsed.as_secs_f64())
+    let wall = steps as f64 / wall.as_secs_f64();
+    let cpu = if cpu.is_zero() {
+        wall
+    } else {
+        steps as f64 / cpu.as_secs_f64()
+    };
+    Ok(Rate { cpu, wall })
 }
 
-/// One table row: scenario, batched steps/s, single-env steps/s.
-type Row = (&'static str, f64, f64);
+/// One table row: scenario, batched rate, single-env rate.
+type Row = (&'static str, Rate, Rate);
 
 /// Measures every scenario; returns the JSON report and the table rows.
 fn measure_all(
@@ -103,8 +144,16 @@ fn measure_all(
             .with_context(|| format!("benchmarking {scenario} with {} envs", args.envs))?;
         let single = measure(scenario, 1, args.seconds, args.seed)
             .with_context(|| format!("benchmarking {scenario} with 1 env"))?;
-        report.insert(format!("{key}_steps_per_s"), batched.round().into());
-        report.insert(format!("{key}_b1_steps_per_s"), single.round().into());
+        report.insert(format!("{key}_steps_per_s"), batched.cpu.round().into());
+        report.insert(format!("{key}_b1_steps_per_s"), single.cpu.round().into());
+        report.insert(
+            format!("{key}_wall_steps_per_s"),
+            batched.wall.round().into(),
+        );
+        report.insert(
+            format!("{key}_b1_wall_steps_per_s"),
+            single.wall.round().into(),
+        );
         rows.push((scenario, batched, single));
     }
     Ok((report, rows))
@@ -117,13 +166,18 @@ pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::Value::Object(report));
     } else {
         println!(
-            "{:<14} {:>22} {:>18}",
+            "{:<14} {:>24} {:>24} {:>18} {:>18}",
             "scenario",
-            format!("{} envs (steps/s)", args.envs),
-            "1 env (steps/s)"
+            format!("{} envs (steps/cpu-s)", args.envs),
+            format!("{} envs (steps/wall-s)", args.envs),
+            "1 env (cpu)",
+            "1 env (wall)"
         );
         for (scenario, batched, single) in rows {
-            println!("{scenario:<14} {batched:>22.0} {single:>18.0}");
+            println!(
+                "{scenario:<14} {:>24.0} {:>24.0} {:>18.0} {:>18.0}",
+                batched.cpu, batched.wall, single.cpu, single.wall
+            );
         }
     }
     Ok(())
@@ -144,6 +198,8 @@ mod tests {
         let (report, rows) = measure_all(&args).unwrap();
         assert_eq!(rows.len(), 3);
         for key in [
+            "lava_4_wall_steps_per_s",
+            "coopnav_wall_b1_wall_steps_per_s",
             "lava_4_steps_per_s",
             "door_hard_steps_per_s",
             "coopnav_wall_steps_per_s",
