@@ -87,12 +87,12 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     );
     let episode = record_episode(&args.scenario, args.policy, args.seed)?;
     if args.ascii {
-        for frame in episode.ascii_frames() {
+        for frame in episode.ascii_frames()? {
             println!("{frame}");
         }
     }
     if let Some(out) = &args.out {
-        let frames = episode.canvases();
+        let frames = episode.canvases()?;
         if extension(out) == "gif" {
             write_gif(&frames, args.delay_cs, out)?;
         } else {

@@ -83,7 +83,7 @@ impl Episode {
     }
 
     /// Every frame as an image.
-    pub fn canvases(&self) -> Vec<Canvas> {
+    pub fn canvases(&self) -> Result<Vec<Canvas>, RenderError> {
         self.frames
             .iter()
             .map(|f| frame_canvas(&self.spec, self.layout.as_ref(), f))
@@ -91,7 +91,7 @@ impl Episode {
     }
 
     /// Every frame as text.
-    pub fn ascii_frames(&self) -> Vec<String> {
+    pub fn ascii_frames(&self) -> Result<Vec<String>, RenderError> {
         self.frames
             .iter()
             .map(|f| frame_ascii(&self.spec, self.layout.as_ref(), f))
@@ -99,23 +99,38 @@ impl Episode {
     }
 }
 
+/// A gridworld frame without its map.
+fn missing_layout(spec: &ScenarioSpec) -> RenderError {
+    RenderError::Frames {
+        reason: format!("a gridworld frame of `{}` needs its layout", spec.name),
+    }
+}
+
 /// A frame as an image.
-pub fn frame_canvas(spec: &ScenarioSpec, layout: Option<&GridLayout>, frame: &Snapshot) -> Canvas {
+pub fn frame_canvas(
+    spec: &ScenarioSpec,
+    layout: Option<&GridLayout>,
+    frame: &Snapshot,
+) -> Result<Canvas, RenderError> {
     let slots = agent_slots(spec);
     match (frame, layout) {
-        (Snapshot::Grid(g), Some(l)) => draw_grid(l, g, &slots),
-        (Snapshot::CoopNav(c), _) => draw_coopnav(c, &slots),
-        (Snapshot::Grid(_), None) => unreachable!("gridworld frames always come with a layout"),
+        (Snapshot::Grid(g), Some(l)) => Ok(draw_grid(l, g, &slots)),
+        (Snapshot::CoopNav(c), _) => Ok(draw_coopnav(c, &slots)),
+        (Snapshot::Grid(_), None) => Err(missing_layout(spec)),
     }
 }
 
 /// A frame as text.
-pub fn frame_ascii(spec: &ScenarioSpec, layout: Option<&GridLayout>, frame: &Snapshot) -> String {
+pub fn frame_ascii(
+    spec: &ScenarioSpec,
+    layout: Option<&GridLayout>,
+    frame: &Snapshot,
+) -> Result<String, RenderError> {
     let slots = agent_slots(spec);
     match (frame, layout) {
-        (Snapshot::Grid(g), Some(l)) => grid_ascii(l, g, &slots),
-        (Snapshot::CoopNav(c), _) => coopnav_ascii(c, &slots),
-        (Snapshot::Grid(_), None) => unreachable!("gridworld frames always come with a layout"),
+        (Snapshot::Grid(g), Some(l)) => Ok(grid_ascii(l, g, &slots)),
+        (Snapshot::CoopNav(c), _) => Ok(coopnav_ascii(c, &slots)),
+        (Snapshot::Grid(_), None) => Err(missing_layout(spec)),
     }
 }
 
@@ -253,8 +268,12 @@ mod tests {
         };
         assert_eq!(last.positions[0], (2, 9));
         assert_eq!(last.t, 15);
-        assert_eq!(ep.canvases().len(), 16);
-        assert!(ep.ascii_frames()[15].contains('0'));
+        assert_eq!(ep.canvases().unwrap().len(), 16);
+        assert!(ep.ascii_frames().unwrap()[15].contains('0'));
+        let mut broken = ep.clone();
+        broken.layout = None;
+        assert!(matches!(broken.canvases(), Err(RenderError::Frames { .. })));
+        assert!(broken.ascii_frames().is_err());
     }
 
     #[test]
