@@ -8,7 +8,8 @@ pub const NUM_ACTIONS: usize = 5;
 pub const MAX_AGENTS: usize = 4;
 
 /// Family of a scenario, with what a renderer or expert needs to know about its geometry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum ScenarioKind {
     /// A gridworld of `rows × cols` cells (lava, door).
     Grid {
@@ -22,7 +23,7 @@ pub enum ScenarioKind {
 }
 
 /// Dimensions and limits of one scenario (joint or personalized), as a learner sees them.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct ScenarioSpec {
     /// Full name, e.g. `lava-4` or `lava-4:agent2`.
     pub name: String,
@@ -52,6 +53,16 @@ impl ScenarioSpec {
     /// Whether this is a personalized (single-agent) MDP.
     pub fn is_personalized(&self) -> bool {
         self.personal_agent.is_some()
+    }
+
+    /// The personal projection, declared per scenario: the range of `agent`'s observation that
+    /// is its personal state `s_i` (gridworld: its own `(i, j)` inside the global state;
+    /// coopnav: the first 8 dims). `StepOutput::personal` holds exactly these values.
+    pub fn personal_range(&self, agent: usize) -> std::ops::Range<usize> {
+        match self.kind {
+            ScenarioKind::Grid { .. } => 2 * agent..2 * agent + 2,
+            ScenarioKind::Continuous => 0..self.personal_dim,
+        }
     }
 }
 
@@ -137,6 +148,15 @@ pub enum EnvError {
         scenario: String,
         /// What was asked for.
         what: &'static str,
+    },
+    /// Agents cannot be placed as asked (off the grid, on a wall, two on one cell, wrong count,
+    /// env out of range, not a gridworld).
+    #[error("cannot place agents in env {env}: {reason}")]
+    InvalidPlacement {
+        /// Env index in the batch.
+        env: usize,
+        /// What is wrong.
+        reason: String,
     },
     /// A personal-view vector does not lie on a cell of the grid.
     #[error("personal state {values:?} is not a cell of the {rows}x{cols} grid")]
