@@ -38,6 +38,10 @@ struct Args {
     /// Write the bound address (`ip:port`) to this file once listening.
     #[arg(long)]
     addr_file: Option<PathBuf>,
+    /// Print the bound address (`ip:port`) as one line on stdout once listening (logs go to
+    /// stderr), so a launcher can read it from a pipe without polling.
+    #[arg(long)]
+    print_addr: bool,
     /// Log JSON lines instead of human-readable ones.
     #[arg(long)]
     log_json: bool,
@@ -93,8 +97,15 @@ async fn main() -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(&bind)
         .await
         .with_context(|| format!("binding {bind}"))?;
+    let addr = listener.local_addr()?;
     if let Some(path) = &args.addr_file {
-        write_addr_file(path, listener.local_addr()?)?;
+        write_addr_file(path, addr)?;
+    }
+    if args.print_addr {
+        use std::io::Write;
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "{addr}")?;
+        out.flush()?;
     }
     serve(
         discriminator,

@@ -3,6 +3,7 @@
 //! With `--json` every subcommand prints exactly one JSON object on stdout (numbers only), so runs
 //! can be recorded and compared; without it, a human-readable table.
 
+pub mod discriminator;
 pub mod nn;
 
 use clap::Subcommand;
@@ -13,12 +14,16 @@ use std::time::{Duration, Instant};
 pub enum BenchCommand {
     /// Networks: MLP forward/backward for the policy and discriminator shapes, tanh, Adam.
     Nn(nn::NnArgs),
+    /// The discriminator gRPC service over loopback: ShapedReward/Update throughput and
+    /// small-request latency under 1, 16 and 64 concurrent clients.
+    Discriminator(discriminator::DiscriminatorArgs),
 }
 
 /// Runs a `pegmarl bench` subcommand.
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
         BenchCommand::Nn(args) => nn::run(&args),
+        BenchCommand::Discriminator(args) => discriminator::run(&args),
     }
 }
 
