@@ -2,3 +2,5 @@
 
 pub mod bench;
 pub mod config;
+pub mod eval_experts;
+pub mod render;

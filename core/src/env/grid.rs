@@ -274,7 +274,8 @@ pub struct GridSnapshot {
     pub t: usize,
 }
 
-/// A batch of envs of one gridworld layout.
+/// A batch of envs of one gridworld layout. Built and stepped through [`VecEnv`](super::VecEnv),
+/// which validates actions and buffers first.
 #[derive(Debug, Clone)]
 pub struct GridBatch {
     layout: GridLayout,
@@ -297,7 +298,7 @@ pub struct GridBatch {
 impl GridBatch {
     /// Builds `num_envs` envs of `layout`; env `k` gets the `k`-th jump of a Xoshiro256++
     /// stream seeded with `seed`, so streams never overlap and the batch is reproducible.
-    pub fn new(layout: GridLayout, num_envs: usize, seed: u64) -> Self {
+    pub(crate) fn new(layout: GridLayout, num_envs: usize, seed: u64) -> Self {
         layout.validate();
         let n = layout.num_agents();
         let cells = layout.rows * layout.cols;
@@ -386,7 +387,11 @@ impl GridBatch {
     /// Puts the agents of env `env` on `positions` (same episode and step counter), then
     /// updates the door. For tests and scripted set-ups; the output buffers are refreshed by
     /// the caller.
-    pub fn place_agents(&mut self, env: usize, positions: &[(usize, usize)]) -> Result<(), String> {
+    pub(crate) fn place_agents(
+        &mut self,
+        env: usize,
+        positions: &[(usize, usize)],
+    ) -> Result<(), String> {
         if positions.len() != self.n {
             return Err(format!(
                 "expected {} positions, got {}",
@@ -467,7 +472,7 @@ impl GridBatch {
     }
 
     /// Resets every env and writes the first states.
-    pub fn reset(&mut self, out: &mut StepOutput) {
+    pub(crate) fn reset(&mut self, out: &mut StepOutput) {
         for e in 0..self.envs.len() {
             self.reset_env(e);
             self.write_current(e, out);
@@ -478,52 +483,77 @@ impl GridBatch {
 
     /// Steps every env with `actions` (env-major, already validated), auto-resetting
     /// finished episodes.
-    pub fn step(&mut self, actions: &[u8], out: &mut StepOutput) {
-        let n = self.n;
+    pub(crate) fn step(&mut self, actions: &[u8], out: &mut StepOutput) {
+        // One monomorphised loop per agent count: the per-agent loops unroll and every copy
+        // has a fixed size.
+        match self.n {
+            1 => self.step_n::<1>(actions, out),
+            2 => self.step_n::<2>(actions, out),
+            3 => self.step_n::<3>(actions, out),
+            _ => self.step_n::<4>(actions, out),
+        }
+    }
+
+    fn step_n<const N: usize>(&mut self, actions: &[u8], out: &mut StepOutput) {
+        debug_assert_eq!(N, self.n);
         let limit = self.layout.episode_limit as u16;
         let num_perms = self.perms.len() as u64;
-        for e in 0..self.envs.len() {
-            let acts = &actions[e * n..e * n + n];
-            let s = &mut self.envs[e];
+        let reset_door_open = self
+            .door
+            .is_some_and(|(_, h)| self.start[h] == self.goal[h]);
+        let GridBatch {
+            envs,
+            norm,
+            move_table,
+            perms,
+            lava: lava_mask,
+            door,
+            goal,
+            start,
+            success_mask,
+            ..
+        } = self;
+        let gd = 2 * N;
+        for (e, (s, acts)) in envs.iter_mut().zip(actions.chunks_exact(N)).enumerate() {
             // Lemire's multiply-shift maps 32 random bits onto the permutations; the bias
             // (< 24 / 2^32) is far below anything a test or a learner can see.
             let r = s.rng.next_u64() >> 32;
-            let perm = self.perms[((r * num_perms) >> 32) as usize];
+            let perm = perms[((r * num_perms) >> 32) as usize];
             let mut occ = 0u128;
-            for &p in &s.pos[..n] {
+            for &p in &s.pos[..N] {
                 occ |= 1u128 << p;
             }
-            let closed = match self.door {
+            let closed = match *door {
                 Some((cell, _)) if !s.door_open => 1u128 << cell,
                 _ => 0,
             };
             let mut collision = false;
             let mut lava = false;
-            for &agent in &perm[..n] {
+            for &agent in &perm[..N] {
                 let agent = agent as usize;
                 let from = s.pos[agent];
-                let to = self.move_table[from as usize * NUM_ACTIONS + acts[agent] as usize];
+                let to = move_table[from as usize * NUM_ACTIONS + acts[agent] as usize];
                 let to_bit = 1u128 << to;
-                if to == from || closed & to_bit != 0 {
-                    continue;
-                }
-                if occ & to_bit != 0 {
-                    collision = true;
-                    continue;
-                }
-                occ ^= (1u128 << from) | to_bit;
-                s.pos[agent] = to;
-                lava |= self.lava & to_bit != 0;
+                // Branch-free: with random actions these outcomes are unpredictable, and a
+                // mispredicted branch costs more than evaluating every case.
+                let walled = (to == from) | (closed & to_bit != 0);
+                let occupied = occ & to_bit != 0;
+                let moves = !walled & !occupied;
+                collision |= !walled & occupied;
+                let mask = u128::from(moves).wrapping_neg();
+                occ ^= ((1u128 << from) | to_bit) & mask;
+                s.pos[agent] = if moves { to } else { from };
+                lava |= moves & (*lava_mask & to_bit != 0);
             }
             s.t += 1;
-            if let Some((_, h)) = self.door {
-                s.door_open = s.pos[h] == self.goal[h];
+            if let Some((_, h)) = *door {
+                s.door_open = s.pos[h] == goal[h];
             }
             let mut on_goal = 0u8;
-            for a in 0..n {
-                on_goal |= u8::from(s.pos[a] == self.goal[a]) << a;
+            for (a, (&p, &g)) in s.pos[..N].iter().zip(&goal[..N]).enumerate() {
+                on_goal |= u8::from(p == g) << a;
             }
-            let success = !lava && on_goal & self.success_mask == self.success_mask;
+            let success = !lava && on_goal & *success_mask == *success_mask;
             let reward = if lava {
                 0.0
             } else if success {
@@ -542,19 +572,35 @@ impl GridBatch {
             out.truncated[e] = truncated;
             out.success[e] = success;
             out.collision[e] = collision;
-            let next_personal = &mut out.next_personal[e * n * 2..(e + 1) * n * 2];
-            for a in 0..n {
-                next_personal[2 * a..2 * a + 2].copy_from_slice(&self.norm[s.pos[a] as usize]);
+            let mut reached = [[0.0f32; 2]; N];
+            for (r, &p) in reached.iter_mut().zip(&s.pos[..N]) {
+                *r = norm[p as usize];
             }
+            out.next_personal[e * gd..(e + 1) * gd].copy_from_slice(reached.as_flattened());
+            let mut current = reached;
             if terminated || truncated {
-                out.terminal_global_state[e * 2 * n..(e + 1) * 2 * n]
-                    .copy_from_slice(next_personal);
+                out.terminal_global_state[e * gd..(e + 1) * gd]
+                    .copy_from_slice(reached.as_flattened());
                 out.episode_return[e] = s.ret;
                 out.episode_length[e] = u32::from(s.t);
                 out.episode_collisions[e] = s.collisions;
-                self.reset_env(e);
+                s.pos = *start;
+                s.t = 0;
+                s.ret = 0.0;
+                s.collisions = 0;
+                s.door_open = reset_door_open;
+                for (c, &p) in current.iter_mut().zip(&s.pos[..N]) {
+                    *c = norm[p as usize];
+                }
             }
-            self.write_current(e, out);
+            // Gridworld: the global state, every agent's observation and the personal states
+            // are all the same 2N numbers.
+            let flat = current.as_flattened();
+            out.global_state[e * gd..(e + 1) * gd].copy_from_slice(flat);
+            out.personal[e * gd..(e + 1) * gd].copy_from_slice(flat);
+            for chunk in out.obs[e * N * gd..(e + 1) * N * gd].chunks_exact_mut(gd) {
+                chunk.copy_from_slice(flat);
+            }
         }
     }
 }
@@ -916,6 +962,71 @@ mod tests {
         assert!(layout.from_personal(&[0.3, 0.0]).is_err());
         assert!(layout.from_personal(&[1.25, 0.0]).is_err());
         assert!(layout.from_personal(&[0.5]).is_err());
+    }
+
+    #[test]
+    fn random_play_keeps_every_invariant() {
+        use rand::{Rng, SeedableRng};
+        // 20 000 env steps per scenario with random actions: agents stay on distinct free cells,
+        // move at most one cell, enter the door only while it is open, and only the step that
+        // enters lava ends in it.
+        for name in [
+            "lava-2",
+            "lava-3",
+            "lava-4",
+            "door-easy",
+            "door-hard",
+            "door-hard:agent0",
+        ] {
+            let mut env = make_vec_env(name, 20, 17).unwrap();
+            let layout = env.grid_layout().unwrap().clone();
+            let n = layout.num_agents();
+            let mut out = env.new_output();
+            env.reset(&mut out).unwrap();
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+            let mut actions = vec![0u8; 20 * n];
+            for _ in 0..1000 {
+                let before: Vec<GridSnapshot> = (0..20)
+                    .map(|e| match env.snapshot(e) {
+                        crate::env::vec::Snapshot::Grid(g) => g,
+                        crate::env::vec::Snapshot::CoopNav(_) => unreachable!(),
+                    })
+                    .collect();
+                for a in &mut actions {
+                    *a = rng.random_range(0..5);
+                }
+                env.step(&actions, &mut out).unwrap();
+                for (e, b) in before.iter().enumerate() {
+                    let after: Vec<(usize, usize)> = (0..n)
+                        .map(|a| layout.from_personal(out.next_personal_of(e, a)).unwrap())
+                        .collect();
+                    let mut seen = after.clone();
+                    seen.sort();
+                    seen.dedup();
+                    assert_eq!(seen.len(), n, "{name}: agents share a cell: {after:?}");
+                    let mut entered_lava = false;
+                    for (a, (&p, &q)) in b.positions.iter().zip(&after).enumerate() {
+                        assert!(!layout.is_wall(q), "{name}: agent {a} on a wall");
+                        assert!(p.0.abs_diff(q.0) + p.1.abs_diff(q.1) <= 1);
+                        let expected = layout.moved(p, actions[e * n + a]);
+                        assert!(
+                            q == p || q == expected,
+                            "{name}: agent {a} moved off its action"
+                        );
+                        if let Some(d) = &layout.door {
+                            if q == d.cell && p != d.cell {
+                                assert!(b.door_open, "{name}: entered the closed door");
+                            }
+                        }
+                        entered_lava |= layout.is_lava(q);
+                    }
+                    assert_eq!(entered_lava, out.terminated[e] && !out.success[e], "{name}");
+                    if entered_lava {
+                        assert_eq!(out.reward[e], 0.0);
+                    }
+                }
+            }
+        }
     }
 
     #[test]

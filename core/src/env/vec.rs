@@ -327,22 +327,22 @@ impl VecEnv {
         env: usize,
         positions: &[(usize, usize)],
         out: &mut StepOutput,
-    ) -> Result<(), String> {
-        out.check(&self.spec, self.num_envs)
-            .map_err(|e| e.to_string())?;
+    ) -> Result<(), EnvError> {
+        out.check(&self.spec, self.num_envs)?;
+        let invalid = |reason: String| EnvError::InvalidPlacement { env, reason };
         if env >= self.num_envs {
-            return Err(format!(
-                "env = {env} is not in a batch of {}",
-                self.num_envs
-            ));
+            return Err(invalid(format!("the batch has {} envs", self.num_envs)));
         }
         match &mut self.batch {
             Batch::Grid(b) => {
-                b.place_agents(env, positions)?;
+                b.place_agents(env, positions).map_err(invalid)?;
                 b.refresh(env, out);
                 Ok(())
             }
-            Batch::CoopNav(_) => Err(format!("scenario `{}` is not a gridworld", self.spec.name)),
+            Batch::CoopNav(_) => Err(invalid(format!(
+                "scenario `{}` is not a gridworld",
+                self.spec.name
+            ))),
         }
     }
 }
@@ -406,6 +406,37 @@ mod tests {
         assert_eq!(&out.terminal_global_state[..2], &layout.to_personal((2, 2)));
         assert_eq!(out.next_personal_of(1, 0), &layout.to_personal((0, 1)));
         assert_eq!(out.personal_of(1, 0), &layout.to_personal((0, 1)));
+    }
+
+    #[test]
+    fn personal_states_are_the_declared_projection_of_the_observations() {
+        for name in [
+            "lava-3",
+            "door-hard",
+            "coopnav-wall",
+            "coopnav-wall:agent1",
+            "lava-2:agent1",
+        ] {
+            let mut env = make_vec_env(name, 3, 2).unwrap();
+            let spec = env.spec().clone();
+            let mut out = env.new_output();
+            env.reset(&mut out).unwrap();
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+            let mut actions = vec![0u8; 3 * spec.num_agents];
+            for _ in 0..60 {
+                for a in &mut actions {
+                    *a = rng.random_range(0..5);
+                }
+                env.step(&actions, &mut out).unwrap();
+                for e in 0..3 {
+                    for a in 0..spec.num_agents {
+                        let range = spec.personal_range(a);
+                        assert_eq!(range.len(), spec.personal_dim);
+                        assert_eq!(out.personal_of(e, a), &out.obs_of(e, a)[range], "{name}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

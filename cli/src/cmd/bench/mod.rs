@@ -4,6 +4,7 @@
 //! can be recorded and compared; without it, a human-readable table.
 
 pub mod discriminator;
+pub mod envs;
 pub mod nn;
 
 use clap::Subcommand;
@@ -14,6 +15,8 @@ use std::time::{Duration, Instant};
 pub enum BenchCommand {
     /// Networks: MLP forward/backward for the policy and discriminator shapes, tanh, Adam.
     Nn(nn::NnArgs),
+    /// Environment steps per second (random actions, batched and single env, one thread).
+    Envs(envs::EnvsArgs),
     /// The discriminator gRPC service over loopback: ShapedReward/Update throughput and
     /// small-request latency under 1, 16 and 64 concurrent clients.
     Discriminator(discriminator::DiscriminatorArgs),
@@ -23,6 +26,7 @@ pub enum BenchCommand {
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
         BenchCommand::Nn(args) => nn::run(&args),
+        BenchCommand::Envs(args) => envs::run(args),
         BenchCommand::Discriminator(args) => discriminator::run(&args),
     }
 }
