@@ -78,6 +78,10 @@ struct Inner {
     snapshot: SnapshotCell,
     training: Arc<tokio::sync::Mutex<Training>>,
     scorers: Mutex<Vec<Scorer>>,
+    /// Large batches scored at once on blocking threads: one per core, so that a burst of big
+    /// requests queues here instead of oversubscribing the cores (and the scorer pool stays as
+    /// small as the parallelism).
+    scoring_slots: tokio::sync::Semaphore,
     metrics: Metrics,
 }
 
@@ -182,6 +186,9 @@ impl Discriminator {
                 snapshot,
                 training: Arc::new(tokio::sync::Mutex::new(training)),
                 scorers: Mutex::new(Vec::new()),
+                scoring_slots: tokio::sync::Semaphore::new(
+                    std::thread::available_parallelism().map_or(1, |n| n.get()),
+                ),
                 metrics: Metrics::default(),
                 settings,
             }),
@@ -350,6 +357,12 @@ impl Discriminator {
         if checked.batch.rows <= self.inner.settings.service.inline_rows as usize {
             return Ok(self.score(&snapshot, &req, checked));
         }
+        let _slot = self
+            .inner
+            .scoring_slots
+            .acquire()
+            .await
+            .map_err(|e| ServiceError::Internal(format!("scoring slots: {e}")))?;
         let this = self.clone();
         tokio::task::spawn_blocking(move || this.score(&snapshot, &req, checked))
             .await
