@@ -8,13 +8,14 @@
 //! all rows sharing each load of `x_j`). Layers that are large in both directions (64 x 64) and
 //! the weight-gradient product `δ Xᵀ`, which sums over the batch, stay real GEMMs.
 //!
-//! The loops are compiled for baseline SSE2, AVX2 and (with Rust 1.89 or newer, see `build.rs`)
-//! AVX-512, picked at run time. Every variant performs the same IEEE operations in the same order —
-//! lane-wise products and sums, and a fixed reduction tree that the AVX2 horizontal adds
-//! reproduce — so they give bit-identical results.
+//! The loops are compiled for baseline SSE2, AVX2 + FMA and (with Rust 1.89 or newer, see
+//! `build.rs`) AVX-512, picked at run time. The SIMD variants use fused multiply-adds in the wide
+//! layers and in tanh, so they round slightly differently from the baseline one; the narrow
+//! kernels perform the same operations in the same order everywhere (lane-wise products and sums,
+//! and a fixed reduction tree that the AVX2 horizontal adds reproduce).
 
 use super::Activation;
-use super::fastmath;
+use super::fastmath::{self, madd};
 use super::gemm::{MatMut, MatRef, gemm};
 
 /// Layers with at least this many outputs are vectorised along the output; narrower ones (at
@@ -82,19 +83,113 @@ pub(crate) fn apply(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
     }
     #[cfg(all(target_arch = "x86_64", pegmarl_avx512))]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked just above.
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
             return unsafe { simd::apply_avx512(p, x, z) };
         }
     }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
             return unsafe { simd::apply_avx2(p, x, z) };
         }
     }
     apply_portable(p, x, z);
+}
+
+/// `grad_w += Σ_j δ_j x_jᵀ` (the weight gradient of a layer): `delta` is `rows x batch`, `x` is
+/// `cols x batch`, `grad_w` is `rows x cols`, all column-major. `scratch` (at least `rows * cols`)
+/// holds the transposed sum for narrow layers.
+///
+/// Large layers use GEMM. Otherwise each sample adds its outer product while the whole gradient
+/// sits in L1, vectorised along the longer of the two vectors: along `δ_j` into the columns of
+/// `grad_w` for wide layers, along `x_j` into the columns of `grad_wᵀ` for narrow ones.
+///
+/// # Panics
+/// If a slice is too short for the shapes.
+pub(crate) fn accumulate_outer(
+    delta: &[f32],
+    x: &[f32],
+    rows: usize,
+    cols: usize,
+    grad_w: &mut [f32],
+    scratch: &mut [f32],
+) {
+    assert!(rows > 0 && cols > 0, "dense: empty layer");
+    let batch = delta.len() / rows;
+    assert_eq!(x.len() / cols, batch, "dense: batch sizes differ");
+    assert_eq!(grad_w.len(), rows * cols, "dense: gradient length");
+    if rows >= GEMM_MIN && cols >= GEMM_MIN {
+        gemm(
+            1.0,
+            MatRef::col_major(delta, rows, batch),
+            MatRef::col_major(x, cols, batch).t(),
+            1.0,
+            MatMut::col_major(grad_w, rows, cols),
+        );
+        return;
+    }
+    let scratch = &mut scratch[..rows * cols];
+    #[cfg(all(target_arch = "x86_64", pegmarl_avx512))]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
+            return unsafe { simd::outer_avx512(delta, x, rows, cols, grad_w, scratch) };
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return unsafe { simd::outer_avx2(delta, x, rows, cols, grad_w, scratch) };
+        }
+    }
+    outer_with::<false>(delta, x, rows, cols, grad_w, scratch);
+}
+
+/// The sample loop of [`accumulate_outer`] for layers below the GEMM size.
+#[inline(always)]
+fn outer_with<const FMA: bool>(
+    delta: &[f32],
+    x: &[f32],
+    rows: usize,
+    cols: usize,
+    grad_w: &mut [f32],
+    scratch: &mut [f32],
+) {
+    if needs_transpose(rows) {
+        // Sum into grad_wᵀ (cols x rows): column r gathers x_j scaled by δ_j[r].
+        scratch.fill(0.0);
+        for (dj, xj) in delta.chunks_exact(rows).zip(x.chunks_exact(cols)) {
+            for (r, &d) in dj.iter().enumerate() {
+                let column = &mut scratch[r * cols..(r + 1) * cols];
+                for (g, &v) in column.iter_mut().zip(xj) {
+                    *g = madd::<FMA>(v, d, *g);
+                }
+            }
+        }
+        for c in 0..cols {
+            for r in 0..rows {
+                grad_w[c * rows + r] += scratch[r * cols + c];
+            }
+        }
+    } else {
+        for (dj, xj) in delta.chunks_exact(rows).zip(x.chunks_exact(cols)) {
+            for (c, &v) in xj.iter().enumerate() {
+                let column = &mut grad_w[c * rows..(c + 1) * rows];
+                for (g, &d) in column.iter_mut().zip(dj) {
+                    *g = madd::<FMA>(d, v, *g);
+                }
+            }
+        }
+    }
 }
 
 /// Large layers: `Z = A X + b 1ᵀ` as one GEMM over the batch, then the activation in place.
@@ -145,7 +240,7 @@ macro_rules! by_rows {
 
 #[inline(always)]
 fn apply_portable(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
-    apply_with(p, x, z, |rows, a_t, cols, xj, out| {
+    apply_with::<false>(p, x, z, |rows, a_t, cols, xj, out| {
         by_rows!(rows, narrow_portable, a_t, cols, xj, out)
     });
 }
@@ -153,7 +248,7 @@ fn apply_portable(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
 /// The sample loop shared by every instruction set; `narrow(rows, a_t, cols, x_j, z_j)` computes
 /// a narrow layer's products for one sample.
 #[inline(always)]
-fn apply_with(
+fn apply_with<const FMA: bool>(
     p: &Product<'_>,
     x: &[f32],
     z: &mut [f32],
@@ -169,11 +264,13 @@ fn apply_with(
                 }
             }
         } else {
-            wide_column(p.a, rows, cols, p.bias, xj, zj);
+            wide_column::<FMA>(p.a, rows, cols, p.bias, xj, zj);
         }
         match p.activation {
             None => {}
-            Some(Activation::Tanh) => zj.iter_mut().for_each(|v| *v = fastmath::tanh(*v)),
+            Some(Activation::Tanh) => zj
+                .iter_mut()
+                .for_each(|v| *v = fastmath::tanh_with::<FMA>(*v)),
             Some(Activation::Relu) => zj
                 .iter_mut()
                 .for_each(|v| *v = if *v > 0.0 { *v } else { 0.0 }),
@@ -184,7 +281,7 @@ fn apply_with(
 /// `z_j = b + Σ_c A[:, c] x_j[c]` for a wide layer, four columns of `A` per pass over `z_j`; the
 /// first pass also adds the bias, so `z_j` is written without being cleared first.
 #[inline(always)]
-fn wide_column(
+fn wide_column<const FMA: bool>(
     a: &[f32],
     rows: usize,
     cols: usize,
@@ -195,16 +292,16 @@ fn wide_column(
     match bias {
         Some(b) => {
             let b = &b[..rows];
-            wide_column_from(a, rows, cols, |i| b[i], xj, zj);
+            wide_column_from::<FMA>(a, rows, cols, |i| b[i], xj, zj);
         }
-        None => wide_column_from(a, rows, cols, |_| 0.0, xj, zj),
+        None => wide_column_from::<FMA>(a, rows, cols, |_| 0.0, xj, zj),
     }
 }
 
 /// [`wide_column`] with the initial value of output `i` given by `init(i)`. Index loops over
 /// slices cut to exactly `rows` let the compiler drop bounds checks and vectorise.
 #[inline(always)]
-fn wide_column_from(
+fn wide_column_from<const FMA: bool>(
     a: &[f32],
     rows: usize,
     cols: usize,
@@ -226,18 +323,42 @@ fn wide_column_from(
         let (x0, x1, x2, x3) = (xj[c], xj[c + 1], xj[c + 2], xj[c + 3]);
         if block == 0 {
             for i in 0..rows {
-                zj[i] = init(i) + ((a0[i] * x0 + a1[i] * x1) + (a2[i] * x2 + a3[i] * x3));
+                zj[i] = if FMA {
+                    madd::<true>(
+                        a3[i],
+                        x3,
+                        madd::<true>(
+                            a2[i],
+                            x2,
+                            madd::<true>(a1[i], x1, madd::<true>(a0[i], x0, init(i))),
+                        ),
+                    )
+                } else {
+                    init(i) + ((a0[i] * x0 + a1[i] * x1) + (a2[i] * x2 + a3[i] * x3))
+                };
             }
         } else {
             for i in 0..rows {
-                zj[i] += (a0[i] * x0 + a1[i] * x1) + (a2[i] * x2 + a3[i] * x3);
+                zj[i] = if FMA {
+                    madd::<true>(
+                        a3[i],
+                        x3,
+                        madd::<true>(
+                            a2[i],
+                            x2,
+                            madd::<true>(a1[i], x1, madd::<true>(a0[i], x0, zj[i])),
+                        ),
+                    )
+                } else {
+                    zj[i] + ((a0[i] * x0 + a1[i] * x1) + (a2[i] * x2 + a3[i] * x3))
+                };
             }
         }
     }
     for (c, &xc) in xj.iter().enumerate().take(cols).skip(blocks * 4) {
         let ac = column(c);
         for i in 0..rows {
-            zj[i] += ac[i] * xc;
+            zj[i] = madd::<FMA>(ac[i], xc, zj[i]);
         }
     }
 }
@@ -292,24 +413,54 @@ mod simd {
     };
 
     /// # Safety
-    /// The CPU must support AVX2.
-    #[target_feature(enable = "avx2")]
+    /// The CPU must support AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn outer_avx2(
+        delta: &[f32],
+        x: &[f32],
+        rows: usize,
+        cols: usize,
+        grad_w: &mut [f32],
+        scratch: &mut [f32],
+    ) {
+        super::outer_with::<true>(delta, x, rows, cols, grad_w, scratch);
+    }
+
+    /// # Safety
+    /// The CPU must support AVX-512F and FMA.
+    #[cfg(pegmarl_avx512)]
+    #[target_feature(enable = "avx512f,fma")]
+    pub(super) unsafe fn outer_avx512(
+        delta: &[f32],
+        x: &[f32],
+        rows: usize,
+        cols: usize,
+        grad_w: &mut [f32],
+        scratch: &mut [f32],
+    ) {
+        super::outer_with::<true>(delta, x, rows, cols, grad_w, scratch);
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn apply_avx2(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
-        apply_with(p, x, z, |rows, a_t, cols, xj, out| {
+        apply_with::<true>(p, x, z, |rows, a_t, cols, xj, out| {
             // SAFETY: this runs inside `apply_avx2`, whose precondition is AVX2.
             unsafe { by_rows!(rows, narrow_avx2, a_t, cols, xj, out) }
         });
     }
 
     /// The same loops with 16-lane AVX-512 for the wide layers and tanh; the narrow kernel stays
-    /// the AVX2 one (AVX-512F implies AVX2), so results match the other variants bit for bit.
+    /// the AVX2 one (AVX-512F implies AVX2), so the per-sample paths give bit-identical results
+    /// on AVX2 and AVX-512 machines (the GEMM path follows matrixmultiply's own kernels).
     ///
     /// # Safety
-    /// The CPU must support AVX-512F.
+    /// The CPU must support AVX-512F and FMA.
     #[cfg(pegmarl_avx512)]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,fma")]
     pub(super) unsafe fn apply_avx512(p: &Product<'_>, x: &[f32], z: &mut [f32]) {
-        apply_with(p, x, z, |rows, a_t, cols, xj, out| {
+        apply_with::<true>(p, x, z, |rows, a_t, cols, xj, out| {
             // SAFETY: AVX-512F (this function's precondition) includes AVX2.
             unsafe { by_rows!(rows, narrow_avx2, a_t, cols, xj, out) }
         });
@@ -439,13 +590,53 @@ mod tests {
                         "{rows}x{cols} {act:?}: {got} vs {want}"
                     );
                 }
-                // Large layers go through GEMM, whose summation order is its own.
-                if rows < GEMM_MIN || cols < GEMM_MIN {
-                    let mut portable = vec![0.0; rows * batch];
-                    apply_portable(&p, &x, &mut portable);
+                // Narrow kernels without tanh do the same operations in every variant; wide
+                // layers and tanh use fused multiply-adds in the SIMD variants, and large layers
+                // go through GEMM, so those only agree to rounding.
+                let mut portable = vec![0.0; rows * batch];
+                apply_portable(&p, &x, &mut portable);
+                if needs_transpose(rows) && act != Some(Activation::Tanh) {
                     assert_eq!(
                         z, portable,
-                        "{rows}x{cols}: dispatched loop differs from portable"
+                        "{rows}x{cols}: narrow kernel differs from portable"
+                    );
+                } else {
+                    for (a, b) in z.iter().zip(&portable) {
+                        assert!((a - b).abs() < 1e-5, "{rows}x{cols} {act:?}: {a} vs {b}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn outer_products_accumulate_onto_the_gradient() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(22);
+        // Narrow (transposed scratch), wide (direct) and GEMM-sized layers.
+        for &(rows, cols) in &[(5, 64), (1, 9), (64, 8), (9, 3), (16, 16), (64, 64)] {
+            let batch = 13;
+            let delta: Vec<f32> = (0..rows * batch)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let x: Vec<f32> = (0..cols * batch)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let start: Vec<f32> = (0..rows * cols)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let mut grad = start.clone();
+            let mut scratch = vec![f32::NAN; rows * cols];
+            accumulate_outer(&delta, &x, rows, cols, &mut grad, &mut scratch);
+            for c in 0..cols {
+                for r in 0..rows {
+                    let want = f64::from(start[c * rows + r])
+                        + (0..batch)
+                            .map(|j| f64::from(delta[j * rows + r]) * f64::from(x[j * cols + c]))
+                            .sum::<f64>();
+                    let got = f64::from(grad[c * rows + r]);
+                    assert!(
+                        (got - want).abs() < 1e-5,
+                        "{rows}x{cols} [{r},{c}]: {got} vs {want}"
                     );
                 }
             }
