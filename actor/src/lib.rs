@@ -73,7 +73,12 @@ pub struct ActorReport {
 /// The policy network shape every agent uses, from the run config (the learner builds the
 /// same one).
 pub fn policy_spec(config: &RunConfig, obs_dim: usize, num_actions: usize) -> MlpSpec {
-    MlpSpec { input: obs_dim, hidden: config.ppo.hidden.clone(), output: num_actions, activation: config.ppo.activation }
+    MlpSpec {
+        input: obs_dim,
+        hidden: config.ppo.hidden.clone(),
+        output: num_actions,
+        activation: config.ppo.activation,
+    }
 }
 
 /// Steps per env of one actor's share of the iteration buffer.
@@ -104,17 +109,31 @@ pub async fn run(
 }
 
 /// The actor loop on the calling thread; returns when `stop` is set.
-pub fn run_blocking(config: &RunConfig, actor_id: u32, stop: &AtomicBool) -> Result<ActorReport, ActorError> {
+pub fn run_blocking(
+    config: &RunConfig,
+    actor_id: u32,
+    stop: &AtomicBool,
+) -> Result<ActorReport, ActorError> {
     config.validate()?;
     if actor_id >= config.actors.count {
-        return Err(ActorError::ActorId { id: actor_id, count: config.actors.count });
+        return Err(ActorError::ActorId {
+            id: actor_id,
+            count: config.actors.count,
+        });
     }
     let spec = scenario_spec(&config.scenario)?;
     let envs = config.actors.envs_per_actor as usize;
     let steps = share_steps(config);
-    let node = TransportNode::create(&config.transport, config.actors.count, &format!("actor-{actor_id}"))?;
+    let node = TransportNode::create(
+        &config.transport,
+        config.actors.count,
+        &format!("actor-{actor_id}"),
+    )?;
     // Every actor explores differently; a restarted actor continues with fresh episodes.
-    let seed = config.seed.wrapping_mul(0x9e37_79b9).wrapping_add(u64::from(actor_id));
+    let seed = config
+        .seed
+        .wrapping_mul(0x9e37_79b9)
+        .wrapping_add(u64::from(actor_id));
     let mut worker = RolloutWorker::new(&config.scenario, envs, seed)?;
     let mut rollout = Rollout::new(&spec, envs, steps);
     let mlp = policy_spec(config, spec.obs_dim, spec.num_actions);
@@ -135,11 +154,22 @@ pub fn run_blocking(config: &RunConfig, actor_id: u32, stop: &AtomicBool) -> Res
         let version = view.version();
         match policies.as_mut() {
             Some(p) => p.set_weights(view.weights())?,
-            None => policies = Some(PolicySet::from_weights(&mlp, spec.num_agents, view.weights())?),
+            None => {
+                policies = Some(PolicySet::from_weights(
+                    &mlp,
+                    spec.num_agents,
+                    view.weights(),
+                )?)
+            }
         }
         let policy_set = policies.as_mut().expect("set above");
         worker.collect(policy_set, ActionSelection::Sample, &mut rollout)?;
-        rollout_chunk::write_payload(&rollout, spec.num_actions, worker.current_obs(), &mut payload)?;
+        rollout_chunk::write_payload(
+            &rollout,
+            spec.num_actions,
+            worker.current_obs(),
+            &mut payload,
+        )?;
         let e = &rollout.episodes;
         let summary = EpisodeSummary {
             episodes: e.count as u32,
@@ -150,7 +180,13 @@ pub fn run_blocking(config: &RunConfig, actor_id: u32, stop: &AtomicBool) -> Res
         };
         // Retry while no learner listens (it may be restarting); give up only on stop.
         loop {
-            match publisher.publish_with_summary(steps as u32, &payload, version, ChunkFlags::END_OF_SHARE, summary) {
+            match publisher.publish_with_summary(
+                steps as u32,
+                &payload,
+                version,
+                ChunkFlags::END_OF_SHARE,
+                summary,
+            ) {
                 Ok(_) => break,
                 Err(err) if err.is_retryable() && !stop.load(Ordering::Relaxed) => {
                     tracing::warn!(actor_id, policy_version = version, error = %err, "chunk not delivered, retrying");

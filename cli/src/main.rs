@@ -30,6 +30,9 @@ enum Command {
     /// Inspect, check and generate run configurations.
     #[command(subcommand)]
     Config(cmd::config::ConfigCommand),
+    /// Make demonstration sets.
+    #[command(subcommand)]
+    Demos(cmd::demos::DemosCommand),
     /// Run every agent's personalized BFS expert together, uncoordinated; report collision and
     /// failure rates.
     EvalExperts(cmd::eval_experts::EvalExpertsArgs),
@@ -43,6 +46,8 @@ enum Command {
     Learner(pegmarl_learner::cli::LearnerArgs),
     /// Run one actor process on its own (what `train` launches; start more to scale).
     Actor(pegmarl_actor::cli::ActorArgs),
+    /// Run the discriminator gRPC service on its own (what `train` launches).
+    Discriminator(pegmarl_discriminator::cli::DiscriminatorArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -55,8 +60,12 @@ fn main() -> anyhow::Result<()> {
         Command::Plot(a) => cmd::plot::run(a),
         Command::Learner(a) => runtime()?.block_on(pegmarl_learner::cli::run_cli(a, shutdown())),
         Command::Actor(a) => runtime()?.block_on(pegmarl_actor::cli::run_cli(a, shutdown())),
+        Command::Discriminator(a) => {
+            runtime()?.block_on(pegmarl_discriminator::cli::run_cli(a, shutdown()))
+        }
         Command::Bench(c) => cmd::bench::run(c),
         Command::Config(c) => cmd::config::run(c),
+        Command::Demos(c) => cmd::demos::run(c),
         Command::EvalExperts(a) => cmd::eval_experts::run(a),
         Command::Render(a) => cmd::render::run(a),
     }

@@ -46,7 +46,12 @@ impl CurveGroup {
         let len = self.runs.iter().map(Vec::len).min().unwrap_or(0);
         (0..len)
             .filter_map(|i| {
-                let ys: Vec<f64> = self.runs.iter().map(|r| r[i].1).filter(|y| y.is_finite()).collect();
+                let ys: Vec<f64> = self
+                    .runs
+                    .iter()
+                    .map(|r| r[i].1)
+                    .filter(|y| y.is_finite())
+                    .collect();
                 if ys.is_empty() {
                     return None;
                 }
@@ -84,12 +89,24 @@ const COLOURS: [RGBColor; 6] = [
 ];
 
 /// Draws `plot` into a PNG of `width × height` pixels at `path`.
-pub fn draw_curves(path: &Path, plot: &CurvePlot<'_>, (width, height): (u32, u32)) -> Result<(), PlotError> {
+pub fn draw_curves(
+    path: &Path,
+    plot: &CurvePlot<'_>,
+    (width, height): (u32, u32),
+) -> Result<(), PlotError> {
     register_embedded_font();
-    let err = |e: String| PlotError { path: path.display().to_string(), message: e };
+    let err = |e: String| PlotError {
+        path: path.display().to_string(),
+        message: e,
+    };
     let stats: Vec<Vec<(f64, f64, f64)>> = plot.groups.iter().map(CurveGroup::mean_std).collect();
     let points = stats.iter().flatten();
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, m, s) in points {
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -133,17 +150,30 @@ pub fn draw_curves(path: &Path, plot: &CurvePlot<'_>, (width, height): (u32, u32
             .chain(s.iter().rev().map(|&(x, m, sd)| (x, m - sd)))
             .collect();
         chart
-            .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.18).filled())))
+            .draw_series(std::iter::once(Polygon::new(
+                band,
+                colour.mix(0.18).filled(),
+            )))
             .map_err(|e| err(e.to_string()))?;
         chart
-            .draw_series(LineSeries::new(s.iter().map(|&(x, m, _)| (x, m)), colour.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                s.iter().map(|&(x, m, _)| (x, m)),
+                colour.stroke_width(2),
+            ))
             .map_err(|e| err(e.to_string()))?
             .label(format!("{} (n={})", group.label, group.runs.len()))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+            });
     }
     if let Some((r, label)) = plot.reference {
         chart
-            .draw_series(DashedLineSeries::new(vec![(x0, r), (x1, r)], 6, 4, BLACK.stroke_width(1)))
+            .draw_series(DashedLineSeries::new(
+                vec![(x0, r), (x1, r)],
+                6,
+                4,
+                BLACK.stroke_width(1),
+            ))
             .map_err(|e| err(e.to_string()))?
             .label(label.to_owned())
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
@@ -168,7 +198,10 @@ mod tests {
     fn mean_and_std_across_seeds() {
         let g = CurveGroup {
             label: "pegmarl".into(),
-            runs: vec![vec![(1.0, 1.0), (2.0, 3.0)], vec![(1.0, 3.0), (2.0, f64::NAN), (3.0, 9.0)]],
+            runs: vec![
+                vec![(1.0, 1.0), (2.0, 3.0)],
+                vec![(1.0, 3.0), (2.0, f64::NAN), (3.0, 9.0)],
+            ],
         };
         let s = g.mean_std();
         assert_eq!(s.len(), 2, "common prefix only");
@@ -182,21 +215,40 @@ mod tests {
         let path = dir.path().join("curve.png");
         let groups = [CurveGroup {
             label: "mappo".into(),
-            runs: vec![(0..20).map(|i| (f64::from(i) * 4096.0, f64::from(i).sqrt())).collect()],
+            runs: vec![
+                (0..20)
+                    .map(|i| (f64::from(i) * 4096.0, f64::from(i).sqrt()))
+                    .collect(),
+            ],
         }];
         draw_curves(
             &path,
-            &CurvePlot { title: "lava-2", x_label: "env steps", y_label: "return", groups: &groups, reference: Some((4.0, "oracle")) },
+            &CurvePlot {
+                title: "lava-2",
+                x_label: "env steps",
+                y_label: "return",
+                groups: &groups,
+                reference: Some((4.0, "oracle")),
+            },
             (640, 400),
         )
         .unwrap();
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         assert!(bytes.len() > 2000);
-        let empty = [CurveGroup { label: "x".into(), runs: vec![vec![(0.0, f64::NAN)]] }];
+        let empty = [CurveGroup {
+            label: "x".into(),
+            runs: vec![vec![(0.0, f64::NAN)]],
+        }];
         let e = draw_curves(
             &path,
-            &CurvePlot { title: "t", x_label: "x", y_label: "y", groups: &empty, reference: None },
+            &CurvePlot {
+                title: "t",
+                x_label: "x",
+                y_label: "y",
+                groups: &empty,
+                reference: None,
+            },
             (64, 64),
         );
         assert!(e.is_err());

@@ -365,7 +365,9 @@ pub mod chunk {
     ) -> Result<ChunkLayout, LayoutError> {
         let layout = ChunkLayout::new(dims_of(rollout, num_actions))?;
         payload.resize(layout.total_len(), 0.0);
-        let s = layout.sections_mut(payload).expect("payload sized by its layout");
+        let s = layout
+            .sections_mut(payload)
+            .expect("payload sized by its layout");
         s.global_state.copy_from_slice(&rollout.global_state);
         s.obs.copy_from_slice(&rollout.obs);
         for (dst, &a) in s.actions.iter_mut().zip(&rollout.actions) {
@@ -385,7 +387,8 @@ pub mod chunk {
         }
         s.personal.copy_from_slice(&rollout.personal);
         s.next_personal.copy_from_slice(&rollout.next_personal);
-        s.bootstrap_global_state.copy_from_slice(&rollout.bootstrap_global_state);
+        s.bootstrap_global_state
+            .copy_from_slice(&rollout.bootstrap_global_state);
         s.bootstrap_obs.copy_from_slice(bootstrap_obs);
         Ok(layout)
     }
@@ -397,8 +400,16 @@ pub mod chunk {
     pub fn read_view(view: &ChunkView<'_>, rollout: &mut Rollout) {
         let d = view.dims();
         let s = view.sections();
-        let (t, e, n) = (d.steps_per_env as usize, d.num_envs as usize, d.num_agents as usize);
-        let (g, o, p) = (d.global_state_dim as usize, d.obs_dim as usize, d.personal_dim as usize);
+        let (t, e, n) = (
+            d.steps_per_env as usize,
+            d.num_envs as usize,
+            d.num_agents as usize,
+        );
+        let (g, o, p) = (
+            d.global_state_dim as usize,
+            d.obs_dim as usize,
+            d.personal_dim as usize,
+        );
         let rows = t * e;
         rollout.steps = t;
         rollout.num_envs = e;
@@ -429,7 +440,10 @@ pub mod chunk {
         copy(&mut rollout.next_personal, s.next_personal);
         copy(&mut rollout.terminal_global_state, s.global_state);
         debug_assert_eq!(rollout.terminal_global_state.len(), rows * g);
-        copy(&mut rollout.bootstrap_global_state, s.bootstrap_global_state);
+        copy(
+            &mut rollout.bootstrap_global_state,
+            s.bootstrap_global_state,
+        );
         rollout.episodes = super::EpisodeStats::default();
     }
 }

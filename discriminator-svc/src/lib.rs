@@ -21,6 +21,7 @@
 #![deny(missing_docs)]
 
 pub mod auth;
+pub mod cli;
 pub mod error;
 pub mod metrics;
 pub mod model;

@@ -26,7 +26,10 @@ async fn main() -> anyhow::Result<()> {
         let addr = listener.local_addr()?;
         tokio::spawn(serve(d, listener, std::future::pending()));
         let spec = pegmarl_core::env::scenario_spec(&scenario)?;
-        Some(DiscriminatorClient::connect(&format!("http://{addr}"), None, 64 << 20, &spec, mode).await?)
+        Some(
+            DiscriminatorClient::connect(&format!("http://{addr}"), None, 64 << 20, &spec, mode)
+                .await?,
+        )
     } else {
         None
     };

@@ -21,5 +21,4 @@ pub mod process;
 pub mod shaping;
 pub mod trainer;
 
-
 pub use process::{LearnerOptions, LearnerReport, run};

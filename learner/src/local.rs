@@ -47,10 +47,15 @@ pub async fn train_local(
     let mut pool: Vec<(RolloutWorker, Rollout)> = (0..workers)
         .map(|w| {
             let seed = config.seed.wrapping_mul(1000).wrapping_add(u64::from(w));
-            RolloutWorker::new(&config.scenario, envs as usize, seed).map(|worker| (worker, Rollout::new(&spec, envs as usize, steps)))
+            RolloutWorker::new(&config.scenario, envs as usize, seed)
+                .map(|worker| (worker, Rollout::new(&spec, envs as usize, steps)))
         })
         .collect::<Result<_, _>>()?;
-    let mut policies = PolicySet::from_weights(&trainer.mappo().policy_spec(), spec.num_agents, trainer.policy_weights())?;
+    let mut policies = PolicySet::from_weights(
+        &trainer.mappo().policy_spec(),
+        spec.num_agents,
+        trainer.policy_weights(),
+    )?;
     let mut metrics = run_dir.map(MetricsWriter::open).transpose()?;
     while !trainer.finished() && !stop() {
         policies.set_weights(trainer.policy_weights())?;
@@ -60,7 +65,10 @@ pub async fn train_local(
             worker.collect(&mut policies, ActionSelection::Sample, rollout)?;
             episodes.merge(&rollout.episodes);
         }
-        let timings = RolloutTimings { rollout_s: start.elapsed().as_secs_f64(), ..RolloutTimings::default() };
+        let timings = RolloutTimings {
+            rollout_s: start.elapsed().as_secs_f64(),
+            ..RolloutTimings::default()
+        };
         let rollouts: Vec<&Rollout> = pool.iter().map(|(_, r)| r).collect();
         let row = trainer.iterate(&rollouts, &episodes, timings).await?;
         if let Some(m) = metrics.as_mut() {

@@ -5,7 +5,10 @@ use pegmarl_core::process::{init_tracing, shutdown_signal};
 use pegmarl_learner::cli::{LearnerArgs, run_cli};
 
 #[derive(Debug, Parser)]
-#[command(version, about = "PegMARL MAPPO learner (see `pegmarl learner --help`)")]
+#[command(
+    version,
+    about = "PegMARL MAPPO learner (see `pegmarl learner --help`)"
+)]
 struct Args {
     #[command(flatten)]
     learner: LearnerArgs,

@@ -130,9 +130,16 @@ pub async fn run(
 }
 
 fn prepare_run_dir(trainer: &Trainer, run_dir: &Path) -> Result<(), LearnerError> {
-    let io = |source| LearnerError::RunDir { path: run_dir.to_path_buf(), source };
+    let io = |source| LearnerError::RunDir {
+        path: run_dir.to_path_buf(),
+        source,
+    };
     std::fs::create_dir_all(run_dir.join("checkpoints")).map_err(io)?;
-    std::fs::write(run_dir.join("config.toml"), trainer.config().to_toml_string()).map_err(io)?;
+    std::fs::write(
+        run_dir.join("config.toml"),
+        trainer.config().to_toml_string(),
+    )
+    .map_err(io)?;
     Ok(())
 }
 
@@ -147,18 +154,29 @@ fn run_blocking(
     let ckpt = checkpoint_path(&options.run_dir);
     if options.resume && ckpt.exists() {
         trainer.restore_checkpoint(&ckpt)?;
-        tracing::info!(iteration = trainer.iteration(), env_steps = trainer.env_steps(), "resumed from checkpoint");
+        tracing::info!(
+            iteration = trainer.iteration(),
+            env_steps = trainer.env_steps(),
+            "resumed from checkpoint"
+        );
     }
     let spec = trainer.spec().clone();
     let actors = config.actors.count as usize;
     let envs = config.actors.envs_per_actor as usize;
     let steps = (config.ppo.buffer_steps / (actors as u64 * envs as u64)).max(1) as usize;
-    let mut pool: Vec<Rollout> = (0..actors).map(|_| Rollout::new(&spec, envs, steps)).collect();
+    let mut pool: Vec<Rollout> = (0..actors)
+        .map(|_| Rollout::new(&spec, envs, steps))
+        .collect();
     let max_dims = rollout_chunk::dims_of(&pool[0], spec.num_actions);
 
     let node = TransportNode::create(&config.transport, config.actors.count, "learner")?;
     let version = trainer.iteration();
-    let mut endpoint = LearnerEndpoint::create(&node, max_dims, version..=version, trainer.policy_weights().len())?;
+    let mut endpoint = LearnerEndpoint::create(
+        &node,
+        max_dims,
+        version..=version,
+        trainer.policy_weights().len(),
+    )?;
     endpoint.publish_policy(version, trainer.policy_weights())?;
     let mut metrics = MetricsWriter::open(&options.run_dir)?;
     let timeout = Duration::from_millis(config.transport.actor_timeout_ms);
@@ -173,7 +191,9 @@ fn run_blocking(
 
     'training: while !trainer.finished() {
         let version = trainer.iteration();
-        endpoint.trajectories_mut().set_policy_versions(version..=version);
+        endpoint
+            .trajectories_mut()
+            .set_policy_versions(version..=version);
         let rejected_before = rejected_total(&endpoint);
         let start = Instant::now();
         let mut transport_s = 0.0;
@@ -194,7 +214,11 @@ fn run_blocking(
                     let t0 = Instant::now();
                     let actor = chunk.header().actor_id;
                     if !got.insert(actor) || used == pool.len() {
-                        tracing::warn!(actor_id = actor, policy_version = version, "second share from one actor ignored");
+                        tracing::warn!(
+                            actor_id = actor,
+                            policy_version = version,
+                            "second share from one actor ignored"
+                        );
                         continue;
                     }
                     rollout_chunk::read_view(&chunk.view(), &mut pool[used]);
@@ -212,8 +236,13 @@ fn run_blocking(
                 }
                 None => {
                     if first_at.is_some_and(|t| t.elapsed() >= timeout) {
-                        let missing: Vec<u32> = (0..actors as u32).filter(|a| !got.contains(a)).collect();
-                        tracing::warn!(policy_version = version, ?missing, "actors silent past the timeout are left out of this iteration");
+                        let missing: Vec<u32> =
+                            (0..actors as u32).filter(|a| !got.contains(a)).collect();
+                        tracing::warn!(
+                            policy_version = version,
+                            ?missing,
+                            "actors silent past the timeout are left out of this iteration"
+                        );
                         break;
                     }
                 }
@@ -230,7 +259,10 @@ fn run_blocking(
         let row: IterationMetrics = handle.block_on(trainer.iterate(&refs, &episodes, timings))?;
         metrics.append(&row)?;
         if options.progress_json {
-            println!("{}", serde_json::to_string(&row).expect("metrics rows serialise"));
+            println!(
+                "{}",
+                serde_json::to_string(&row).expect("metrics rows serialise")
+            );
         }
         // After the last iteration no actor needs new weights: publishing them would only make
         // actors collect a share nobody trains on.

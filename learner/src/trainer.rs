@@ -74,7 +74,10 @@ pub struct Trainer {
 
 impl Trainer {
     /// Fresh networks for `config.scenario`. `discriminator` is required unless mode = mappo.
-    pub fn new(config: RunConfig, discriminator: Option<DiscriminatorClient>) -> Result<Self, TrainerError> {
+    pub fn new(
+        config: RunConfig,
+        discriminator: Option<DiscriminatorClient>,
+    ) -> Result<Self, TrainerError> {
         if config.mode.uses_discriminator() && discriminator.is_none() {
             return Err(TrainerError::NoDiscriminator(config.mode));
         }
@@ -144,7 +147,10 @@ impl Trainer {
         let steps: u64 = rollouts.iter().map(|r| r.rows() as u64).sum();
 
         let disc_start = Instant::now();
-        let (rewards, disc) = match (&mut self.discriminator, self.config.mode.uses_discriminator()) {
+        let (rewards, disc) = match (
+            &mut self.discriminator,
+            self.config.mode.uses_discriminator(),
+        ) {
             (Some(client), true) => {
                 let (rewards, stats) = client.update_and_shape(rollouts).await?;
                 (rewards, Some(stats))
@@ -226,14 +232,24 @@ impl Trainer {
     /// resumed run is reproducible from its checkpoint.
     pub fn restore_checkpoint(&mut self, path: &Path) -> Result<(), TrainerError> {
         let ckpt = Checkpoint::read(path)?;
-        let mismatch = |reason: String| TrainerError::CheckpointMismatch { path: path.display().to_string(), reason };
-        let meta: serde_json::Value =
-            serde_json::from_str(&ckpt.meta).map_err(|e| mismatch(format!("metadata is not JSON: {e}")))?;
+        let mismatch = |reason: String| TrainerError::CheckpointMismatch {
+            path: path.display().to_string(),
+            reason,
+        };
+        let meta: serde_json::Value = serde_json::from_str(&ckpt.meta)
+            .map_err(|e| mismatch(format!("metadata is not JSON: {e}")))?;
         if meta["scenario"] != self.config.scenario.as_str() {
-            return Err(mismatch(format!("scenario {} vs {}", meta["scenario"], self.config.scenario)));
+            return Err(mismatch(format!(
+                "scenario {} vs {}",
+                meta["scenario"], self.config.scenario
+            )));
         }
-        let iteration = meta["iteration"].as_u64().ok_or_else(|| mismatch("metadata lacks `iteration`".into()))?;
-        let env_steps = meta["env_steps"].as_u64().ok_or_else(|| mismatch("metadata lacks `env_steps`".into()))?;
+        let iteration = meta["iteration"]
+            .as_u64()
+            .ok_or_else(|| mismatch("metadata lacks `iteration`".into()))?;
+        let env_steps = meta["env_steps"]
+            .as_u64()
+            .ok_or_else(|| mismatch("metadata lacks `env_steps`".into()))?;
         let wall_s = meta["wall_s"].as_f64().unwrap_or(0.0);
         let mut restored = Vec::new();
         for (a, nets) in self.mappo.agents().iter().enumerate() {
@@ -243,7 +259,9 @@ impl Trainer {
             let critic_opt = ckpt.adam(&format!("agent{a}/critic_adam"), critic.num_params())?;
             restored.push((policy, critic, policy_opt, critic_opt));
         }
-        for (nets, (policy, critic, policy_opt, critic_opt)) in self.mappo.agents_mut().iter_mut().zip(restored) {
+        for (nets, (policy, critic, policy_opt, critic_opt)) in
+            self.mappo.agents_mut().iter_mut().zip(restored)
+        {
             nets.policy = policy;
             nets.critic = critic;
             nets.policy_opt = policy_opt;
@@ -253,7 +271,9 @@ impl Trainer {
         self.env_steps = env_steps;
         self.wall_offset_s = wall_s;
         self.started = Instant::now();
-        self.rng = Xoshiro256PlusPlus::seed_from_u64(self.config.seed ^ iteration.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(
+            self.config.seed ^ iteration.wrapping_mul(0x9e37_79b9_7f4a_7c15),
+        );
         self.mappo.write_policy_weights(&mut self.weights);
         Ok(())
     }

@@ -11,7 +11,7 @@ use pegmarl_core::mode::Mode;
 use pegmarl_learner::metrics::IterationMetrics;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
@@ -78,7 +78,10 @@ impl Proc {
             }
             Err(_) => {
                 self.child.kill().await.ok();
-                bail!("{} did not stop within {grace:?} after SIGINT and was killed", self.name);
+                bail!(
+                    "{} did not stop within {grace:?} after SIGINT and was killed",
+                    self.name
+                );
             }
         }
         let mut out = String::new();
@@ -90,18 +93,31 @@ impl Proc {
     }
 }
 
-fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path, stdout: bool) -> anyhow::Result<Proc> {
+fn spawn(
+    exe: &Path,
+    name: &str,
+    args: &[String],
+    logs: &Path,
+    stdout: bool,
+) -> anyhow::Result<Proc> {
     let log = std::fs::File::create(logs.join(format!("{name}.log")))
         .with_context(|| format!("creating log file for {name} in {}", logs.display()))?;
     let child = Command::new(exe)
         .args(args)
         .stdin(Stdio::null())
-        .stdout(if stdout { Stdio::piped() } else { Stdio::null() })
+        .stdout(if stdout {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        })
         .stderr(Stdio::from(log))
         .kill_on_drop(true)
         .spawn()
         .with_context(|| format!("starting {name}"))?;
-    Ok(Proc { name: name.to_owned(), child })
+    Ok(Proc {
+        name: name.to_owned(),
+        child,
+    })
 }
 
 /// The run's resolved config: file or preset, then the command-line overrides, with a run id
@@ -127,32 +143,69 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<RunConfig> {
         let stem: String = args
             .run_dir
             .file_name()
-            .map(|n| n.to_string_lossy().chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_').take(40).collect())
+            .map(|n| {
+                n.to_string_lossy()
+                    .chars()
+                    .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+                    .take(40)
+                    .collect()
+            })
             .unwrap_or_default();
-        config.transport.run_id = format!("{}-{}", if stem.is_empty() { "run" } else { &stem }, std::process::id());
+        config.transport.run_id = format!(
+            "{}-{}",
+            if stem.is_empty() { "run" } else { &stem },
+            std::process::id()
+        );
     }
     config.validate().context("resolved run configuration")?;
     pegmarl_core::env::scenario_spec(&config.scenario)?;
     Ok(config)
 }
 
-/// Waits until `path` holds the discriminator's bound address (it writes it once listening).
-async fn wait_for_address(path: &Path, discriminator: &mut Proc, patience: Duration) -> anyhow::Result<String> {
-    let start = Instant::now();
-    loop {
-        if let Ok(text) = std::fs::read_to_string(path) {
-            let text = text.trim();
-            if !text.is_empty() {
-                return Ok(text.to_owned());
-            }
+/// What to quote from a child's log in an error: its `Error:` report (without the
+/// backtrace a `RUST_BACKTRACE` environment adds), or else its last lines.
+fn log_tail(logs: &Path, name: &str) -> String {
+    let path = logs.join(format!("{name}.log"));
+    let text = std::fs::read_to_string(&path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    let quoted = match lines.iter().rposition(|l| l.starts_with("Error: ")) {
+        Some(start) => lines[start..]
+            .iter()
+            .take_while(|l| !l.starts_with("Stack backtrace"))
+            .copied()
+            .collect::<Vec<_>>()
+            .join("\n"),
+        None => lines[lines.len().saturating_sub(5)..].join("\n"),
+    };
+    format!("{name} ({}):\n{}", path.display(), quoted.trim_end())
+}
+
+/// Reads the discriminator's bound address from the first line of its stdout (it prints it
+/// once listening, `--print-addr`).
+async fn read_address(
+    discriminator: &mut Proc,
+    logs: &Path,
+    patience: Duration,
+) -> anyhow::Result<String> {
+    let stdout = discriminator
+        .child
+        .stdout
+        .take()
+        .context("discriminator stdout")?;
+    let mut lines = BufReader::new(stdout).lines();
+    match tokio::time::timeout(patience, lines.next_line()).await {
+        Ok(Ok(Some(line))) if !line.trim().is_empty() => Ok(line.trim().to_owned()),
+        Ok(_) => {
+            let _ = discriminator.child.wait().await;
+            bail!(
+                "the discriminator service exited before listening: {}",
+                log_tail(logs, "discriminator")
+            )
         }
-        if let Some(status) = discriminator.child.try_wait()? {
-            bail!("the discriminator service exited with {status} before listening; see logs/discriminator.log");
-        }
-        if start.elapsed() > patience {
-            bail!("the discriminator service did not listen within {patience:?}; see logs/discriminator.log");
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        Err(_) => bail!(
+            "the discriminator service did not listen within {patience:?}: {}",
+            log_tail(logs, "discriminator")
+        ),
     }
 }
 
@@ -163,7 +216,8 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let config_path = run_dir.join("config.toml");
-    std::fs::write(&config_path, config.to_toml_string()).with_context(|| format!("writing {}", config_path.display()))?;
+    std::fs::write(&config_path, config.to_toml_string())
+        .with_context(|| format!("writing {}", config_path.display()))?;
     let exe = std::env::current_exe().context("locating the pegmarl executable")?;
     let cfg = config_path.display().to_string();
 
@@ -171,31 +225,40 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     let mut discriminator = None;
     let mut endpoint = None;
     if config.mode.uses_discriminator() {
-        let addr_file = run_dir.join("discriminator.addr");
-        let _ = std::fs::remove_file(&addr_file);
         let mut a = vec![
             "discriminator".to_owned(),
             "--config".into(),
             cfg.clone(),
             "--bind".into(),
             "127.0.0.1:0".into(),
-            "--addr-file".into(),
-            addr_file.display().to_string(),
+            "--print-addr".into(),
             "--checkpoint-dir".into(),
-            run_dir.join("checkpoints").join("discriminator").display().to_string(),
+            run_dir
+                .join("checkpoints")
+                .join("discriminator")
+                .display()
+                .to_string(),
         ];
         match &config.demos {
             Some(d) => a.extend(["--demos".to_owned(), d.display().to_string()]),
             None => a.extend(["--bfs-demos".to_owned(), config.scenario.clone()]),
         }
-        let mut p = spawn(&exe, "discriminator", &a, &logs, false)?;
-        let addr = wait_for_address(&addr_file, &mut p, Duration::from_secs(60)).await?;
+        let mut p = spawn(&exe, "discriminator", &a, &logs, true)?;
+        let addr = read_address(&mut p, &logs, Duration::from_secs(60)).await?;
         endpoint = Some(format!("http://{addr}"));
         discriminator = Some(p);
     }
 
     // 2. Learner, then the actors (they wait for its first weights).
-    let mut a = vec!["learner".to_owned(), "--config".into(), cfg.clone(), "--run-dir".into(), run_dir.display().to_string(), "--progress-json".into(), "--report-json".into()];
+    let mut a = vec![
+        "learner".to_owned(),
+        "--config".into(),
+        cfg.clone(),
+        "--run-dir".into(),
+        run_dir.display().to_string(),
+        "--progress-json".into(),
+        "--report-json".into(),
+    ];
     if let Some(e) = &endpoint {
         a.extend(["--discriminator".to_owned(), e.clone()]);
     }
@@ -205,13 +268,24 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     let mut learner = spawn(&exe, "learner", &a, &logs, true)?;
     let mut actors = Vec::new();
     for id in 0..config.actors.count {
-        let a = vec!["actor".to_owned(), "--config".into(), cfg.clone(), "--actor-id".into(), id.to_string(), "--report-json".into()];
+        let a = vec![
+            "actor".to_owned(),
+            "--config".into(),
+            cfg.clone(),
+            "--actor-id".into(),
+            id.to_string(),
+            "--report-json".into(),
+        ];
         actors.push(spawn(&exe, &format!("actor-{id}"), &a, &logs, true)?);
     }
     tracing::info!(run_dir = %run_dir.display(), scenario = %config.scenario, mode = %config.mode, actors = config.actors.count, "training started");
 
     // 3. Progress from the learner's JSON lines until it exits or Ctrl-C.
-    let bar = if args.no_progress { ProgressBar::hidden() } else { ProgressBar::new(config.total_env_steps) };
+    let bar = if args.no_progress {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(config.total_env_steps)
+    };
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}")
             .expect("static template")
@@ -247,7 +321,11 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
         }
     }
     bar.finish();
-    let status = learner.child.wait().await.context("waiting for the learner")?;
+    let status = learner
+        .child
+        .wait()
+        .await
+        .context("waiting for the learner")?;
 
     // 4. Stop actors and the service; collect their reports.
     let grace = Duration::from_secs(30);
@@ -255,7 +333,10 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     for a in actors {
         let name = a.name.clone();
         match a.stop(grace).await {
-            Ok(out) => actor_reports.extend(out.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())),
+            Ok(out) => actor_reports.extend(
+                out.lines()
+                    .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()),
+            ),
             Err(e) => tracing::warn!(actor = %name, error = %e, "actor did not stop cleanly"),
         }
     }
@@ -263,7 +344,10 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
         d.stop(grace).await?;
     }
     if !status.success() {
-        bail!("the learner exited with {status}; see {}", logs.join("learner.log").display());
+        bail!(
+            "the learner exited with {status}: {}",
+            log_tail(&logs, "learner")
+        );
     }
     let learner_report: serde_json::Value = report
         .as_deref()
@@ -271,7 +355,10 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
         .transpose()?
         .unwrap_or(serde_json::Value::Null);
     let summary = serde_json::json!({ "learner": learner_report, "actors": actor_reports, "interrupted": interrupted });
-    std::fs::write(run_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    std::fs::write(
+        run_dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
     crate::cmd::plot::plot_run(run_dir, &config)?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

@@ -188,7 +188,13 @@ impl TrajectoryPublisher {
         policy_version: u64,
         flags: ChunkFlags,
     ) -> Result<u64, TransportError> {
-        self.publish_with_summary(steps_per_env, payload, policy_version, flags, EpisodeSummary::default())
+        self.publish_with_summary(
+            steps_per_env,
+            payload,
+            policy_version,
+            flags,
+            EpisodeSummary::default(),
+        )
     }
 
     /// [`Self::publish`] with the outcomes of the episodes that ended inside the chunk in its

@@ -3,6 +3,7 @@
 //! With `--json` every subcommand prints exactly one JSON object on stdout (numbers only), so runs
 //! can be recorded and compared; without it, a human-readable table.
 
+pub mod discriminator;
 pub mod envs;
 pub mod nn;
 pub mod transport;
@@ -19,6 +20,9 @@ pub enum BenchCommand {
     Envs(envs::EnvsArgs),
     /// Transport: one lava-4 trajectory chunk through iceoryx2 (publish, receive, validate).
     Transport(transport::TransportArgs),
+    /// The discriminator gRPC service over loopback: ShapedReward/Update throughput and
+    /// small-request latency under 1, 16 and 64 concurrent clients.
+    Discriminator(discriminator::DiscriminatorArgs),
 }
 
 /// Runs a `pegmarl bench` subcommand.
@@ -27,6 +31,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Nn(args) => nn::run(&args),
         BenchCommand::Envs(args) => envs::run(args),
         BenchCommand::Transport(args) => transport::run(&args),
+        BenchCommand::Discriminator(args) => discriminator::run(&args),
     }
 }
 

@@ -107,7 +107,7 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
         let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
         let mut actor = TrajectoryPublisher::create(&node, 0, dims)?;
         let mut failure = None;
-        let (calls, elapsed) = measure(args.seconds, || {
+        let m = measure(args.seconds, || {
             if failure.is_some() {
                 return;
             }
@@ -127,11 +127,11 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
         }
         let accepted = learner.trajectories().counters().accepted;
         anyhow::ensure!(
-            accepted == calls + 1,
+            accepted == m.calls + 1,
             "learner accepted {accepted} of {} chunks",
-            calls + 1
+            m.calls + 1
         );
-        let seconds_per_chunk = elapsed / calls as f64;
+        let seconds_per_chunk = m.wall_s / m.calls as f64;
         figures.push(("iceoryx2_chunk_us".to_owned(), seconds_per_chunk * 1e6));
         figures.push((
             "iceoryx2_chunk_mb_per_s".to_owned(),
@@ -211,10 +211,13 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
             policy_versions: 0..=0,
         };
         ChunkView::parse(&header, &payload, &expected)?;
-        let (calls, elapsed) = measure(args.seconds, || {
+        let m = measure(args.seconds, || {
             black_box(ChunkView::parse(&header, black_box(&payload), &expected).is_ok());
         });
-        figures.push(("validate_chunk_us".to_owned(), elapsed / calls as f64 * 1e6));
+        figures.push((
+            "validate_chunk_us".to_owned(),
+            m.wall_s / m.calls as f64 * 1e6,
+        ));
     }
     report(&figures, args.json)
 }

@@ -1,0 +1,139 @@
+//! `pegmarl train` end to end: the real executable launches the discriminator service, the
+//! learner and two actors as processes (unique iceoryx2 prefix), trains a short lava-2 pegmarl
+//! run and leaves a complete run directory.
+
+use std::path::Path;
+use std::process::Command;
+
+const REQUIRED_COLUMNS: [&str; 6] = [
+    "iteration",
+    "env_steps",
+    "wall_s",
+    "mean_return",
+    "success_rate",
+    "env_steps_per_s",
+];
+
+fn write_config(dir: &Path, name: &str, mode: &str, steps: u64) -> std::path::PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    let prefix = format!("t{}_{name}", std::process::id());
+    std::fs::write(
+        &path,
+        format!(
+            "scenario = \"lava-2\"\nmode = \"{mode}\"\nseed = 3\ntotal_env_steps = {steps}\n\
+             [actors]\ncount = 2\nenvs_per_actor = 8\n\
+             [transport]\nprefix = \"{prefix}\"\nrun_id = \"{name}\"\n"
+        ),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn short_pegmarl_run_with_two_actors_loses_no_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "pegmarl2", "pegmarl", 4 * 4096);
+    let run_dir = dir.path().join("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .arg("--no-progress")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "train failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let learner = &summary["learner"];
+    assert_eq!(learner["iterations"], 4, "{summary}");
+    assert_eq!(learner["env_steps"], 4 * 4096, "{summary}");
+    assert_eq!(learner["chunks_rejected"], 0, "{summary}");
+    let actors = summary["actors"].as_array().unwrap();
+    assert_eq!(actors.len(), 2, "{summary}");
+    let published: u64 = actors
+        .iter()
+        .map(|a| a["chunks_published"].as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        learner["chunks_received"].as_u64().unwrap(),
+        published,
+        "every published chunk was received: {summary}"
+    );
+    assert_eq!(published, 8, "{summary}");
+
+    let csv = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for column in REQUIRED_COLUMNS.iter().chain(&[
+        "policy_loss",
+        "entropy",
+        "approx_kl",
+        "clip_fraction",
+        "explained_variance",
+        "disc_behavior_loss",
+        "disc_transition_loss",
+        "d_behavior_mean",
+        "d_transition_mean",
+    ]) {
+        assert!(
+            header.contains(column),
+            "metrics.csv lacks `{column}`: {header:?}"
+        );
+    }
+    assert_eq!(lines.count(), 4);
+    for file in [
+        "config.toml",
+        "checkpoints/learner.ckpt",
+        "checkpoints/discriminator/discriminator.ckpt",
+        "learning_curve.png",
+    ] {
+        assert!(run_dir.join(file).is_file(), "run directory lacks {file}");
+    }
+}
+
+#[test]
+fn demonstrations_of_other_dimensions_fail_at_start_with_a_clear_message() {
+    let dir = tempfile::tempdir().unwrap();
+    // lava-3 demonstrations (3 agents) for a lava-2 learner.
+    let demos = dir.path().join("demos");
+    let status = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args([
+            "demos",
+            "collect",
+            "--scenario",
+            "lava-3",
+            "--source",
+            "bfs",
+            "--episodes",
+            "5",
+            "--out",
+        ])
+        .arg(&demos)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let config = write_config(dir.path(), "mismatch", "pegmarl", 4096);
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--demos")
+        .arg(&demos)
+        .arg("--run-dir")
+        .arg(dir.path().join("run"))
+        .arg("--no-progress")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("demonstrations are of scenario `lava-3`") && stderr.contains("`lava-2`"),
+        "the error names both scenarios: {stderr}"
+    );
+}
