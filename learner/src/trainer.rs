@@ -218,8 +218,8 @@ impl Trainer {
         });
         let mut ckpt = Checkpoint::new(CHECKPOINT_KIND, self.iteration, meta.to_string());
         for (a, nets) in self.mappo.agents().iter().enumerate() {
-            ckpt.insert_mlp(&format!("agent{a}/policy"), &nets.policy)?;
-            ckpt.insert_mlp(&format!("agent{a}/critic"), &nets.critic)?;
+            ckpt.insert_mlp(format!("agent{a}/policy"), &nets.policy)?;
+            ckpt.insert_mlp(format!("agent{a}/critic"), &nets.critic)?;
             ckpt.insert_adam(&format!("agent{a}/policy_adam"), &nets.policy_opt)?;
             ckpt.insert_adam(&format!("agent{a}/critic_adam"), &nets.critic_opt)?;
         }
