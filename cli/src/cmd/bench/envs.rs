@@ -5,17 +5,15 @@
 //! the clock starts (a pool of 64 joint actions per env, cycled) so the figure measures the
 //! environments, not the action sampler.
 //!
-//! Two clocks: `<scenario>_steps_per_s` divides by the measuring thread's CPU time (what the
-//! code costs on one core, whatever else the machine runs), `<scenario>_wall_steps_per_s` by
-//! wall-clock time (what this run got, which on a shared machine includes waiting for a core).
-//! On an otherwise idle core the two agree.
+//! Two clocks, as in the other benchmarks: `<scenario>_steps_per_s` divides by wall-clock time,
+//! `<scenario>_steps_per_cpu_s` by the measuring thread's CPU time (what the code costs on one
+//! core when a shared machine makes the thread wait for one). On an idle core the two agree.
 
 use anyhow::{Context, ensure};
 use clap::Args;
 use pegmarl_core::env::make_vec_env;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use std::time::{Duration, Instant};
 
 /// Scenarios measured, with the JSON key prefix of each.
 const SCENARIOS: [(&str, &str); 3] = [
@@ -44,33 +42,11 @@ pub struct EnvsArgs {
     pub seed: u64,
 }
 
-/// CPU time consumed so far by the calling thread.
-#[cfg(target_os = "linux")]
-fn thread_cpu_time() -> Duration {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always supported on
-    // Linux, and the call writes nothing else.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    if rc != 0 {
-        return Duration::ZERO;
-    }
-    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
-}
-
-/// Without a thread CPU clock, CPU time is not measured (the report then uses wall time).
-#[cfg(not(target_os = "linux"))]
-fn thread_cpu_time() -> Duration {
-    Duration::ZERO
-}
-
-/// One measurement: env steps per second of thread CPU time and of wall time.
+/// One measurement: env steps per second of wall time and of the thread's CPU time.
 #[derive(Debug, Clone, Copy)]
 struct Rate {
-    cpu: f64,
     wall: f64,
+    cpu: f64,
 }
 
 /// Env steps per second of `scenario` with `num_envs` envs over about `seconds` of wall time.
@@ -84,37 +60,27 @@ fn measure(scenario: &str, num_envs: usize, seconds: f64, seed: u64) -> anyhow::
     let pool: Vec<u8> = (0..ACTION_POOL_STEPS * per_step)
         .map(|_| rng.random_range(0..spec.num_actions as u8))
         .collect();
-    // Check the clock every `block` steps so a single env is not dominated by reading it.
+    // One measured call steps `block` times, so a single env is not dominated by the clock.
     let block = (65_536 / num_envs).max(1);
     let mut k = 0usize;
-    let mut run_for = |duration: Duration| -> anyhow::Result<(u64, Duration, Duration)> {
-        let start = Instant::now();
-        let cpu_start = thread_cpu_time();
-        let mut steps = 0u64;
-        loop {
-            for _ in 0..block {
-                let actions = &pool[k * per_step..(k + 1) * per_step];
-                env.step(actions, &mut out)?;
-                k = (k + 1) % ACTION_POOL_STEPS;
+    let mut failure = None;
+    let m = super::measure(seconds, || {
+        for _ in 0..block {
+            let actions = &pool[k * per_step..(k + 1) * per_step];
+            if let Err(e) = env.step(actions, &mut out) {
+                failure.get_or_insert(e);
             }
-            steps += (block * num_envs) as u64;
-            let elapsed = start.elapsed();
-            if elapsed >= duration {
-                return Ok((steps, elapsed, thread_cpu_time().saturating_sub(cpu_start)));
-            }
+            k = (k + 1) % ACTION_POOL_STEPS;
         }
-    };
-    run_for(Duration::from_secs_f64(seconds / 10.0))?;
-    let (steps, wall, cpu) = run_for(Duration::from_secs_f64(seconds))?;
+    });
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
     // Keep the outputs observable so the work cannot be optimised away.
     std::hint::black_box(&out);
-    let wall = steps as f64 / wall.as_secs_f64();
-    let cpu = if cpu.is_zero() {
-        wall
-    } else {
-        steps as f64 / cpu.as_secs_f64()
-    };
-    Ok(Rate { cpu, wall })
+    let steps = (m.calls * (block * num_envs) as u64) as f64;
+    let wall = steps / m.wall_s;
+    Ok(Rate { wall, cpu: m.cpu_s.map_or(wall, |c| steps / c) })
 }
 
 /// One table row: scenario, batched rate, single-env rate.
@@ -144,16 +110,10 @@ fn measure_all(
             .with_context(|| format!("benchmarking {scenario} with {} envs", args.envs))?;
         let single = measure(scenario, 1, args.seconds, args.seed)
             .with_context(|| format!("benchmarking {scenario} with 1 env"))?;
-        report.insert(format!("{key}_steps_per_s"), batched.cpu.round().into());
-        report.insert(format!("{key}_b1_steps_per_s"), single.cpu.round().into());
-        report.insert(
-            format!("{key}_wall_steps_per_s"),
-            batched.wall.round().into(),
-        );
-        report.insert(
-            format!("{key}_b1_wall_steps_per_s"),
-            single.wall.round().into(),
-        );
+        report.insert(format!("{key}_steps_per_s"), batched.wall.round().into());
+        report.insert(format!("{key}_b1_steps_per_s"), single.wall.round().into());
+        report.insert(format!("{key}_steps_per_cpu_s"), batched.cpu.round().into());
+        report.insert(format!("{key}_b1_steps_per_cpu_s"), single.cpu.round().into());
         rows.push((scenario, batched, single));
     }
     Ok((report, rows))
@@ -168,15 +128,15 @@ pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
         println!(
             "{:<14} {:>24} {:>24} {:>18} {:>18}",
             "scenario",
-            format!("{} envs (steps/cpu-s)", args.envs),
             format!("{} envs (steps/wall-s)", args.envs),
-            "1 env (cpu)",
-            "1 env (wall)"
+            format!("{} envs (steps/cpu-s)", args.envs),
+            "1 env (wall)",
+            "1 env (cpu)"
         );
         for (scenario, batched, single) in rows {
             println!(
                 "{scenario:<14} {:>24.0} {:>24.0} {:>18.0} {:>18.0}",
-                batched.cpu, batched.wall, single.cpu, single.wall
+                batched.wall, batched.cpu, single.wall, single.cpu
             );
         }
     }
@@ -198,8 +158,8 @@ mod tests {
         let (report, rows) = measure_all(&args).unwrap();
         assert_eq!(rows.len(), 3);
         for key in [
-            "lava_4_wall_steps_per_s",
-            "coopnav_wall_b1_wall_steps_per_s",
+            "lava_4_steps_per_cpu_s",
+            "coopnav_wall_b1_steps_per_cpu_s",
             "lava_4_steps_per_s",
             "door_hard_steps_per_s",
             "coopnav_wall_steps_per_s",
