@@ -88,6 +88,17 @@ const COLOURS: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
+/// Axis labels for step counts: `250k`, `1.5M`.
+fn format_steps(x: f64) -> String {
+    if x.abs() >= 1e6 {
+        format!("{}M", (x / 1e5).round() / 10.0)
+    } else if x.abs() >= 1e3 {
+        format!("{}k", (x / 1e2).round() / 10.0)
+    } else {
+        format!("{x}")
+    }
+}
+
 /// Draws `plot` into a PNG of `width × height` pixels at `path`.
 pub fn draw_curves(
     path: &Path,
@@ -139,6 +150,7 @@ pub fn draw_curves(
         .configure_mesh()
         .x_desc(plot.x_label)
         .y_desc(plot.y_label)
+        .x_label_formatter(&|x| format_steps(*x))
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| err(e.to_string()))?;
@@ -193,6 +205,13 @@ pub fn draw_curves(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn step_labels_are_short() {
+        assert_eq!(format_steps(200_000.0), "200k");
+        assert_eq!(format_steps(1_500_000.0), "1.5M");
+        assert_eq!(format_steps(12.0), "12");
+    }
 
     #[test]
     fn mean_and_std_across_seeds() {
