@@ -40,6 +40,8 @@ enum Command {
     Render(cmd::render::RenderArgs),
     /// Train: launch the discriminator service, the learner and N actors as local processes.
     Train(cmd::train::TrainArgs),
+    /// Evaluate a run's latest checkpoint: mean return and success rate over N episodes.
+    Eval(cmd::eval::EvalArgs),
     /// Plot learning curves of run directories (mean ± std across seeds, per mode).
     Plot(cmd::plot::PlotArgs),
     /// Run the learner process on its own (what `train` launches).
@@ -58,6 +60,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Train(a) => runtime()?.block_on(cmd::train::run(a)),
         Command::Plot(a) => cmd::plot::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
         Command::Learner(a) => runtime()?.block_on(pegmarl_learner::cli::run_cli(a, shutdown())),
         Command::Actor(a) => runtime()?.block_on(pegmarl_actor::cli::run_cli(a, shutdown())),
         Command::Discriminator(a) => {

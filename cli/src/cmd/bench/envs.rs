@@ -80,7 +80,10 @@ fn measure(scenario: &str, num_envs: usize, seconds: f64, seed: u64) -> anyhow::
     std::hint::black_box(&out);
     let steps = (m.calls * (block * num_envs) as u64) as f64;
     let wall = steps / m.wall_s;
-    Ok(Rate { wall, cpu: m.cpu_s.map_or(wall, |c| steps / c) })
+    Ok(Rate {
+        wall,
+        cpu: m.cpu_s.map_or(wall, |c| steps / c),
+    })
 }
 
 /// One table row: scenario, batched rate, single-env rate.
@@ -113,7 +116,10 @@ fn measure_all(
         report.insert(format!("{key}_steps_per_s"), batched.wall.round().into());
         report.insert(format!("{key}_b1_steps_per_s"), single.wall.round().into());
         report.insert(format!("{key}_steps_per_cpu_s"), batched.cpu.round().into());
-        report.insert(format!("{key}_b1_steps_per_cpu_s"), single.cpu.round().into());
+        report.insert(
+            format!("{key}_b1_steps_per_cpu_s"),
+            single.cpu.round().into(),
+        );
         rows.push((scenario, batched, single));
     }
     Ok((report, rows))
