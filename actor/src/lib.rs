@@ -23,10 +23,13 @@ use pegmarl_core::transport::{
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// How long one wait for new weights blocks before the stop flag is checked again.
 const STOP_CHECK: Duration = Duration::from_millis(200);
+
+/// Shortest wait for weights after which an actor subscribes again.
+const RESUBSCRIBE_MIN: Duration = Duration::from_secs(1);
 
 /// Why the actor stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -147,8 +150,31 @@ pub fn run_blocking(
     let mut next_version = 0u64;
     tracing::info!(actor_id, scenario = %config.scenario, envs, steps_per_env = steps, "actor started");
 
+    // A subscriber that joined while the learner was being created can miss its hand-over of
+    // the weights; one that has waited this long without any re-subscribes (a new join
+    // announcement the learner answers).
+    let resubscribe_after =
+        Duration::from_millis(config.transport.actor_timeout_ms).max(RESUBSCRIBE_MIN);
+    let mut waiting_since = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         let Some(view) = subscriber.wait_for_version(next_version, STOP_CHECK)? else {
+            // Before the first weights the learner answers within a second; afterwards an
+            // iteration may legitimately take up to the actor timeout.
+            let patience = if policies.is_none() {
+                RESUBSCRIBE_MIN
+            } else {
+                resubscribe_after
+            };
+            if waiting_since.elapsed() >= patience {
+                tracing::warn!(
+                    actor_id,
+                    policy_version = next_version,
+                    "no weights for a while, subscribing again"
+                );
+                drop(subscriber);
+                subscriber = PolicySubscriber::create(&node, num_params)?;
+                waiting_since = Instant::now();
+            }
             continue;
         };
         let version = view.version();
@@ -199,6 +225,7 @@ pub fn run_blocking(
         report.env_steps += rollout.rows() as u64;
         report.last_policy_version = Some(version);
         next_version = version + 1;
+        waiting_since = Instant::now();
     }
     tracing::info!(
         actor_id,

@@ -32,6 +32,6 @@ for scenario in $scenarios; do
             }
         done
     done
-    "$pegmarl" plot "$out/$scenario"/*/seed* --metric mean_return --out "$out/$scenario-return.png" --title "$scenario: mean return"
-    "$pegmarl" plot "$out/$scenario"/*/seed* --metric success_rate --out "$out/$scenario-success.png" --title "$scenario: success rate"
+    "$pegmarl" plot "$out/$scenario"/*/seed*/ --metric mean_return --out "$out/$scenario-return.png" --title "$scenario: mean return"
+    "$pegmarl" plot "$out/$scenario"/*/seed*/ --metric success_rate --out "$out/$scenario-success.png" --title "$scenario: success rate"
 done
