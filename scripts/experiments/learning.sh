@@ -24,6 +24,8 @@ for scenario in $scenarios; do
                 continue
             fi
             echo "training $scenario $mode seed $seed -> $dir"
+            # An unfinished run (no summary.json) starts over: its metrics would be appended to.
+            rm -rf "$dir"
             mkdir -p "$(dirname "$dir")"
             "$pegmarl" train --scenario "$scenario" --mode "$mode" --seed "$seed" --steps "$steps" \
                 --actors "$actors" --run-dir "$dir" --no-progress > "$dir.out" 2> "$dir.err" || {
