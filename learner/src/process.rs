@@ -49,6 +49,15 @@ pub enum LearnerError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// The run directory holds an earlier run and `--resume` was not given.
+    #[error(
+        "run directory {} already holds a run (metrics.csv); pass --resume to continue it or choose a new directory",
+        path.display()
+    )]
+    RunDirInUse {
+        /// The directory.
+        path: PathBuf,
+    },
     /// The blocking worker thread panicked.
     #[error("learner worker thread failed: {0}")]
     Worker(String),
@@ -150,7 +159,7 @@ fn run_blocking(
     handle: &tokio::runtime::Handle,
 ) -> Result<LearnerReport, LearnerError> {
     let config = trainer.config().clone();
-    prepare_run_dir(&trainer, &options.run_dir)?;
+    prepare_run_dir(&trainer, &options.run_dir, options.resume)?;
     let ckpt = checkpoint_path(&options.run_dir);
     if options.resume && ckpt.exists() {
         trainer.restore_checkpoint(&ckpt)?;

@@ -213,6 +213,12 @@ async fn read_address(
 pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args)?;
     let run_dir = &args.run_dir;
+    if !args.resume && run_dir.join("metrics.csv").exists() {
+        bail!(
+            "run directory {} already holds a run (metrics.csv); pass --resume to continue it or choose a new directory",
+            run_dir.display()
+        );
+    }
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let config_path = run_dir.join("config.toml");
