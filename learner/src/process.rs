@@ -138,7 +138,12 @@ pub async fn run(
     }
 }
 
-fn prepare_run_dir(trainer: &Trainer, run_dir: &Path) -> Result<(), LearnerError> {
+fn prepare_run_dir(trainer: &Trainer, run_dir: &Path, resume: bool) -> Result<(), LearnerError> {
+    if !resume && run_dir.join("metrics.csv").exists() {
+        return Err(LearnerError::RunDirInUse {
+            path: run_dir.to_path_buf(),
+        });
+    }
     let io = |source| LearnerError::RunDir {
         path: run_dir.to_path_buf(),
         source,
