@@ -19,12 +19,12 @@ for scenario in $scenarios; do
     for mode in $modes; do
         for seed in $seeds; do
             dir="$out/$scenario/$mode/seed$seed"
-            if [[ -f "$dir/summary.json" ]]; then
+            if grep -qs '"interrupted": false' "$dir/summary.json"; then
                 echo "done already: $dir"
                 continue
             fi
             echo "training $scenario $mode seed $seed -> $dir"
-            # An unfinished run (no summary.json) starts over: its metrics would be appended to.
+            # An unfinished or interrupted run starts over: its metrics would be appended to.
             rm -rf "$dir"
             mkdir -p "$(dirname "$dir")"
             "$pegmarl" train --scenario "$scenario" --mode "$mode" --seed "$seed" --steps "$steps" \

@@ -8,6 +8,7 @@ both 0.9 x oracle return and 90 % success; then how many seeds reached it. Print
 Usage: scripts/experiments/summarize.py RESULTS_DIR [WINDOW]
 """
 import csv
+import json
 import pathlib
 import sys
 
@@ -45,7 +46,8 @@ def main():
             seeds = sorted(mode_dir.glob("seed*"))
             for seed in seeds:
                 m = seed / "metrics.csv"
-                if not (seed / "summary.json").exists() or not m.exists():
+                summary = seed / "summary.json"
+                if not summary.exists() or not m.exists() or json.loads(summary.read_text())["interrupted"]:
                     continue
                 data = rows(m)
                 steps = [d[0] for d in data]
