@@ -84,12 +84,6 @@ pub fn policy_spec(config: &RunConfig, obs_dim: usize, num_actions: usize) -> Ml
     }
 }
 
-/// Steps per env of one actor's share of the iteration buffer.
-pub fn share_steps(config: &RunConfig) -> usize {
-    let envs = u64::from(config.actors.count) * u64::from(config.actors.envs_per_actor);
-    (config.ppo.buffer_steps / envs).max(1) as usize
-}
-
 /// Runs actor `actor_id` until `shutdown` resolves or the transport fails.
 pub async fn run(
     config: RunConfig,
@@ -126,7 +120,7 @@ pub fn run_blocking(
     }
     let spec = scenario_spec(&config.scenario)?;
     let envs = config.actors.envs_per_actor as usize;
-    let steps = share_steps(config);
+    let steps = config.share_steps_per_env();
     let node = TransportNode::create(
         &config.transport,
         config.actors.count,
@@ -196,14 +190,7 @@ pub fn run_blocking(
             worker.current_obs(),
             &mut payload,
         )?;
-        let e = &rollout.episodes;
-        let summary = EpisodeSummary {
-            episodes: e.count as u32,
-            successes: e.successes as u32,
-            collision_steps: e.collision_steps as u32,
-            return_sum: e.return_sum,
-            length_sum: e.length_sum,
-        };
+        let summary = EpisodeSummary::from(&rollout.episodes);
         // Retry while no learner listens (it may be restarting); give up only on stop.
         loop {
             match publisher.publish_with_summary(

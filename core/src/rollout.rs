@@ -339,8 +339,35 @@ mod tests {
 /// (`docs/TRANSPORT.md`): the actor writes its rollout into a chunk payload, the learner reads a
 /// validated chunk back into a rollout.
 pub mod chunk {
-    use super::Rollout;
-    use crate::transport::{ChunkDims, ChunkLayout, ChunkView, Done, LayoutError};
+    use super::{EpisodeStats, Rollout};
+    use crate::transport::{ChunkDims, ChunkLayout, ChunkView, Done, EpisodeSummary, LayoutError};
+
+    /// The header's episode summary of a rollout's ended episodes (counts saturate at `u32`).
+    impl From<&EpisodeStats> for EpisodeSummary {
+        fn from(e: &EpisodeStats) -> Self {
+            let count = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
+            EpisodeSummary {
+                episodes: count(e.count),
+                successes: count(e.successes),
+                collision_steps: count(e.collision_steps),
+                return_sum: e.return_sum,
+                length_sum: e.length_sum,
+            }
+        }
+    }
+
+    /// A received chunk's episode summary as episode statistics.
+    impl From<EpisodeSummary> for EpisodeStats {
+        fn from(s: EpisodeSummary) -> Self {
+            EpisodeStats {
+                count: u64::from(s.episodes),
+                return_sum: s.return_sum,
+                successes: u64::from(s.successes),
+                collision_steps: u64::from(s.collision_steps),
+                length_sum: s.length_sum,
+            }
+        }
+    }
 
     /// The chunk dims of a rollout.
     pub fn dims_of(rollout: &Rollout, num_actions: usize) -> ChunkDims {

@@ -26,11 +26,6 @@ pub enum LocalRunError {
     Metrics(#[from] crate::metrics::MetricsError),
 }
 
-/// Steps per env for one worker's share of `buffer_steps` (at least 1).
-pub fn steps_per_env(buffer_steps: u64, workers: u32, envs_per_worker: u32) -> usize {
-    (buffer_steps / (u64::from(workers) * u64::from(envs_per_worker))).max(1) as usize
-}
-
 /// Trains until the step budget is spent, `stop()` says so, or an error. Each iteration every
 /// worker collects its share with the current policy; `on_iteration` sees every metrics row
 /// (progress bars, logs) after it was written to `run_dir`'s metrics files (if given).
@@ -43,7 +38,7 @@ pub async fn train_local(
     let config = trainer.config().clone();
     let spec = trainer.spec().clone();
     let (workers, envs) = (config.actors.count, config.actors.envs_per_actor);
-    let steps = steps_per_env(config.ppo.buffer_steps, workers, envs);
+    let steps = config.share_steps_per_env();
     let mut pool: Vec<(RolloutWorker, Rollout)> = (0..workers)
         .map(|w| {
             let seed = config.seed.wrapping_mul(1000).wrapping_add(u64::from(w));

@@ -177,7 +177,7 @@ fn run_blocking(
     let spec = trainer.spec().clone();
     let actors = config.actors.count as usize;
     let envs = config.actors.envs_per_actor as usize;
-    let steps = (config.ppo.buffer_steps / (actors as u64 * envs as u64)).max(1) as usize;
+    let steps = config.share_steps_per_env();
     let mut pool: Vec<Rollout> = (0..actors)
         .map(|_| Rollout::new(&spec, envs, steps))
         .collect();
@@ -236,14 +236,7 @@ fn run_blocking(
                         continue;
                     }
                     rollout_chunk::read_view(&chunk.view(), &mut pool[used]);
-                    let s = chunk.header().episode_summary();
-                    episodes.merge(&EpisodeStats {
-                        count: u64::from(s.episodes),
-                        return_sum: s.return_sum,
-                        successes: u64::from(s.successes),
-                        collision_steps: u64::from(s.collision_steps),
-                        length_sum: s.length_sum,
-                    });
+                    episodes.merge(&EpisodeStats::from(chunk.header().episode_summary()));
                     used += 1;
                     first_at.get_or_insert_with(Instant::now);
                     transport_s += t0.elapsed().as_secs_f64();

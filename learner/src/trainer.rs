@@ -16,6 +16,11 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use std::path::Path;
 use std::time::Instant;
 
+/// Name of agent `agent`'s policy network in a learner checkpoint (evaluation reads it).
+pub fn policy_section(agent: usize) -> String {
+    format!("agent{agent}/policy")
+}
+
 /// Checkpoint kind written by the learner.
 pub const CHECKPOINT_KIND: &str = "pegmarl-learner";
 
@@ -218,7 +223,7 @@ impl Trainer {
         });
         let mut ckpt = Checkpoint::new(CHECKPOINT_KIND, self.iteration, meta.to_string());
         for (a, nets) in self.mappo.agents().iter().enumerate() {
-            ckpt.insert_mlp(format!("agent{a}/policy"), &nets.policy)?;
+            ckpt.insert_mlp(policy_section(a), &nets.policy)?;
             ckpt.insert_mlp(format!("agent{a}/critic"), &nets.critic)?;
             ckpt.insert_adam(&format!("agent{a}/policy_adam"), &nets.policy_opt)?;
             ckpt.insert_adam(&format!("agent{a}/critic_adam"), &nets.critic_opt)?;
@@ -253,7 +258,7 @@ impl Trainer {
         let wall_s = meta["wall_s"].as_f64().unwrap_or(0.0);
         let mut restored = Vec::new();
         for (a, nets) in self.mappo.agents().iter().enumerate() {
-            let policy = ckpt.mlp(&format!("agent{a}/policy"), nets.policy.spec())?;
+            let policy = ckpt.mlp(&policy_section(a), nets.policy.spec())?;
             let critic = ckpt.mlp(&format!("agent{a}/critic"), nets.critic.spec())?;
             let policy_opt = ckpt.adam(&format!("agent{a}/policy_adam"), policy.num_params())?;
             let critic_opt = ckpt.adam(&format!("agent{a}/critic_adam"), critic.num_params())?;

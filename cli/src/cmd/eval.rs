@@ -39,7 +39,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let ckpt = Checkpoint::read(&ckpt_path)?;
     let mlp = pegmarl_actor::policy_spec(&config, spec.obs_dim, spec.num_actions);
     let policies = (0..spec.num_agents)
-        .map(|a| ckpt.mlp(&format!("agent{a}/policy"), &mlp))
+        .map(|a| ckpt.mlp(&pegmarl_learner::trainer::policy_section(a), &mlp))
         .collect::<Result<Vec<_>, _>>()
         .with_context(|| format!("reading the policies from {}", ckpt_path.display()))?;
     let mut policies = PolicySet::new(policies);

@@ -113,6 +113,14 @@ impl RunConfig {
         config
     }
 
+    /// Steps per env of one actor's share of an iteration's buffer: `ppo.buffer_steps` split
+    /// over `actors.count × actors.envs_per_actor` envs (at least 1). Actors collect it and the
+    /// learner sizes its chunks by it, so both must take it from here.
+    pub fn share_steps_per_env(&self) -> usize {
+        let envs = u64::from(self.actors.count) * u64::from(self.actors.envs_per_actor);
+        (self.ppo.buffer_steps / envs.max(1)).max(1) as usize
+    }
+
     /// Checks every field's range. The error names the field (`ppo.clip`), not the file; use
     /// [`ConfigError::in_file`] to add the file.
     pub fn validate(&self) -> Result<(), ConfigError> {
@@ -149,6 +157,8 @@ mod tests {
         assert_eq!(c.ppo.hidden, vec![64]);
         assert_eq!(c.discriminator.hidden, vec![64, 64]);
         assert_eq!(c.discriminator.lr, 1e-4);
+        // 4096 steps over 2 actors × 16 envs.
+        assert_eq!(c.share_steps_per_env(), 128);
         c.validate().unwrap();
     }
 
