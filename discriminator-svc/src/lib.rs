@@ -105,9 +105,7 @@ pub async fn serve(
     health_reporter
         .set_not_serving::<DiscriminatorServiceServer<Discriminator>>()
         .await;
-    discriminator
-        .metrics()
-        .log_interval(Duration::from_secs(settings.service.metrics_interval_s));
+    discriminator.metrics().log_interval();
     if settings.service.checkpoint_dir.is_some() {
         discriminator.checkpoint().await?;
     }

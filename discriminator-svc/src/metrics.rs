@@ -77,10 +77,25 @@ pub struct RpcCounts {
 }
 
 /// Counters of every RPC: one set since the last report and one since the start.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Metrics {
     interval: [Counters; 6],
     total: [Counters; 6],
+    /// When the counters were created; the interval start is kept relative to it.
+    created: Instant,
+    /// Nanoseconds from `created` to the start of the current interval.
+    interval_start_ns: AtomicU64,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self {
+            interval: Default::default(),
+            total: Default::default(),
+            created: Instant::now(),
+            interval_start_ns: AtomicU64::new(0),
+        }
+    }
 }
 
 impl Metrics {
@@ -132,8 +147,17 @@ impl Metrics {
         }
     }
 
-    /// Logs one line per RPC that saw requests since the last report.
-    pub fn log_interval(&self, interval: Duration) {
+    /// Ends the current interval: the time since the previous call (or since creation).
+    fn take_interval_duration(&self) -> Duration {
+        let now = self.created.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;
+        let start = self.interval_start_ns.swap(now, Ordering::Relaxed);
+        Duration::from_nanos(now.saturating_sub(start))
+    }
+
+    /// Logs one line per RPC that saw requests since the last report, with rates over the time
+    /// that actually passed (the last report at shutdown covers less than a full interval).
+    pub fn log_interval(&self) {
+        let interval = self.take_interval_duration();
         for rpc in Rpc::ALL {
             let c = self.take_interval(rpc);
             if c.requests == 0 {
@@ -162,7 +186,7 @@ impl Metrics {
         tokio::pin!(shutdown);
         loop {
             tokio::select! {
-                _ = ticker.tick() => self.log_interval(every),
+                _ = ticker.tick() => self.log_interval(),
                 () = &mut shutdown => return,
             }
         }
@@ -210,5 +234,19 @@ mod tests {
         assert_eq!(m.totals(Rpc::ShapedReward).requests, 2);
         assert_eq!(m.totals(Rpc::Update).rows, 8);
         assert_eq!(m.totals(Rpc::Info), RpcCounts::default());
+    }
+
+    #[test]
+    fn intervals_cover_the_time_between_reports() {
+        let m = Metrics::default();
+        let first = m.take_interval_duration();
+        let second = m.take_interval_duration();
+        // Consecutive intervals tile the time since creation: none is counted twice.
+        assert!(first + second <= m.created.elapsed());
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_millis(2) {
+            std::hint::spin_loop();
+        }
+        assert!(m.take_interval_duration() >= Duration::from_millis(2));
     }
 }
