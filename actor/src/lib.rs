@@ -17,8 +17,8 @@ use pegmarl_core::nn::MlpSpec;
 use pegmarl_core::policy::{ActionSelection, PolicySet, PolicyWeightsError};
 use pegmarl_core::rollout::{Rollout, RolloutWorker, chunk as rollout_chunk};
 use pegmarl_core::transport::{
-    ChunkFlags, EpisodeSummary, LayoutError, PolicySubscriber, TrajectoryPublisher, TransportError,
-    TransportNode,
+    ChunkFlags, EpisodeSummary, LayoutError, PolicyStamp, PolicySubscriber, TrajectoryPublisher,
+    TransportError, TransportNode,
 };
 use std::future::Future;
 use std::sync::Arc;
@@ -141,7 +141,10 @@ pub fn run_blocking(
     let mut policies: Option<PolicySet> = None;
     let mut payload = Vec::new();
     let mut report = ActorReport::default();
-    let mut next_version = 0u64;
+    // The weights the last share was collected with: the actor collects again for newer
+    // ones, or for any from a restarted learner (which waits for a share of its checkpoint's
+    // version, possibly one this actor already delivered to its predecessor).
+    let mut last_used: Option<PolicyStamp> = None;
     tracing::info!(actor_id, scenario = %config.scenario, envs, steps_per_env = steps, "actor started");
 
     // A subscriber that joined while the learner was being created can miss its hand-over of
@@ -151,7 +154,7 @@ pub fn run_blocking(
         Duration::from_millis(config.transport.actor_timeout_ms).max(RESUBSCRIBE_MIN);
     let mut waiting_since = Instant::now();
     while !stop.load(Ordering::Relaxed) {
-        let Some(view) = subscriber.wait_for_version(next_version, STOP_CHECK)? else {
+        let Some(view) = subscriber.wait_for_newer(last_used.as_ref(), STOP_CHECK)? else {
             // Before the first weights the learner answers within a second; afterwards an
             // iteration may legitimately take up to the actor timeout.
             let patience = if policies.is_none() {
@@ -162,7 +165,7 @@ pub fn run_blocking(
             if waiting_since.elapsed() >= patience {
                 tracing::warn!(
                     actor_id,
-                    policy_version = next_version,
+                    last_policy_version = last_used.map(|s| s.version),
                     "no weights for a while, subscribing again"
                 );
                 drop(subscriber);
@@ -171,7 +174,8 @@ pub fn run_blocking(
             }
             continue;
         };
-        let version = view.version();
+        let stamp = view.stamp();
+        let version = stamp.version;
         match policies.as_mut() {
             Some(p) => p.set_weights(view.weights())?,
             None => {
@@ -192,6 +196,7 @@ pub fn run_blocking(
         )?;
         let summary = EpisodeSummary::from(&rollout.episodes);
         // Retry while no learner listens (it may be restarting); give up only on stop.
+        let mut warned = false;
         loop {
             match publisher.publish_with_summary(
                 steps as u32,
@@ -202,7 +207,15 @@ pub fn run_blocking(
             ) {
                 Ok(_) => break,
                 Err(err) if err.is_retryable() && !stop.load(Ordering::Relaxed) => {
-                    tracing::warn!(actor_id, policy_version = version, error = %err, "chunk not delivered, retrying");
+                    if !warned {
+                        tracing::warn!(actor_id, policy_version = version, error = %err, "chunk not delivered, retrying until a learner takes it");
+                        warned = true;
+                    }
+                    if matches!(err, TransportError::NotDelivered { .. }) {
+                        // No learner at all: block until one publishes (a restarted learner
+                        // does so right after subscribing) instead of spinning on `send`.
+                        subscriber.wait_for_learner(STOP_CHECK)?;
+                    }
                 }
                 Err(err) if err.is_retryable() => return Ok(report),
                 Err(err) => return Err(err.into()),
@@ -211,7 +224,7 @@ pub fn run_blocking(
         report.chunks_published = publisher.counters().published;
         report.env_steps += rollout.rows() as u64;
         report.last_policy_version = Some(version);
-        next_version = version + 1;
+        last_used = Some(stamp);
         waiting_since = Instant::now();
     }
     tracing::info!(

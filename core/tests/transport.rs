@@ -400,6 +400,47 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
 }
 
 #[test]
+fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
+    const PARAMS: usize = 8;
+    let cfg = config("restarted_learner");
+    let actor_node = node(&cfg, "actor-0");
+    let mut policy = PolicySubscriber::create(&actor_node, PARAMS).unwrap();
+    let stamp = {
+        let learner_node = node(&cfg, "learner");
+        let mut learner = LearnerEndpoint::create(&learner_node, dims(2), 5..=5, PARAMS).unwrap();
+        learner.publish_policy(5, &[1.0; PARAMS]).unwrap();
+        let used = policy.wait_for_newer(None, PATIENCE).unwrap().unwrap();
+        assert_eq!(used.version(), 5);
+        let stamp = used.stamp();
+        // The same weights again (a re-subscription's history) are not new.
+        learner.publish_policy(5, &[1.0; PARAMS]).unwrap();
+        let wait = Duration::from_millis(50);
+        assert!(policy.wait_for_newer(Some(&stamp), wait).unwrap().is_none());
+        stamp
+    };
+    // No learner now: waiting for one blocks until the timeout.
+    let wait = Duration::from_millis(50);
+    let start = Instant::now();
+    policy.wait_for_learner(wait).unwrap();
+    assert!(start.elapsed() >= wait);
+
+    // A learner resumed from the checkpoint of version 5 publishes version 5 again; the
+    // actor must collect for it (the new learner waits for exactly that version).
+    let learner_node = node(&cfg, "learner-resumed");
+    let mut learner = LearnerEndpoint::create(&learner_node, dims(2), 5..=5, PARAMS).unwrap();
+    learner.publish_policy(5, &[2.0; PARAMS]).unwrap();
+    let resumed = policy
+        .wait_for_newer(Some(&stamp), PATIENCE)
+        .unwrap()
+        .unwrap();
+    assert_eq!(resumed.version(), 5);
+    assert_ne!(resumed.stamp(), stamp);
+    assert_eq!(resumed.weights(), &[2.0; PARAMS][..]);
+    assert!(resumed.stamp().is_newer_than(Some(&stamp)));
+    assert!(!resumed.stamp().is_newer_than(Some(&resumed.stamp())));
+}
+
+#[test]
 fn foreign_publisher_with_another_layout_version_is_rejected() {
     use pegmarl_core::transport::{CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkHeader, run_id_hash};
     let cfg = config("foreign_publisher");

@@ -37,7 +37,7 @@ pub use learner::LearnerEndpoint;
 pub use node::{ServiceNames, TransportNode};
 pub use policy::{
     POLICY_LAYOUT_VERSION, POLICY_MAGIC, PolicyCounters, PolicyHeader, PolicyPublisher,
-    PolicyRejected, PolicySubscriber, PolicyView,
+    PolicyRejected, PolicyStamp, PolicySubscriber, PolicyView,
 };
 pub use trajectory::{ReceivedChunk, TrajectoryPublisher, TrajectoryReceiver};
 pub use wake::{actor_events, learner_events};

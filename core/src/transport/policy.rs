@@ -16,6 +16,7 @@ use super::wake::{
     Direction, Waker, actor_events, deadline_after, event_service, learner_events, notifier,
     notify, remaining,
 };
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -258,14 +259,42 @@ impl PolicyPublisher {
     }
 }
 
+/// Which weights an actor collected with: the version and the learner process (publisher
+/// port) that published it. A restarted learner publishes from a new port, so weights of a
+/// version an actor has already used count as new when they come from another learner (the
+/// resumed learner waits for a share of exactly that version again).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PolicyStamp {
+    /// The policy version.
+    pub version: u64,
+    publisher: UniquePublisherId,
+}
+
+impl PolicyStamp {
+    /// Whether weights stamped `self` are newer for an actor than the ones it last used
+    /// (`last`): a higher version from the same learner, or any version from another learner.
+    pub fn is_newer_than(&self, last: Option<&PolicyStamp>) -> bool {
+        last.is_none_or(|l| self.publisher != l.publisher || self.version > l.version)
+    }
+}
+
 /// A validated weight vector, borrowed from the subscriber.
 #[derive(Debug, Clone, Copy)]
 pub struct PolicyView<'a> {
     header: &'a PolicyHeader,
     weights: &'a [f32],
+    publisher: UniquePublisherId,
 }
 
 impl<'a> PolicyView<'a> {
+    /// Version and publishing learner of these weights.
+    pub fn stamp(&self) -> PolicyStamp {
+        PolicyStamp {
+            version: self.header.policy_version,
+            publisher: self.publisher,
+        }
+    }
+
     /// The policy version.
     pub fn version(&self) -> u64 {
         self.header.policy_version
@@ -423,6 +452,7 @@ impl PolicySubscriber {
         self.latest.as_ref().map(|s| PolicyView {
             header: s.user_header(),
             weights: s.payload(),
+            publisher: s.origin(),
         })
     }
 
@@ -439,14 +469,48 @@ impl PolicySubscriber {
         min_version: u64,
         timeout: Duration,
     ) -> Result<Option<PolicyView<'_>>, TransportError> {
+        self.wait_until(|s| s.user_header().policy_version >= min_version, timeout)
+    }
+
+    /// Blocks (on a WaitSet) until weights newer than `last` are here
+    /// ([`PolicyStamp::is_newer_than`]: a higher version, or weights of a restarted learner)
+    /// or `timeout` passed; `Ok(None)` on timeout. `last = None` takes any weights.
+    pub fn wait_for_newer(
+        &mut self,
+        last: Option<&PolicyStamp>,
+        timeout: Duration,
+    ) -> Result<Option<PolicyView<'_>>, TransportError> {
+        self.wait_until(
+            |s| {
+                PolicyStamp {
+                    version: s.user_header().policy_version,
+                    publisher: s.origin(),
+                }
+                .is_newer_than(last)
+            },
+            timeout,
+        )
+    }
+
+    /// Blocks (on a WaitSet) until the learner publishes or `timeout` passed, without taking
+    /// the weights. An actor whose chunk found no learner waits here instead of retrying in a
+    /// loop: a (re)started learner publishes its weights as soon as it subscribed.
+    pub fn wait_for_learner(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        // Notifications that are already pending belong to weights already published; only a
+        // new one may end the wait early.
+        self.waker.drain(|_| {})?;
+        self.waker.wait(timeout)
+    }
+
+    fn wait_until(
+        &mut self,
+        ready: impl Fn(&Sample<Ipc, [f32], PolicyHeader>) -> bool,
+        timeout: Duration,
+    ) -> Result<Option<PolicyView<'_>>, TransportError> {
         let deadline = deadline_after(timeout);
         loop {
             self.take_queued()?;
-            let ready = self
-                .latest
-                .as_ref()
-                .is_some_and(|s| s.user_header().policy_version >= min_version);
-            if ready {
+            if self.latest.as_ref().is_some_and(&ready) {
                 return Ok(self.latest_view());
             }
             let left = remaining(deadline);
