@@ -54,6 +54,15 @@ pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> a
                 "chunks_accepted": report.chunks_accepted,
                 "chunks_rejected": report.chunks_rejected,
                 "accepted_per_actor": report.accepted_per_actor,
+                "chunks_used": report.chunks_used,
+                "unused": report.unused,
+                "rejected_by_reason": report
+                    .rejected_by_reason
+                    .iter()
+                    .map(|&(reason, n)| (reason.to_owned(), serde_json::Value::from(n)))
+                    .collect::<serde_json::Map<_, _>>(),
+                "per_actor": report.per_actor,
+                "timed_out_iterations": report.timed_out_iterations,
             })
         );
     }

@@ -9,7 +9,8 @@
 //! Modules: [`ppo`] (GAE, losses, the per-agent update), [`mappo`] (all agents, an iteration),
 //! [`shaping`] (the discriminator-service client), [`trainer`] (an iteration with metrics and
 //! checkpoints, independent of where rollouts come from), [`local`] (in-process rollout
-//! workers), [`metrics`] (metrics.csv/jsonl), [`process`] (the learner process over iceoryx2).
+//! workers), [`metrics`] (metrics.csv/jsonl), [`presence`] (which actors an iteration waits
+//! for), [`process`] (the learner process over iceoryx2).
 #![deny(missing_docs)]
 
 pub mod cli;
@@ -17,6 +18,7 @@ pub mod local;
 pub mod mappo;
 pub mod metrics;
 pub mod ppo;
+pub mod presence;
 pub mod process;
 pub mod shaping;
 pub mod trainer;

@@ -65,7 +65,8 @@ pub async fn train_local(
             ..RolloutTimings::default()
         };
         let rollouts: Vec<&Rollout> = pool.iter().map(|(_, r)| r).collect();
-        let row = trainer.iterate(&rollouts, &episodes, timings).await?;
+        let mut row = trainer.iterate(&rollouts, &episodes, timings).await?;
+        row.actor_ids = (0..workers).collect();
         if let Some(m) = metrics.as_mut() {
             m.append(&row)?;
         }

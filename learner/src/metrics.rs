@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 /// One row of `metrics.csv`. Quantities that a mode does not produce (discriminator numbers in
 /// mappo) are `NaN`, written as an empty CSV cell and `null` in JSON lines.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IterationMetrics {
     /// Iteration number, from 1.
     pub iteration: u64,
@@ -75,11 +75,23 @@ pub struct IterationMetrics {
     pub chunks_accepted: u64,
     /// Chunks rejected in this iteration (any reason).
     pub chunks_rejected: u64,
+    /// Configured actors whose share is not in this iteration (killed, hung, not started, or
+    /// silent past `transport.actor_timeout_ms`).
+    #[serde(default)]
+    pub actors_missing: u64,
+    /// Ids of the actors whose shares this iteration trained on, ascending; one CSV cell with
+    /// the ids separated by spaces (`0 1`).
+    #[serde(default)]
+    pub actor_ids: Vec<u32>,
+    /// Discriminator model version the shaped rewards came from (after this iteration's
+    /// Update); empty in mappo. Continues across a restart of the service from its checkpoint.
+    #[serde(default)]
+    pub disc_model_version: Option<u64>,
 }
 
 impl IterationMetrics {
     /// The CSV header, in field order.
-    pub const COLUMNS: [&'static str; 30] = [
+    pub const COLUMNS: [&'static str; 33] = [
         "iteration",
         "env_steps",
         "wall_s",
@@ -110,6 +122,9 @@ impl IterationMetrics {
         "ppo_s",
         "chunks_accepted",
         "chunks_rejected",
+        "actors_missing",
+        "actor_ids",
+        "disc_model_version",
     ];
 
     /// A row with every float `NaN` and every count 0, to be filled in.
@@ -146,12 +161,15 @@ impl IterationMetrics {
             ppo_s: nan,
             chunks_accepted: 0,
             chunks_rejected: 0,
+            actors_missing: 0,
+            actor_ids: Vec::new(),
+            disc_model_version: None,
         }
     }
 
     /// Cells in [`Self::COLUMNS`] order.
-    fn cells(&self) -> [Cell; 30] {
-        use Cell::{F, U};
+    fn cells(&self) -> [Cell<'_>; 33] {
+        use Cell::{F, Ids, O, U};
         [
             U(self.iteration),
             U(self.env_steps),
@@ -183,6 +201,9 @@ impl IterationMetrics {
             F(self.ppo_s),
             U(self.chunks_accepted),
             U(self.chunks_rejected),
+            U(self.actors_missing),
+            Ids(&self.actor_ids),
+            O(self.disc_model_version),
         ]
     }
 
@@ -193,17 +214,20 @@ impl IterationMetrics {
     }
 }
 
-enum Cell {
+enum Cell<'a> {
     U(u64),
     F(f64),
+    O(Option<u64>),
+    Ids(&'a [u32]),
 }
 
-impl Cell {
+impl Cell<'_> {
     fn to_csv(&self) -> String {
         match *self {
-            Cell::U(v) => v.to_string(),
+            Cell::U(v) | Cell::O(Some(v)) => v.to_string(),
             Cell::F(v) if v.is_finite() => format!("{v}"),
-            Cell::F(_) => String::new(),
+            Cell::F(_) | Cell::O(None) => String::new(),
+            Cell::Ids(ids) => ids.iter().map(u32::to_string).collect::<Vec<_>>().join(" "),
         }
     }
 }
@@ -266,6 +290,32 @@ impl MetricsWriter {
         Ok(writer)
     }
 
+    /// Drops the rows after `iteration` from both files of a run directory (missing files are
+    /// fine); returns how many CSV rows were dropped. A learner resumed from a checkpoint calls
+    /// it first: rows written after that checkpoint (a learner killed between checkpoints)
+    /// would otherwise appear twice, once from the lost run and once from the resumed one.
+    /// Each file is rewritten to a temporary name and renamed, so a crash leaves either the old
+    /// or the new file.
+    pub fn truncate_after(run_dir: &Path, iteration: u64) -> Result<usize, MetricsError> {
+        let csv_path = run_dir.join("metrics.csv");
+        let dropped = rewrite_keeping(&csv_path, |line, index| {
+            // Line 0 is the header; a row's first cell is its iteration.
+            index == 0
+                || line
+                    .split(',')
+                    .next()
+                    .and_then(|cell| cell.parse::<u64>().ok())
+                    .is_some_and(|i| i <= iteration)
+        })?;
+        rewrite_keeping(&run_dir.join("metrics.jsonl"), |line, _| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .and_then(|row| row["iteration"].as_u64())
+                .is_some_and(|i| i <= iteration)
+        })?;
+        Ok(dropped)
+    }
+
     fn write_csv(&mut self, line: &str) -> Result<(), MetricsError> {
         writeln!(self.csv, "{line}")
             .and_then(|()| self.csv.flush())
@@ -289,6 +339,36 @@ impl MetricsWriter {
     }
 }
 
+/// Rewrites `path` with the lines `keep(line, index)` accepts; returns how many it dropped.
+fn rewrite_keeping(path: &Path, keep: impl Fn(&str, usize) -> bool) -> Result<usize, MetricsError> {
+    let error = |source| MetricsError {
+        path: path.to_path_buf(),
+        source,
+    };
+    let text = match std::fs::read_to_string(path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(error(e)),
+    };
+    let mut kept = String::with_capacity(text.len());
+    let mut dropped = 0;
+    for (index, line) in text.lines().enumerate() {
+        if keep(line, index) {
+            kept.push_str(line);
+            kept.push('\n');
+        } else {
+            dropped += 1;
+        }
+    }
+    if dropped == 0 {
+        return Ok(0);
+    }
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, kept).map_err(error)?;
+    std::fs::rename(&tmp, path).map_err(error)?;
+    Ok(dropped)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -298,6 +378,8 @@ mod tests {
         let mut row = IterationMetrics::empty(3);
         row.env_steps = 4096;
         row.mean_return = 8.5;
+        row.actor_ids = vec![0, 2];
+        row.disc_model_version = Some(7);
         let line = row.to_csv_line();
         let cells: Vec<&str> = line.split(',').collect();
         assert_eq!(cells.len(), IterationMetrics::COLUMNS.len());
@@ -311,6 +393,9 @@ mod tests {
         assert_eq!(cells[col("env_steps")], "4096");
         assert_eq!(cells[col("mean_return")], "8.5");
         assert_eq!(cells[col("disc_behavior_loss")], "", "NaN is an empty cell");
+        assert_eq!(cells[col("actor_ids")], "0 2");
+        assert_eq!(cells[col("disc_model_version")], "7");
+        assert_eq!(cells[col("actors_missing")], "0");
     }
 
     #[test]
@@ -329,5 +414,40 @@ mod tests {
         let first: serde_json::Value = serde_json::from_str(jsonl.lines().next().unwrap()).unwrap();
         assert_eq!(first["iteration"], 1);
         assert!(first["mean_return"].is_null());
+    }
+
+    #[test]
+    fn truncate_after_drops_rows_past_the_checkpoint_from_both_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = MetricsWriter::open(dir.path()).unwrap();
+        for i in 1..=5 {
+            w.append(&IterationMetrics::empty(i)).unwrap();
+        }
+        drop(w);
+        assert_eq!(MetricsWriter::truncate_after(dir.path(), 3).unwrap(), 2);
+        let mut w = MetricsWriter::open(dir.path()).unwrap();
+        w.append(&IterationMetrics::empty(4)).unwrap();
+        let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+        let iterations: Vec<&str> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap())
+            .collect();
+        assert_eq!(iterations, ["1", "2", "3", "4"], "{csv}");
+        assert!(csv.starts_with("iteration,"));
+        let jsonl = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
+        let json_iterations: Vec<u64> = jsonl
+            .lines()
+            .map(|l| {
+                serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"]
+                    .as_u64()
+                    .unwrap()
+            })
+            .collect();
+        assert_eq!(json_iterations, [1, 2, 3, 4]);
+        // Nothing to drop, and no files at all, are both fine.
+        assert_eq!(MetricsWriter::truncate_after(dir.path(), 9).unwrap(), 0);
+        let empty = tempfile::tempdir().unwrap();
+        assert_eq!(MetricsWriter::truncate_after(empty.path(), 0).unwrap(), 0);
     }
 }

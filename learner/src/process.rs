@@ -1,6 +1,7 @@
 //! The learner process: iterations assembled from actor chunks received over iceoryx2.
 
 use crate::metrics::{IterationMetrics, MetricsError, MetricsWriter};
+use crate::presence::ActorPresence;
 use crate::shaping::{DiscriminatorClient, ShapingError};
 use crate::trainer::{RolloutTimings, Trainer, TrainerError};
 use pegmarl_core::config::{ConfigError, RunConfig};
@@ -92,6 +93,49 @@ pub struct LearnerReport {
     pub chunks_rejected: u64,
     /// Accepted chunks per actor id.
     pub accepted_per_actor: Vec<(u32, u64)>,
+    /// Accepted chunks trained on (one per actor and iteration).
+    pub chunks_used: u64,
+    /// Accepted chunks not trained on, by reason; with `chunks_used` they add up to
+    /// `chunks_accepted`.
+    pub unused: UnusedChunks,
+    /// Rejected chunks by reason (`RejectKind::name`), only reasons that occurred.
+    pub rejected_by_reason: Vec<(&'static str, u64)>,
+    /// What the learner saw from each actor id (ids of chunks whose header identified them).
+    pub per_actor: Vec<ActorSummary>,
+    /// Iterations that waited out `transport.actor_timeout_ms` for a silent actor (which is
+    /// then absent: later iterations do not wait for it until it sends again).
+    pub timed_out_iterations: u64,
+}
+
+/// Accepted chunks the learner did not train on, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct UnusedChunks {
+    /// A second share of one actor for one policy version (an actor restarted right after
+    /// its predecessor delivered).
+    pub duplicate_share: u64,
+    /// The header's actor id is not below `actors.count`.
+    pub unknown_actor: u64,
+    /// Shares taken when the learner stopped (a stop signal, or the step budget spent): the
+    /// iteration in progress and whatever was still queued. A resumed learner collects the
+    /// unfinished iteration again.
+    pub left_at_stop: u64,
+}
+
+/// One actor id's counters in the learner's report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ActorSummary {
+    /// The actor id.
+    pub actor_id: u32,
+    /// Chunks received from it.
+    pub received: u64,
+    /// Of those, accepted.
+    pub accepted: u64,
+    /// Of those, rejected.
+    pub rejected: u64,
+    /// Times it came back as a new process.
+    pub restarts: u64,
+    /// Sequence numbers skipped (chunks lost in transport; 0 on a healthy run).
+    pub sequence_gaps: u64,
 }
 
 /// Path of the learner checkpoint in a run directory.
@@ -174,10 +218,21 @@ fn run_blocking(
             "resumed from checkpoint"
         );
     }
+    if options.resume {
+        let dropped = MetricsWriter::truncate_after(&options.run_dir, trainer.iteration())?;
+        if dropped > 0 {
+            tracing::warn!(
+                dropped,
+                iteration = trainer.iteration(),
+                "metrics rows after the checkpoint dropped; those iterations run again"
+            );
+        }
+    }
     let spec = trainer.spec().clone();
     let actors = config.actors.count as usize;
     let envs = config.actors.envs_per_actor as usize;
     let steps = config.share_steps_per_env();
+    // One slot per actor id: an iteration holds at most one share of each actor.
     let mut pool: Vec<Rollout> = (0..actors)
         .map(|_| Rollout::new(&spec, envs, steps))
         .collect();
@@ -194,6 +249,7 @@ fn run_blocking(
     endpoint.publish_policy(version, trainer.policy_weights())?;
     let mut metrics = MetricsWriter::open(&options.run_dir)?;
     let timeout = Duration::from_millis(config.transport.actor_timeout_ms);
+    let mut chunks_used = 0u64;
     tracing::info!(
         scenario = %config.scenario,
         mode = %config.mode,
@@ -203,6 +259,9 @@ fn run_blocking(
         "learner started"
     );
 
+    let mut presence = ActorPresence::new(actors);
+    let mut unused = UnusedChunks::default();
+    let mut timed_out_iterations = 0u64;
     'training: while !trainer.finished() {
         let version = trainer.iteration();
         endpoint
@@ -214,43 +273,63 @@ fn run_blocking(
         let mut got: BTreeSet<u32> = BTreeSet::new();
         let mut used = 0usize;
         let mut episodes = EpisodeStats::default();
-        let mut first_at: Option<Instant> = None;
-        while got.len() < actors {
+        // Present actors are waited for until `timeout` after the first share (or after an
+        // absent actor came back); before any share the learner waits without limit, blocked
+        // in the WaitSet: there is nothing to train on.
+        let mut deadline: Option<Instant> = None;
+        while !presence.complete(&got) {
             if stop.load(Ordering::Relaxed) {
+                unused.left_at_stop += used as u64;
                 break 'training;
             }
-            let wait = match first_at {
-                None => STOP_CHECK,
-                Some(t) => timeout.saturating_sub(t.elapsed()).min(STOP_CHECK),
-            };
-            match endpoint.recv_timeout(wait)? {
+            let wait = deadline.map_or(STOP_CHECK, |d| {
+                d.saturating_duration_since(Instant::now()).min(STOP_CHECK)
+            });
+            let received = endpoint.recv_timeout(wait)?;
+            if presence.readmit(endpoint.trajectories().counters()) > 0 && deadline.is_some() {
+                // A returning actor is collecting with the current weights: give it a full
+                // timeout, so it is not dropped again straight away.
+                deadline = Some(Instant::now() + timeout);
+            }
+            match received {
                 Some(chunk) => {
                     let t0 = Instant::now();
                     let actor = chunk.header().actor_id;
-                    if !got.insert(actor) || used == pool.len() {
+                    if !presence.is_known(actor) {
+                        unused.unknown_actor += 1;
                         tracing::warn!(
                             actor_id = actor,
-                            policy_version = version,
-                            "second share from one actor ignored"
+                            actors,
+                            "chunk from an actor id outside 0..actors.count not used"
                         );
                         continue;
                     }
-                    rollout_chunk::read_view(&chunk.view(), &mut pool[used]);
+                    if !got.insert(actor) {
+                        unused.duplicate_share += 1;
+                        tracing::warn!(
+                            actor_id = actor,
+                            policy_version = version,
+                            "second share from one actor for one policy version not used"
+                        );
+                        continue;
+                    }
+                    rollout_chunk::read_view(&chunk.view(), &mut pool[actor as usize]);
                     episodes.merge(&EpisodeStats::from(chunk.header().episode_summary()));
                     used += 1;
-                    first_at.get_or_insert_with(Instant::now);
+                    deadline.get_or_insert_with(|| Instant::now() + timeout);
                     transport_s += t0.elapsed().as_secs_f64();
                 }
                 None => {
-                    if first_at.is_some_and(|t| t.elapsed() >= timeout) {
-                        let missing: Vec<u32> =
-                            (0..actors as u32).filter(|a| !got.contains(a)).collect();
+                    if deadline.is_some_and(|d| Instant::now() >= d) {
+                        let missing =
+                            presence.drop_missing(&got, endpoint.trajectories().counters());
+                        timed_out_iterations += 1;
                         tracing::warn!(
                             policy_version = version,
                             ?missing,
-                            "actors silent past the timeout are left out of this iteration"
+                            timeout_ms = config.transport.actor_timeout_ms,
+                            "actors silent past the timeout are left out until they send again"
                         );
-                        break;
                     }
                 }
             }
@@ -262,8 +341,14 @@ fn run_blocking(
             chunks_accepted: used as u64,
             chunks_rejected: rejected_total(&endpoint) - rejected_before,
         };
-        let refs: Vec<&Rollout> = pool[..used].iter().collect();
-        let row: IterationMetrics = handle.block_on(trainer.iterate(&refs, &episodes, timings))?;
+        // Shares in actor-id order, so that an iteration's batch does not depend on arrival
+        // order.
+        let refs: Vec<&Rollout> = got.iter().map(|&a| &pool[a as usize]).collect();
+        let mut row: IterationMetrics =
+            handle.block_on(trainer.iterate(&refs, &episodes, timings))?;
+        row.actors_missing = (actors - got.len()) as u64;
+        row.actor_ids = got.iter().copied().collect();
+        chunks_used += used as u64;
         metrics.append(&row)?;
         if options.progress_json {
             println!(
@@ -280,6 +365,12 @@ fn run_blocking(
             trainer.save_checkpoint(&ckpt)?;
         }
     }
+    // What is still queued would vanish with this process's subscriber: take it so that it
+    // is counted (accepted chunks as unused, the rest as rejected). A stopped learner's
+    // unfinished iteration is collected again by the resumed one.
+    while endpoint.trajectories_mut().try_recv()?.is_some() {
+        unused.left_at_stop += 1;
+    }
     trainer.save_checkpoint(&ckpt)?;
     let c = endpoint.trajectories().counters();
     let report = LearnerReport {
@@ -287,20 +378,40 @@ fn run_blocking(
         env_steps: trainer.env_steps(),
         chunks_received: c.received,
         chunks_accepted: c.accepted,
-        chunks_rejected: c.received - c.accepted,
+        chunks_rejected: c.rejected_total(),
         accepted_per_actor: c.per_actor.iter().map(|(&a, s)| (a, s.accepted)).collect(),
+        chunks_used,
+        unused,
+        rejected_by_reason: c
+            .rejected_by_kind()
+            .map(|(kind, n)| (kind.name(), n))
+            .collect(),
+        per_actor: c
+            .per_actor
+            .iter()
+            .map(|(&actor_id, s)| ActorSummary {
+                actor_id,
+                received: s.received,
+                accepted: s.accepted,
+                rejected: s.rejected,
+                restarts: s.restarts,
+                sequence_gaps: s.sequence_gaps,
+            })
+            .collect(),
+        timed_out_iterations,
     };
     tracing::info!(
         iterations = report.iterations,
         env_steps = report.env_steps,
         chunks_received = report.chunks_received,
+        chunks_used = report.chunks_used,
         chunks_rejected = report.chunks_rejected,
+        timed_out_iterations = report.timed_out_iterations,
         "learner stopped"
     );
     Ok(report)
 }
 
 fn rejected_total(endpoint: &LearnerEndpoint) -> u64 {
-    let c = endpoint.trajectories().counters();
-    c.received - c.accepted
+    endpoint.trajectories().counters().rejected_total()
 }

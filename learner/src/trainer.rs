@@ -293,4 +293,5 @@ fn fill_discriminator(m: &mut IterationMetrics, d: &DiscriminatorStats) {
     m.disc_transition_acc_expert = d.transition_acc_expert;
     m.d_behavior_mean = d.d_behavior_mean;
     m.d_transition_mean = d.d_transition_mean;
+    m.disc_model_version = Some(d.model_version);
 }
