@@ -1,0 +1,696 @@
+//! Fault tolerance of a run made of the real processes (DESIGN §4, §8; issue #5): the
+//! discriminator service, the learner and actors are started by hand from the `pegmarl`
+//! executable, as deploy/local/launch.sh does, each test under an iceoryx2 prefix of its own.
+//!
+//! Tests synchronise on what the processes show — the learner's metrics rows on stdout
+//! (`--progress-json`), its final report, process exit — never on sleeps. Actors are frozen
+//! with SIGSTOP where a test needs the learner to stand still (to inject chunks, to read the
+//! resumed weights, to make a restarted actor the only source of chunks); the one fixed wait is
+//! the window over which a waiting learner's or actor's CPU time is measured.
+
+use pegmarl_core::checkpoint::Checkpoint;
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::env::scenario_spec;
+use pegmarl_core::transport::{
+    CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
+    PolicySubscriber, TrajectoryPublisher, TransportNode, run_id_hash,
+};
+use pegmarl_learner::trainer::policy_section;
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::time::Duration;
+
+/// Generous bound for waits that end as soon as the awaited event happens; only a broken
+/// system makes a test run into it.
+const PATIENCE: Duration = Duration::from_secs(60);
+
+/// PPO buffer per iteration; with 2 actors × 4 envs one share is 64 steps × 4 envs = 256.
+const BUFFER_STEPS: u64 = 512;
+const ENVS_PER_ACTOR: u64 = 4;
+const SHARE_STEPS: u64 = BUFFER_STEPS / 2;
+
+/// Window over which the CPU time of a process that should be blocked is measured.
+const CPU_WINDOW: Duration = Duration::from_millis(600);
+/// Most CPU ticks (10 ms each) a blocked process may use in [`CPU_WINDOW`]; a process that
+/// polls or spins uses most of the window (tens of ticks even on a shared, busy core).
+const IDLE_TICKS: u64 = 12;
+
+/// A run configuration for one test: lava-2, 2 actors, small buffers, its own iceoryx2
+/// prefix and run id.
+fn write_config(dir: &Path, name: &str, mode: &str, steps: u64, actor_timeout_ms: u64) -> PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    let prefix = format!("f{}_{name}", std::process::id());
+    std::fs::write(
+        &path,
+        format!(
+            "scenario = \"lava-2\"\nmode = \"{mode}\"\nseed = 5\ntotal_env_steps = {steps}\n\
+             [ppo]\nbuffer_steps = {BUFFER_STEPS}\n\
+             [actors]\ncount = 2\nenvs_per_actor = {ENVS_PER_ACTOR}\n\
+             [transport]\nprefix = \"{prefix}\"\nrun_id = \"{name}\"\n\
+             actor_timeout_ms = {actor_timeout_ms}\nlearner_queue_chunks = 2\n"
+        ),
+    )
+    .unwrap();
+    path
+}
+
+/// A child process that is killed when the test ends, however it ends.
+struct Proc {
+    name: String,
+    child: Child,
+    log: PathBuf,
+    lines: Option<Receiver<String>>,
+}
+
+impl Proc {
+    fn spawn(dir: &Path, name: &str, args: &[&str]) -> Proc {
+        let log = dir.join(format!("{name}.log"));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {name}: {e}"));
+        // Stdout is read on a thread of its own, so a test can wait for a line with a timeout.
+        let stdout = child.stdout.take().unwrap();
+        let (tx, rx) = channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Proc {
+            name: name.to_owned(),
+            child,
+            log,
+            lines: Some(rx),
+        }
+    }
+
+    fn pid(&self) -> libc::pid_t {
+        self.child.id() as libc::pid_t
+    }
+
+    fn signal(&self, signal: libc::c_int) {
+        // SAFETY: kill(2) on a child this test spawned and has not reaped yet.
+        let rc = unsafe { libc::kill(self.pid(), signal) };
+        assert_eq!(rc, 0, "signal {signal} to {}", self.name);
+    }
+
+    /// The end of the process's log, for failure messages.
+    fn log_tail(&self) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        format!(
+            "--- {} log ---\n{}",
+            self.name,
+            lines[lines.len().saturating_sub(15)..].join("\n")
+        )
+    }
+
+    /// The next stdout line; panics (with the log) if none comes within [`PATIENCE`].
+    fn next_line(&mut self, what: &str) -> Option<String> {
+        let rx = self.lines.as_ref().expect("stdout reader");
+        match rx.recv_timeout(PATIENCE) {
+            Ok(line) => Some(line),
+            Err(RecvTimeoutError::Disconnected) => None,
+            Err(RecvTimeoutError::Timeout) => {
+                panic!(
+                    "{}: no {what} within {PATIENCE:?}\n{}",
+                    self.name,
+                    self.log_tail()
+                )
+            }
+        }
+    }
+
+    /// Waits for the process to exit and checks that it succeeded.
+    fn wait_success(&mut self) {
+        let status = self.child.wait().unwrap();
+        assert!(
+            status.success(),
+            "{} exited with {status}\n{}",
+            self.name,
+            self.log_tail()
+        );
+    }
+
+    /// SIGINT, then the JSON report the process prints on stdout when it stops.
+    fn stop_with_report(mut self) -> Value {
+        self.signal(libc::SIGINT);
+        let mut report = None;
+        while let Some(line) = self.next_line("report") {
+            if let Ok(v) = serde_json::from_str::<Value>(&line)
+                && v.get("report").is_some()
+            {
+                report = Some(v);
+            }
+        }
+        self.wait_success();
+        report.unwrap_or_else(|| panic!("{} printed no report\n{}", self.name, self.log_tail()))
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The learner's metrics rows as they come, and its final report.
+struct LearnerRun {
+    proc: Proc,
+    rows: Vec<Value>,
+    report: Option<Value>,
+}
+
+impl LearnerRun {
+    fn start(dir: &Path, name: &str, config: &Path, run_dir: &Path, extra: &[&str]) -> LearnerRun {
+        let (config, run_dir) = (config.to_str().unwrap(), run_dir.to_str().unwrap());
+        let mut args = vec![
+            "learner",
+            "--config",
+            config,
+            "--run-dir",
+            run_dir,
+            "--progress-json",
+            "--report-json",
+        ];
+        args.extend_from_slice(extra);
+        LearnerRun {
+            proc: Proc::spawn(dir, name, &args),
+            rows: Vec::new(),
+            report: None,
+        }
+    }
+
+    /// Reads rows until one satisfies `pred`; returns it.
+    fn row_where(&mut self, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+        loop {
+            let Some(line) = self.proc.next_line(what) else {
+                panic!(
+                    "learner stopped before {what}; rows: {:?}\n{}",
+                    self.rows.iter().map(ids_of).collect::<Vec<_>>(),
+                    self.proc.log_tail()
+                );
+            };
+            let v: Value = serde_json::from_str(&line)
+                .unwrap_or_else(|e| panic!("learner stdout line `{line}`: {e}"));
+            if v.get("report").is_some() {
+                self.report = Some(v);
+                continue;
+            }
+            self.rows.push(v.clone());
+            if pred(&v) {
+                return v;
+            }
+        }
+    }
+
+    /// Reads the remaining rows until the learner exits successfully; returns its report.
+    fn finish(&mut self) -> Value {
+        while let Some(line) = self.proc.next_line("final report") {
+            let v: Value = serde_json::from_str(&line).unwrap();
+            if v.get("report").is_some() {
+                self.report = Some(v);
+            } else {
+                self.rows.push(v);
+            }
+        }
+        self.proc.wait_success();
+        self.report.clone().expect("the learner printed its report")
+    }
+}
+
+/// Ids of the actors whose shares a row trained on.
+fn ids_of(row: &Value) -> Vec<u64> {
+    row["actor_ids"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect()
+}
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+/// The discriminator service with BFS demonstrations; returns it and its endpoint.
+fn start_discriminator(dir: &Path, name: &str, config: &Path, ckpt_dir: &Path) -> (Proc, String) {
+    let mut p = Proc::spawn(
+        dir,
+        name,
+        &[
+            "discriminator",
+            "--config",
+            config.to_str().unwrap(),
+            "--bfs-demos",
+            "lava-2",
+            "--bind",
+            "127.0.0.1:0",
+            "--print-addr",
+            "--checkpoint-dir",
+            ckpt_dir.to_str().unwrap(),
+        ],
+    );
+    let addr = p
+        .next_line("bound address")
+        .unwrap_or_else(|| panic!("discriminator exited\n{}", p.log_tail()));
+    (p, format!("http://{}", addr.trim()))
+}
+
+fn start_actor(dir: &Path, name: &str, config: &Path, id: u32) -> Proc {
+    Proc::spawn(
+        dir,
+        name,
+        &[
+            "actor",
+            "--config",
+            config.to_str().unwrap(),
+            "--actor-id",
+            &id.to_string(),
+            "--report-json",
+        ],
+    )
+}
+
+/// CPU time (user + system, all threads, in clock ticks) a process has used so far.
+fn cpu_ticks(pid: libc::pid_t) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let fields: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..]
+        .split_whitespace()
+        .collect();
+    fields[11].parse::<u64>().unwrap() + fields[12].parse::<u64>().unwrap()
+}
+
+/// CPU ticks the processes use together over [`CPU_WINDOW`].
+fn ticks_over_window(procs: &[&Proc]) -> u64 {
+    let before: u64 = procs.iter().map(|p| cpu_ticks(p.pid())).sum();
+    std::thread::sleep(CPU_WINDOW);
+    procs.iter().map(|p| cpu_ticks(p.pid())).sum::<u64>() - before
+}
+
+/// Every chunk the learner received is accepted or rejected, every accepted one used or
+/// counted as unused; every used one is a row's share; the env steps are the shares' steps.
+fn check_accounting(report: &Value, rows: &[Value]) {
+    let unused: u64 = report["unused"].as_object().unwrap().values().map(u).sum();
+    assert_eq!(
+        u(&report["chunks_received"]),
+        u(&report["chunks_accepted"]) + u(&report["chunks_rejected"]),
+        "{report}"
+    );
+    assert_eq!(
+        u(&report["chunks_accepted"]),
+        u(&report["chunks_used"]) + unused,
+        "{report}"
+    );
+    let by_reason: u64 = report["rejected_by_reason"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(u)
+        .sum();
+    assert_eq!(by_reason, u(&report["chunks_rejected"]), "{report}");
+    let shares: u64 = rows.iter().map(|r| ids_of(r).len() as u64).sum();
+    assert_eq!(shares, u(&report["chunks_used"]), "{report}");
+    let mut steps = 0;
+    for r in rows {
+        steps += ids_of(r).len() as u64 * SHARE_STEPS;
+        assert_eq!(u(&r["env_steps"]), steps, "row {r}");
+        assert_eq!(u(&r["chunks_accepted"]), ids_of(r).len() as u64, "row {r}");
+    }
+    assert_eq!(u(&report["env_steps"]), steps, "{report}");
+    for a in report["per_actor"].as_array().unwrap() {
+        assert_eq!(
+            u(&a["sequence_gaps"]),
+            0,
+            "no chunk lost in transport: {report}"
+        );
+    }
+}
+
+fn per_actor(report: &Value, id: u64) -> Value {
+    report["per_actor"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["actor_id"] == id)
+        .cloned()
+        .unwrap_or_else(|| panic!("no counters for actor {id}: {report}"))
+}
+
+#[test]
+fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let budget = 120 * BUFFER_STEPS;
+    let config = write_config(d, "kill9", "pegmarl", budget, 1000);
+    let run_dir = d.join("run");
+    let (disc, endpoint) = start_discriminator(d, "discriminator", &config, &d.join("disc"));
+    let mut learner = LearnerRun::start(
+        d,
+        "learner",
+        &config,
+        &run_dir,
+        &["--discriminator", &endpoint],
+    );
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    let mut actor1 = start_actor(d, "actor-1", &config, 1);
+
+    learner.row_where("a second iteration with both actors", |r| {
+        u(&r["iteration"]) >= 2 && ids_of(r) == [0, 1]
+    });
+    actor1.child.kill().unwrap();
+    actor1.child.wait().unwrap();
+
+    // Training goes on with the survivor: one iteration waits out the timeout and drops the
+    // dead actor, the following ones do not wait for it at all.
+    let dropped = learner.row_where("an iteration without the killed actor", |r| {
+        ids_of(r) == [0]
+    });
+    assert_eq!(u(&dropped["actors_missing"]), 1, "{dropped}");
+    for _ in 0..3 {
+        learner.row_where("more iterations with the survivor", |r| ids_of(r) == [0]);
+    }
+
+    // With the survivor frozen and the dead actor gone, the learner has nothing to do: it
+    // must block, not spin.
+    actor0.signal(libc::SIGSTOP);
+    let ticks = ticks_over_window(&[&learner.proc]);
+    assert!(
+        ticks <= IDLE_TICKS,
+        "the learner used {ticks} CPU ticks waiting for dead and frozen actors"
+    );
+
+    // A new process with the same id rejoins; while the survivor is frozen every iteration
+    // can only come from it.
+    let actor1b = start_actor(d, "actor-1-restarted", &config, 1);
+    learner.row_where("an iteration from the restarted actor", |r| {
+        ids_of(r) == [1]
+    });
+    actor0.signal(libc::SIGCONT);
+    learner.row_where("both actors again", |r| ids_of(r) == [0, 1]);
+    let report = learner.finish();
+
+    assert!(u(&report["env_steps"]) >= budget, "{report}");
+    assert_eq!(
+        u(&report["iterations"]),
+        learner.rows.len() as u64,
+        "{report}"
+    );
+    check_accounting(&report, &learner.rows);
+    let restarted = per_actor(&report, 1);
+    assert_eq!(u(&restarted["restarts"]), 1, "{report}");
+    // Each silent actor cost one wait for the timeout, not one per iteration it missed.
+    let rows_missing = learner
+        .rows
+        .iter()
+        .filter(|r| u(&r["actors_missing"]) > 0)
+        .count() as u64;
+    let timeouts = u(&report["timed_out_iterations"]);
+    assert!(timeouts >= 2, "{report}");
+    assert!(
+        timeouts + 3 <= rows_missing,
+        "{timeouts} iterations waited out the timeout of {rows_missing} with a missing actor"
+    );
+
+    let r0 = actor0.stop_with_report();
+    let r1 = actor1b.stop_with_report();
+    // Everything the survivor published reached the learner; the restarted actor's chunks
+    // are counted under its id together with its killed predecessor's.
+    assert_eq!(
+        u(&per_actor(&report, 0)["received"]),
+        u(&r0["chunks_published"]),
+        "{report} {r0}"
+    );
+    assert!(u(&r1["chunks_published"]) >= 1, "{r1}");
+    assert!(
+        u(&restarted["received"]) > u(&r1["chunks_published"]),
+        "{report} {r1}"
+    );
+    drop(disc);
+}
+
+/// A chunk as another implementation of the wire format would send it, through iceoryx2
+/// directly: valid payload for `dims`, but a layout version from the future. Returns the
+/// publisher, to be kept until the learner has taken the chunk: iceoryx2 drops queued samples
+/// of a publisher that leaves before the subscriber connected to it (docs/TRANSPORT.md).
+fn publish_wrong_layout_version(
+    node: &TransportNode,
+    run_id: &str,
+    dims: ChunkDims,
+) -> impl Sized + use<> {
+    let layout = ChunkLayout::new(dims).unwrap();
+    let payload = vec![0.0f32; layout.total_len()];
+    let service = node
+        .node()
+        .service_builder(&node.names().trajectories.as_str().try_into().unwrap())
+        .publish_subscribe::<[f32]>()
+        .user_header::<ChunkHeader>()
+        .open()
+        .unwrap();
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(payload.len())
+        .create()
+        .unwrap();
+    let mut sample = publisher
+        .loan_slice_uninit(payload.len())
+        .unwrap()
+        .write_from_slice(&payload);
+    *sample.user_header_mut() = ChunkHeader {
+        magic: CHUNK_MAGIC,
+        layout_version: CHUNK_LAYOUT_VERSION + 1,
+        run_id_hash: run_id_hash(run_id),
+        // Claims to be actor 0: a header this wrong is not attributed to anyone.
+        actor_id: 0,
+        flags: ChunkFlags::END_OF_SHARE.bits(),
+        num_envs: dims.num_envs,
+        steps_per_env: dims.steps_per_env,
+        num_agents: dims.num_agents,
+        global_state_dim: dims.global_state_dim,
+        obs_dim: dims.obs_dim,
+        personal_dim: dims.personal_dim,
+        num_actions: dims.num_actions,
+        payload_len: payload.len() as u64,
+        ..ChunkHeader::default()
+    };
+    assert_eq!(sample.send().unwrap(), 1, "the learner is subscribed");
+    (service, publisher)
+}
+
+#[test]
+fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let iterations = 12;
+    let config = write_config(d, "badchunk", "mappo", iterations * BUFFER_STEPS, 10_000);
+    let run = RunConfig::load(&config).unwrap();
+    let mut learner = LearnerRun::start(d, "learner", &config, &d.join("run"), &[]);
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    let actor1 = start_actor(d, "actor-1", &config, 1);
+    learner.row_where("two iterations", |r| u(&r["iteration"]) >= 2);
+
+    // Freeze the actors so the run cannot end before the bad chunks are in.
+    actor0.signal(libc::SIGSTOP);
+    actor1.signal(libc::SIGSTOP);
+    let spec = scenario_spec("lava-2").unwrap();
+    let dims = ChunkDims {
+        num_envs: ENVS_PER_ACTOR as u32,
+        steps_per_env: (SHARE_STEPS / ENVS_PER_ACTOR) as u32,
+        num_agents: spec.num_agents as u32,
+        global_state_dim: spec.global_state_dim as u32,
+        obs_dim: spec.obs_dim as u32,
+        personal_dim: spec.personal_dim as u32,
+        num_actions: spec.num_actions as u32,
+    };
+    let node = TransportNode::create(&run.transport, run.actors.count, "injector").unwrap();
+    let foreign = publish_wrong_layout_version(&node, &run.transport.run_id, dims);
+    // Right wire format, wrong dims, from an id no actor of the run has.
+    let wrong = ChunkDims {
+        obs_dim: dims.obs_dim + 1,
+        ..dims
+    };
+    let mut publisher = TrajectoryPublisher::create(&node, 2, wrong).unwrap();
+    let payload = vec![0.0f32; ChunkLayout::new(wrong).unwrap().total_len()];
+    publisher
+        .publish(wrong.steps_per_env, &payload, 2, ChunkFlags::END_OF_SHARE)
+        .unwrap();
+
+    // Waiting for frozen actors (and past bad chunks) is blocking, not polling.
+    let ticks = ticks_over_window(&[&learner.proc]);
+    assert!(
+        ticks <= IDLE_TICKS,
+        "the learner used {ticks} CPU ticks waiting"
+    );
+    actor0.signal(libc::SIGCONT);
+    actor1.signal(libc::SIGCONT);
+    let report = learner.finish();
+    drop((foreign, publisher, node));
+
+    assert_eq!(u(&report["iterations"]), iterations, "{report}");
+    assert_eq!(
+        report["rejected_by_reason"],
+        serde_json::json!({"wrong_layout_version": 1, "dims_mismatch": 1}),
+        "{report}"
+    );
+    let rejected_in_rows: u64 = learner.rows.iter().map(|r| u(&r["chunks_rejected"])).sum();
+    assert_eq!(rejected_in_rows, 2, "the rows count the rejections too");
+    check_accounting(&report, &learner.rows);
+    assert_eq!(
+        u(&report["chunks_used"]),
+        2 * iterations,
+        "every iteration had both shares: {report}"
+    );
+    let published: u64 = [actor0, actor1]
+        .into_iter()
+        .map(|a| u(&a.stop_with_report()["chunks_published"]))
+        .sum();
+    assert_eq!(u(&report["chunks_received"]), published + 2, "{report}");
+    assert_eq!(u(&report["chunks_accepted"]), published, "{report}");
+}
+
+/// The flat policy weights a learner checkpoint holds, in broadcast order.
+fn checkpoint_policy(path: &Path, agents: usize) -> (Value, Vec<f32>) {
+    let ckpt = Checkpoint::read(path).unwrap();
+    let meta: Value = serde_json::from_str(&ckpt.meta).unwrap();
+    let mut weights = Vec::new();
+    for a in 0..agents {
+        weights.extend_from_slice(&ckpt.section(&policy_section(a)).unwrap().data);
+    }
+    (meta, weights)
+}
+
+#[test]
+fn resumed_run_continues_from_the_checkpoint_of_learner_and_discriminator() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let iterations = 24;
+    let config = write_config(d, "resume", "pegmarl", iterations * BUFFER_STEPS, 10_000);
+    let run = RunConfig::load(&config).unwrap();
+    let run_dir = d.join("run");
+    let disc_dir = run_dir.join("checkpoints").join("discriminator");
+    let (disc, endpoint) = start_discriminator(d, "discriminator", &config, &disc_dir);
+    let mut first = LearnerRun::start(
+        d,
+        "learner",
+        &config,
+        &run_dir,
+        &["--discriminator", &endpoint],
+    );
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    let actor1 = start_actor(d, "actor-1", &config, 1);
+    first.row_where("three iterations", |r| u(&r["iteration"]) >= 3);
+    first.proc.signal(libc::SIGTERM);
+    let stopped = first.finish();
+    let k = u(&stopped["iterations"]);
+    assert!(k >= 3 && k < iterations, "{stopped}");
+    let last = first.rows.last().unwrap().clone();
+    assert_eq!(u(&last["iteration"]), k);
+    assert_eq!(u(&last["env_steps"]), u(&stopped["env_steps"]));
+
+    let spec = scenario_spec("lava-2").unwrap();
+    let (meta, saved) =
+        checkpoint_policy(&run_dir.join("checkpoints/learner.ckpt"), spec.num_agents);
+    assert_eq!(u(&meta["iteration"]), k, "{meta}");
+    assert_eq!(meta["env_steps"], stopped["env_steps"], "{meta}");
+
+    // Actors outlive the learner and wait for the next one without spinning.
+    let ticks = ticks_over_window(&[&actor0, &actor1]);
+    assert!(
+        ticks <= IDLE_TICKS,
+        "actors used {ticks} CPU ticks waiting for a learner"
+    );
+    // Frozen, so the resumed learner stays at its checkpoint's version until its weights
+    // were read back.
+    actor0.signal(libc::SIGSTOP);
+    actor1.signal(libc::SIGSTOP);
+
+    // The discriminator service restarts from the checkpoint it wrote on SIGTERM.
+    let mut disc = disc;
+    disc.signal(libc::SIGTERM);
+    disc.wait_success();
+    drop(disc);
+    let (disc, endpoint) = start_discriminator(d, "discriminator-restarted", &config, &disc_dir);
+    let mut second = LearnerRun::start(
+        d,
+        "learner-resumed",
+        &config,
+        &run_dir,
+        &["--discriminator", &endpoint, "--resume"],
+    );
+
+    // The resumed learner publishes exactly the saved weights, as the saved version.
+    let node = TransportNode::create(&run.transport, run.actors.count, "observer").unwrap();
+    let mut observer = PolicySubscriber::create(&node, saved.len()).unwrap();
+    let view = observer
+        .wait_for_version(k, PATIENCE)
+        .unwrap()
+        .unwrap_or_else(|| {
+            panic!(
+                "no weights from the resumed learner\n{}",
+                second.proc.log_tail()
+            )
+        });
+    assert_eq!(view.version(), k);
+    let bits = |w: &[f32]| w.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+    assert!(
+        bits(view.weights()) == bits(&saved),
+        "resumed weights differ from the checkpoint's"
+    );
+    drop(observer);
+    drop(node);
+
+    actor0.signal(libc::SIGCONT);
+    actor1.signal(libc::SIGCONT);
+    let report = second.finish();
+    assert_eq!(u(&report["iterations"]), iterations, "{report}");
+    assert_eq!(
+        u(&report["env_steps"]),
+        iterations * BUFFER_STEPS,
+        "{report}"
+    );
+    assert_eq!(u(&second.rows[0]["iteration"]), k + 1, "rows continue");
+
+    // metrics.csv holds one run: iterations 1..=24 once each, env steps growing by a buffer.
+    let csv = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len() as u64, iterations, "{csv}");
+    for (i, row) in rows.iter().enumerate() {
+        let i = i as u64 + 1;
+        assert_eq!(row[col("iteration")], i.to_string(), "{csv}");
+        assert_eq!(
+            row[col("env_steps")],
+            (i * BUFFER_STEPS).to_string(),
+            "{csv}"
+        );
+    }
+    // The restarted service went on from its checkpoint: one Update per iteration, no reset.
+    let version = |i: u64| -> u64 {
+        rows[i as usize - 1][col("disc_model_version")]
+            .parse()
+            .unwrap()
+    };
+    assert_eq!(version(k + 1), version(k) + 1, "{csv}");
+    assert_eq!(version(k), version(k - 1) + 1, "{csv}");
+
+    for a in [actor0, actor1] {
+        a.stop_with_report();
+    }
+    drop(disc);
+}
