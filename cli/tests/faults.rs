@@ -355,7 +355,7 @@ fn per_actor(report: &Value, id: u64) -> Value {
 fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let budget = 120 * BUFFER_STEPS;
+    let budget = 160 * BUFFER_STEPS;
     let config = write_config(d, "kill9", "pegmarl", budget, 1000);
     let run_dir = d.join("run");
     let (disc, endpoint) = start_discriminator(d, "discriminator", &config, &d.join("disc"));
@@ -372,8 +372,12 @@ fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
     learner.row_where("a second iteration with both actors", |r| {
         u(&r["iteration"]) >= 2 && ids_of(r) == [0, 1]
     });
+    // The survivor is frozen around the kill so the run cannot spend its budget before the
+    // test looks again.
+    actor0.signal(libc::SIGSTOP);
     actor1.child.kill().unwrap();
     actor1.child.wait().unwrap();
+    actor0.signal(libc::SIGCONT);
 
     // Training goes on with the survivor: one iteration waits out the timeout and drops the
     // dead actor, the following ones do not wait for it at all.
@@ -593,6 +597,9 @@ fn resumed_run_continues_from_the_checkpoint_of_learner_and_discriminator() {
     let actor0 = start_actor(d, "actor-0", &config, 0);
     let actor1 = start_actor(d, "actor-1", &config, 1);
     first.row_where("three iterations", |r| u(&r["iteration"]) >= 3);
+    // Frozen actors let the learner finish at most the iteration in flight before it stops.
+    actor0.signal(libc::SIGSTOP);
+    actor1.signal(libc::SIGSTOP);
     first.proc.signal(libc::SIGTERM);
     let stopped = first.finish();
     let k = u(&stopped["iterations"]);
@@ -608,6 +615,8 @@ fn resumed_run_continues_from_the_checkpoint_of_learner_and_discriminator() {
     assert_eq!(meta["env_steps"], stopped["env_steps"], "{meta}");
 
     // Actors outlive the learner and wait for the next one without spinning.
+    actor0.signal(libc::SIGCONT);
+    actor1.signal(libc::SIGCONT);
     let ticks = ticks_over_window(&[&actor0, &actor1]);
     assert!(
         ticks <= IDLE_TICKS,
@@ -693,4 +702,57 @@ fn resumed_run_continues_from_the_checkpoint_of_learner_and_discriminator() {
         a.stop_with_report();
     }
     drop(disc);
+}
+
+#[test]
+fn learner_killed_between_checkpoints_resumes_from_the_last_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let iterations = 16;
+    let config = write_config(
+        d,
+        "kill9learner",
+        "mappo",
+        iterations * BUFFER_STEPS,
+        10_000,
+    );
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text = text.replacen("seed = 5\n", "seed = 5\ncheckpoint_every = 3\n", 1);
+    std::fs::write(&config, text).unwrap();
+    let run_dir = d.join("run");
+    let mut first = LearnerRun::start(d, "learner", &config, &run_dir, &[]);
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    let actor1 = start_actor(d, "actor-1", &config, 1);
+    first.row_where("seven iterations", |r| u(&r["iteration"]) >= 7);
+    // Frozen actors keep the learner from running far past the row the test saw.
+    actor0.signal(libc::SIGSTOP);
+    actor1.signal(libc::SIGSTOP);
+    first.proc.child.kill().unwrap();
+    first.proc.child.wait().unwrap();
+    let ckpt = run_dir.join("checkpoints/learner.ckpt");
+    let (meta, _) = checkpoint_policy(&ckpt, 2);
+    let saved = u(&meta["iteration"]);
+    assert!((6..iterations).contains(&saved) && saved % 3 == 0, "{meta}");
+
+    // The killed learner's ports are cleaned up by its successor (one learner per run).
+    let mut second = LearnerRun::start(d, "learner-resumed", &config, &run_dir, &["--resume"]);
+    actor0.signal(libc::SIGCONT);
+    actor1.signal(libc::SIGCONT);
+    let report = second.finish();
+    assert_eq!(u(&report["iterations"]), iterations, "{report}");
+    assert_eq!(u(&second.rows[0]["iteration"]), saved + 1, "rows continue");
+    let csv = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
+    let iterations_in_csv: Vec<u64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(
+        iterations_in_csv,
+        (1..=iterations).collect::<Vec<_>>(),
+        "rows after the checkpoint were dropped, not repeated: {csv}"
+    );
+    for a in [actor0, actor1] {
+        a.stop_with_report();
+    }
 }
