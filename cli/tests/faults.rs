@@ -63,6 +63,29 @@ struct Proc {
     child: Child,
     log: PathBuf,
     lines: Option<Receiver<String>>,
+    log_lines: Receiver<String>,
+}
+
+/// Sends every line of `from` into a channel (and, if given, appends it to `copy`), on a
+/// thread of its own, so a test can wait for a line with a timeout.
+fn line_reader(
+    from: impl std::io::Read + Send + 'static,
+    copy: Option<PathBuf>,
+) -> Receiver<String> {
+    let (tx, rx) = channel();
+    std::thread::spawn(move || {
+        use std::io::Write;
+        let mut file = copy.map(|p| std::fs::File::create(p).unwrap());
+        for line in BufReader::new(from).lines() {
+            let Ok(line) = line else { break };
+            if let Some(f) = file.as_mut() {
+                let _ = writeln!(f, "{line}");
+            }
+            // The receiver may be gone; the log copy goes on.
+            let _ = tx.send(line);
+        }
+    });
+    rx
 }
 
 impl Proc {
@@ -72,25 +95,36 @@ impl Proc {
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(&log).unwrap())
+            .stderr(Stdio::piped())
+            // Plain log lines, so tests can match messages.
+            .env("NO_COLOR", "1")
             .spawn()
             .unwrap_or_else(|e| panic!("starting {name}: {e}"));
-        // Stdout is read on a thread of its own, so a test can wait for a line with a timeout.
-        let stdout = child.stdout.take().unwrap();
-        let (tx, rx) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
+        let lines = line_reader(child.stdout.take().unwrap(), None);
+        let log_lines = line_reader(child.stderr.take().unwrap(), Some(log.clone()));
         Proc {
             name: name.to_owned(),
             child,
             log,
-            lines: Some(rx),
+            lines: Some(lines),
+            log_lines,
+        }
+    }
+
+    /// Waits for a log line (stderr) containing `text`.
+    fn wait_log(&self, text: &str) {
+        let deadline = std::time::Instant::now() + PATIENCE;
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            match self.log_lines.recv_timeout(left) {
+                Ok(line) if line.contains(text) => return,
+                Ok(_) => {}
+                Err(_) => panic!(
+                    "{}: no log line with `{text}` within {PATIENCE:?}\n{}",
+                    self.name,
+                    self.log_tail()
+                ),
+            }
         }
     }
 
@@ -755,4 +789,107 @@ fn learner_killed_between_checkpoints_resumes_from_the_last_one() {
     for a in [actor0, actor1] {
         a.stop_with_report();
     }
+}
+
+/// A loopback port that was free a moment ago, for a service that must come back on the same
+/// address.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn start_discriminator_at(
+    dir: &Path,
+    name: &str,
+    config: &Path,
+    ckpt_dir: &Path,
+    port: u16,
+) -> Proc {
+    let bind = format!("127.0.0.1:{port}");
+    let mut p = Proc::spawn(
+        dir,
+        name,
+        &[
+            "discriminator",
+            "--config",
+            config.to_str().unwrap(),
+            "--bfs-demos",
+            "lava-2",
+            "--bind",
+            &bind,
+            "--print-addr",
+            "--checkpoint-dir",
+            ckpt_dir.to_str().unwrap(),
+        ],
+    );
+    let addr = p
+        .next_line("bound address")
+        .unwrap_or_else(|| panic!("discriminator exited\n{}", p.log_tail()));
+    assert_eq!(addr.trim(), bind);
+    p
+}
+
+#[test]
+fn discriminator_restarted_during_a_run_continues_from_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let iterations = 20;
+    let config = write_config(
+        d,
+        "discrestart",
+        "pegmarl",
+        iterations * BUFFER_STEPS,
+        10_000,
+    );
+    let ckpt_dir = d.join("disc");
+    let port = free_port();
+    let endpoint = format!("http://127.0.0.1:{port}");
+    let disc = start_discriminator_at(d, "discriminator", &config, &ckpt_dir, port);
+    let mut learner = LearnerRun::start(
+        d,
+        "learner",
+        &config,
+        &d.join("run"),
+        &["--discriminator", &endpoint],
+    );
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    let actor1 = start_actor(d, "actor-1", &config, 1);
+    learner.row_where("two iterations", |r| u(&r["iteration"]) >= 2);
+
+    // Take the service down (it checkpoints on SIGTERM) while the actors are frozen, then let
+    // the learner run into the gap.
+    actor0.signal(libc::SIGSTOP);
+    actor1.signal(libc::SIGSTOP);
+    let mut disc = disc;
+    disc.signal(libc::SIGTERM);
+    disc.wait_success();
+    drop(disc);
+    actor0.signal(libc::SIGCONT);
+    actor1.signal(libc::SIGCONT);
+    learner.proc.wait_log("discriminator service unreachable");
+    let disc = start_discriminator_at(d, "discriminator-restarted", &config, &ckpt_dir, port);
+    disc.wait_log("restored discriminators from checkpoint");
+
+    let report = learner.finish();
+    assert_eq!(u(&report["iterations"]), iterations, "{report}");
+    assert!(u(&report["discriminator_retries"]) >= 1, "{report}");
+    check_accounting(&report, &learner.rows);
+    // One Update per iteration and no reset: the restored service went on from its checkpoint.
+    let versions: Vec<u64> = learner
+        .rows
+        .iter()
+        .map(|r| u(&r["disc_model_version"]))
+        .collect();
+    assert!(
+        versions.windows(2).all(|w| w[1] > w[0]),
+        "model versions must keep growing: {versions:?}"
+    );
+    assert!(*versions.last().unwrap() >= iterations, "{versions:?}");
+    for a in [actor0, actor1] {
+        a.stop_with_report();
+    }
+    drop(disc);
 }

@@ -63,6 +63,7 @@ pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> a
                     .collect::<serde_json::Map<_, _>>(),
                 "per_actor": report.per_actor,
                 "timed_out_iterations": report.timed_out_iterations,
+                "discriminator_retries": report.discriminator_retries,
             })
         );
     }

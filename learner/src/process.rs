@@ -105,6 +105,8 @@ pub struct LearnerReport {
     /// Iterations that waited out `transport.actor_timeout_ms` for a silent actor (which is
     /// then absent: later iterations do not wait for it until it sends again).
     pub timed_out_iterations: u64,
+    /// Discriminator-service calls repeated because the service was unreachable.
+    pub discriminator_retries: u64,
 }
 
 /// Accepted chunks the learner did not train on, by reason.
@@ -152,6 +154,7 @@ pub async fn run(
 ) -> Result<LearnerReport, LearnerError> {
     config.validate()?;
     let spec = scenario_spec(&config.scenario)?;
+    let stop = Arc::new(AtomicBool::new(false));
     let client = match (&options.discriminator, config.mode.uses_discriminator()) {
         (Some(endpoint), true) => Some(
             DiscriminatorClient::connect(
@@ -161,12 +164,15 @@ pub async fn run(
                 &spec,
                 config.mode,
             )
-            .await?,
+            .await?
+            .with_reconnect(
+                Duration::from_millis(config.service.reconnect_timeout_ms),
+                stop.clone(),
+            ),
         ),
         _ => None,
     };
     let trainer = Trainer::new(config, client)?;
-    let stop = Arc::new(AtomicBool::new(false));
     let handle = tokio::runtime::Handle::current();
     let worker = {
         let stop = stop.clone();
@@ -345,7 +351,16 @@ fn run_blocking(
         // order.
         let refs: Vec<&Rollout> = got.iter().map(|&a| &pool[a as usize]).collect();
         let mut row: IterationMetrics =
-            handle.block_on(trainer.iterate(&refs, &episodes, timings))?;
+            match handle.block_on(trainer.iterate(&refs, &episodes, timings)) {
+                Ok(row) => row,
+                // Stopped while the discriminator service was unreachable: the iteration
+                // changed nothing, so it is left for the resumed learner like any other.
+                Err(TrainerError::Shaping(ShapingError::Stopped)) => {
+                    unused.left_at_stop += used as u64;
+                    break 'training;
+                }
+                Err(e) => return Err(e.into()),
+            };
         row.actors_missing = (actors - got.len()) as u64;
         row.actor_ids = got.iter().copied().collect();
         chunks_used += used as u64;
@@ -399,6 +414,7 @@ fn run_blocking(
             })
             .collect(),
         timed_out_iterations,
+        discriminator_retries: trainer.discriminator_retries(),
     };
     tracing::info!(
         iterations = report.iterations,
@@ -407,6 +423,7 @@ fn run_blocking(
         chunks_used = report.chunks_used,
         chunks_rejected = report.chunks_rejected,
         timed_out_iterations = report.timed_out_iterations,
+        discriminator_retries = report.discriminator_retries,
         "learner stopped"
     );
     Ok(report)

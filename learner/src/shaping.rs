@@ -10,6 +10,9 @@ use pegmarl_core::rollout::Rollout;
 use pegmarl_proto::discriminator::v1 as pb;
 use pegmarl_proto::discriminator::v1::discriminator_service_client::DiscriminatorServiceClient;
 use pegmarl_proto::tonic;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 use tonic::transport::{Channel, Endpoint};
 
 /// Why the learner could not use the discriminator service.
@@ -34,6 +37,10 @@ pub enum ShapingError {
     /// The service was started for other dimensions or another mode than this learner.
     #[error("the discriminator service does not match this run: {0}")]
     Mismatch(String),
+    /// The learner was asked to stop while it waited for an unreachable service; nothing of
+    /// the iteration was applied.
+    #[error("stopped while waiting for the discriminator service")]
+    Stopped,
     /// A response did not have the rows asked for.
     #[error("discriminator service {rpc} answered {got} rows for {expected}")]
     ShortResponse {
@@ -76,6 +83,30 @@ pub struct DiscriminatorClient {
     token: Option<String>,
     max_rows: usize,
     info: pb::InfoResponse,
+    reconnect: Reconnect,
+}
+
+/// How long an unreachable service is retried, and the flag that ends the retries early.
+#[derive(Debug, Clone, Default)]
+struct Reconnect {
+    timeout: Duration,
+    stop: Option<Arc<AtomicBool>>,
+    retries: u64,
+}
+
+/// First pause before asking an unreachable service again; doubles up to [`RETRY_PAUSE_MAX`].
+const RETRY_PAUSE_MIN: Duration = Duration::from_millis(20);
+/// Longest pause between two attempts.
+const RETRY_PAUSE_MAX: Duration = Duration::from_millis(500);
+
+/// Whether a failed call may succeed against the same address later: the service is not
+/// listening (restarting) or the connection broke mid-call (it was killed). Everything else
+/// (bad input, mismatches, auth) is final.
+fn is_transient(status: &tonic::Status) -> bool {
+    matches!(
+        status.code(),
+        tonic::Code::Unavailable | tonic::Code::Cancelled | tonic::Code::Unknown
+    )
 }
 
 impl DiscriminatorClient {
@@ -106,12 +137,29 @@ impl DiscriminatorClient {
             token,
             max_rows: 1,
             info: pb::InfoResponse::default(),
+            reconnect: Reconnect::default(),
         };
         let info = this.call_info().await?;
         check_info(&info, spec, mode)?;
         this.max_rows = info.max_rows_per_request.max(1) as usize;
         this.info = info;
         Ok(this)
+    }
+
+    /// Keeps retrying an unreachable service for up to `timeout` per iteration (a service
+    /// restarting from its checkpoint on the same address), unless `stop` is set meanwhile.
+    pub fn with_reconnect(mut self, timeout: Duration, stop: Arc<AtomicBool>) -> Self {
+        self.reconnect = Reconnect {
+            timeout,
+            stop: Some(stop),
+            retries: 0,
+        };
+        self
+    }
+
+    /// Attempts that failed transiently and were repeated.
+    pub fn retries(&self) -> u64 {
+        self.reconnect.retries
     }
 
     /// What the service reported at connect time.
@@ -143,7 +191,46 @@ impl DiscriminatorClient {
 
     /// Trains the discriminators on the rollouts' policy rows, then returns the shaped reward of
     /// every row for every agent (in [`TrainRewards`] layout) and the iteration's statistics.
+    ///
+    /// An unreachable service is asked again, with pauses from 20 ms growing to 0.5 s, for up
+    /// to the reconnect timeout ([`Self::with_reconnect`]); the whole exchange is repeated, so
+    /// a service restarted from its checkpoint trains on the iteration's rows. (One that died
+    /// after applying the `Update` and checkpointed it on the way down trains on them twice.)
     pub async fn update_and_shape(
+        &mut self,
+        rollouts: &[&Rollout],
+    ) -> Result<(TrainRewards, DiscriminatorStats), ShapingError> {
+        let deadline = Instant::now() + self.reconnect.timeout;
+        let mut pause = RETRY_PAUSE_MIN;
+        loop {
+            let error = match self.try_update_and_shape(rollouts).await {
+                Err(ShapingError::Rpc { rpc, status }) if is_transient(&status) => {
+                    ShapingError::Rpc { rpc, status }
+                }
+                result => return result,
+            };
+            if Instant::now() + pause > deadline {
+                return Err(error);
+            }
+            if pause == RETRY_PAUSE_MIN {
+                tracing::warn!(error = %error, timeout_ms = self.reconnect.timeout.as_millis() as u64, "discriminator service unreachable, retrying");
+            }
+            self.reconnect.retries += 1;
+            // A stop request is honoured between attempts; checked at least every pause.
+            tokio::time::sleep(pause).await;
+            if self
+                .reconnect
+                .stop
+                .as_ref()
+                .is_some_and(|s| s.load(Ordering::Relaxed))
+            {
+                return Err(ShapingError::Stopped);
+            }
+            pause = (pause * 2).min(RETRY_PAUSE_MAX);
+        }
+    }
+
+    async fn try_update_and_shape(
         &mut self,
         rollouts: &[&Rollout],
     ) -> Result<(TrainRewards, DiscriminatorStats), ShapingError> {

@@ -115,6 +115,14 @@ impl Trainer {
         &self.config
     }
 
+    /// Discriminator-service calls repeated because the service was unreachable (0 without
+    /// a service).
+    pub fn discriminator_retries(&self) -> u64 {
+        self.discriminator
+            .as_ref()
+            .map_or(0, DiscriminatorClient::retries)
+    }
+
     /// The MAPPO networks.
     pub fn mappo(&self) -> &Mappo {
         &self.mappo

@@ -129,3 +129,37 @@ async fn a_service_for_other_dimensions_or_mode_is_refused_at_connect() {
     stop.send(()).unwrap();
     handle.await.unwrap();
 }
+
+#[tokio::test]
+async fn an_unreachable_service_is_retried_until_the_timeout_or_a_stop() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Duration;
+    let (endpoint, stop_service, handle) = start_service("lava-2", Mode::Pegmarl).await;
+    let spec = scenario_spec("lava-2").unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let client = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &spec, Mode::Pegmarl)
+        .await
+        .unwrap();
+    stop_service.send(()).unwrap();
+    handle.await.unwrap();
+    let r = rollout("lava-2", 2, 10);
+
+    // Retried for the timeout, then the transport error itself.
+    let mut retrying = client
+        .clone()
+        .with_reconnect(Duration::from_millis(200), stop.clone());
+    let err = retrying.update_and_shape(&[&r]).await.unwrap_err();
+    assert!(
+        matches!(&err, ShapingError::Rpc { rpc: "Update", status } if status.code() == pegmarl_proto::tonic::Code::Unavailable),
+        "{err}"
+    );
+    assert!(retrying.retries() >= 2, "{}", retrying.retries());
+
+    // A stop request ends the retries early with a distinct error.
+    stop.store(true, Ordering::Relaxed);
+    let mut stopping = client.with_reconnect(Duration::from_secs(600), stop);
+    let err = stopping.update_and_shape(&[&r]).await.unwrap_err();
+    assert!(matches!(err, ShapingError::Stopped), "{err}");
+    assert_eq!(stopping.retries(), 1);
+}

@@ -27,6 +27,10 @@ pub struct ServiceConfig {
     /// received them; larger ones on a blocking thread so they never stall other requests.
     /// Default `1024`.
     pub inline_rows: u32,
+    /// Milliseconds the learner keeps retrying a discriminator service that is unreachable
+    /// (restarting from its checkpoint on the same address) before it gives up; `0` fails on
+    /// the first error. The iteration waits meanwhile. Default `60000`.
+    pub reconnect_timeout_ms: u64,
 }
 
 impl Default for ServiceConfig {
@@ -40,6 +44,7 @@ impl Default for ServiceConfig {
             checkpoint_dir: None,
             metrics_interval_s: 10,
             inline_rows: 1024,
+            reconnect_timeout_ms: 60_000,
         }
     }
 }
