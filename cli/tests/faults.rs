@@ -833,7 +833,7 @@ fn start_discriminator_at(
 }
 
 #[test]
-fn discriminator_restarted_during_a_run_continues_from_its_checkpoint() {
+fn discriminator_killed_during_a_run_restarts_from_the_learners_last_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let iterations = 20;
@@ -844,6 +844,13 @@ fn discriminator_restarted_during_a_run_continues_from_its_checkpoint() {
         iterations * BUFFER_STEPS,
         10_000,
     );
+    // The learner checkpoints every iteration, and asks the service to checkpoint with it.
+    let text = std::fs::read_to_string(&config).unwrap();
+    std::fs::write(
+        &config,
+        text.replacen("seed = 5\n", "seed = 5\ncheckpoint_every = 1\n", 1),
+    )
+    .unwrap();
     let ckpt_dir = d.join("disc");
     let port = free_port();
     let endpoint = format!("http://127.0.0.1:{port}");
@@ -859,13 +866,13 @@ fn discriminator_restarted_during_a_run_continues_from_its_checkpoint() {
     let actor1 = start_actor(d, "actor-1", &config, 1);
     learner.row_where("two iterations", |r| u(&r["iteration"]) >= 2);
 
-    // Take the service down (it checkpoints on SIGTERM) while the actors are frozen, then let
-    // the learner run into the gap.
+    // Kill the service (no checkpoint of its own on the way down) while the actors are
+    // frozen, then let the learner run into the gap.
     actor0.signal(libc::SIGSTOP);
     actor1.signal(libc::SIGSTOP);
     let mut disc = disc;
-    disc.signal(libc::SIGTERM);
-    disc.wait_success();
+    disc.child.kill().unwrap();
+    disc.child.wait().unwrap();
     drop(disc);
     actor0.signal(libc::SIGCONT);
     actor1.signal(libc::SIGCONT);
@@ -877,17 +884,22 @@ fn discriminator_restarted_during_a_run_continues_from_its_checkpoint() {
     assert_eq!(u(&report["iterations"]), iterations, "{report}");
     assert!(u(&report["discriminator_retries"]) >= 1, "{report}");
     check_accounting(&report, &learner.rows);
-    // One Update per iteration and no reset: the restored service went on from its checkpoint.
+    // One Update per iteration and no reset: the restored service went on from the checkpoint
+    // it wrote with the learner's last one. Killed between an Update and the next checkpoint,
+    // it lost that one Update (checkpoint_every = 1), never more.
     let versions: Vec<u64> = learner
         .rows
         .iter()
         .map(|r| u(&r["disc_model_version"]))
         .collect();
     assert!(
-        versions.windows(2).all(|w| w[1] > w[0]),
-        "model versions must keep growing: {versions:?}"
+        versions.windows(2).all(|w| w[1] >= w[0]),
+        "model versions must not go back: {versions:?}"
     );
-    assert!(*versions.last().unwrap() >= iterations, "{versions:?}");
+    assert!(
+        *versions.last().unwrap() >= iterations - 1,
+        "at most one Update lost: {versions:?}"
+    );
     for a in [actor0, actor1] {
         a.stop_with_report();
     }

@@ -378,6 +378,7 @@ fn run_blocking(
         }
         if trainer.iteration() % config.checkpoint_every == 0 {
             trainer.save_checkpoint(&ckpt)?;
+            handle.block_on(trainer.checkpoint_discriminator());
         }
     }
     // What is still queued would vanish with this process's subscriber: take it so that it
@@ -387,6 +388,7 @@ fn run_blocking(
         unused.left_at_stop += 1;
     }
     trainer.save_checkpoint(&ckpt)?;
+    handle.block_on(trainer.checkpoint_discriminator());
     let c = endpoint.trajectories().counters();
     let report = LearnerReport {
         iterations: trainer.iteration(),

@@ -230,6 +230,21 @@ impl DiscriminatorClient {
         }
     }
 
+    /// Asks the service to write its checkpoint (so that a service killed later restarts
+    /// from the state of the learner's latest checkpoint); returns the model version written.
+    /// A service without a checkpoint directory answers `FAILED_PRECONDITION`.
+    pub async fn checkpoint(&mut self) -> Result<u64, ShapingError> {
+        let request = self.request(pb::CheckpointRequest {});
+        self.client
+            .checkpoint(request)
+            .await
+            .map(|r| r.into_inner().model_version)
+            .map_err(|status| ShapingError::Rpc {
+                rpc: "Checkpoint",
+                status: Box::new(status),
+            })
+    }
+
     async fn try_update_and_shape(
         &mut self,
         rollouts: &[&Rollout],

@@ -75,6 +75,8 @@ pub struct Trainer {
     wall_offset_s: f64,
     started: Instant,
     weights: Vec<f32>,
+    /// Whether to ask the service to checkpoint with the learner (off once it said it cannot).
+    discriminator_checkpoints: bool,
 }
 
 impl Trainer {
@@ -102,6 +104,7 @@ impl Trainer {
             wall_offset_s: 0.0,
             started: Instant::now(),
             weights,
+            discriminator_checkpoints: true,
         })
     }
 
@@ -238,6 +241,34 @@ impl Trainer {
         }
         ckpt.write_atomic(path)?;
         Ok(())
+    }
+
+    /// Asks the discriminator service (if any) to checkpoint too, right after
+    /// [`Self::save_checkpoint`], so that both restart from the same iteration. Not fatal: a
+    /// service without a checkpoint directory, or one that is unreachable, is logged (the
+    /// former once; the trainer stops asking it).
+    pub async fn checkpoint_discriminator(&mut self) {
+        if !self.discriminator_checkpoints {
+            return;
+        }
+        let Some(client) = self.discriminator.as_mut() else {
+            return;
+        };
+        match client.checkpoint().await {
+            Ok(model_version) => {
+                tracing::debug!(model_version, "discriminator service checkpointed");
+            }
+            Err(ShapingError::Rpc { status, .. })
+                if status.code() == pegmarl_proto::tonic::Code::FailedPrecondition =>
+            {
+                tracing::warn!(
+                    reason = status.message(),
+                    "the discriminator service keeps no checkpoints; a restarted service starts afresh"
+                );
+                self.discriminator_checkpoints = false;
+            }
+            Err(e) => tracing::warn!(error = %e, "discriminator service checkpoint failed"),
+        }
     }
 
     /// Restores networks, optimiser states and counters from a checkpoint of the same scenario
