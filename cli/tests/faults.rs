@@ -38,15 +38,42 @@ const CPU_WINDOW: Duration = Duration::from_millis(600);
 /// polls or spins uses most of the window (tens of ticks even on a shared, busy core).
 const IDLE_TICKS: u64 = 12;
 
+/// Per-test settings of [`write_config`].
+struct Settings {
+    mode: &'static str,
+    iterations: u64,
+    actor_timeout_ms: u64,
+    checkpoint_every: u64,
+}
+
+impl Settings {
+    fn new(mode: &'static str, iterations: u64) -> Self {
+        Settings {
+            mode,
+            iterations,
+            actor_timeout_ms: 10_000,
+            checkpoint_every: 10,
+        }
+    }
+}
+
 /// A run configuration for one test: lava-2, 2 actors, small buffers, its own iceoryx2
 /// prefix and run id.
-fn write_config(dir: &Path, name: &str, mode: &str, steps: u64, actor_timeout_ms: u64) -> PathBuf {
+fn write_config(dir: &Path, name: &str, settings: &Settings) -> PathBuf {
+    let Settings {
+        mode,
+        iterations,
+        actor_timeout_ms,
+        checkpoint_every,
+    } = settings;
+    let steps = iterations * BUFFER_STEPS;
     let path = dir.join(format!("{name}.toml"));
     let prefix = format!("f{}_{name}", std::process::id());
     std::fs::write(
         &path,
         format!(
             "scenario = \"lava-2\"\nmode = \"{mode}\"\nseed = 5\ntotal_env_steps = {steps}\n\
+             checkpoint_every = {checkpoint_every}\n\
              [ppo]\nbuffer_steps = {BUFFER_STEPS}\n\
              [actors]\ncount = 2\nenvs_per_actor = {ENVS_PER_ACTOR}\n\
              [transport]\nprefix = \"{prefix}\"\nrun_id = \"{name}\"\n\
@@ -389,8 +416,12 @@ fn per_actor(report: &Value, id: u64) -> Value {
 fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let budget = 160 * BUFFER_STEPS;
-    let config = write_config(d, "kill9", "pegmarl", budget, 1000);
+    let settings = Settings {
+        actor_timeout_ms: 1000,
+        ..Settings::new("pegmarl", 160)
+    };
+    let budget = settings.iterations * BUFFER_STEPS;
+    let config = write_config(d, "kill9", &settings);
     let run_dir = d.join("run");
     let (disc, endpoint) = start_discriminator(d, "discriminator", &config, &d.join("disc"));
     let mut learner = LearnerRun::start(
@@ -534,7 +565,7 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let iterations = 12;
-    let config = write_config(d, "badchunk", "mappo", iterations * BUFFER_STEPS, 10_000);
+    let config = write_config(d, "badchunk", &Settings::new("mappo", iterations));
     let run = RunConfig::load(&config).unwrap();
     let mut learner = LearnerRun::start(d, "learner", &config, &d.join("run"), &[]);
     let actor0 = start_actor(d, "actor-0", &config, 0);
@@ -616,7 +647,7 @@ fn resumed_run_continues_from_the_checkpoint_of_learner_and_discriminator() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let iterations = 24;
-    let config = write_config(d, "resume", "pegmarl", iterations * BUFFER_STEPS, 10_000);
+    let config = write_config(d, "resume", &Settings::new("pegmarl", iterations));
     let run = RunConfig::load(&config).unwrap();
     let run_dir = d.join("run");
     let disc_dir = run_dir.join("checkpoints").join("discriminator");
@@ -743,16 +774,11 @@ fn learner_killed_between_checkpoints_resumes_from_the_last_one() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let iterations = 16;
-    let config = write_config(
-        d,
-        "kill9learner",
-        "mappo",
-        iterations * BUFFER_STEPS,
-        10_000,
-    );
-    let mut text = std::fs::read_to_string(&config).unwrap();
-    text = text.replacen("seed = 5\n", "seed = 5\ncheckpoint_every = 3\n", 1);
-    std::fs::write(&config, text).unwrap();
+    let settings = Settings {
+        checkpoint_every: 3,
+        ..Settings::new("mappo", iterations)
+    };
+    let config = write_config(d, "kill9learner", &settings);
     let run_dir = d.join("run");
     let mut first = LearnerRun::start(d, "learner", &config, &run_dir, &[]);
     let actor0 = start_actor(d, "actor-0", &config, 0);
@@ -837,20 +863,12 @@ fn discriminator_killed_during_a_run_restarts_from_the_learners_last_checkpoint(
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let iterations = 20;
-    let config = write_config(
-        d,
-        "discrestart",
-        "pegmarl",
-        iterations * BUFFER_STEPS,
-        10_000,
-    );
     // The learner checkpoints every iteration, and asks the service to checkpoint with it.
-    let text = std::fs::read_to_string(&config).unwrap();
-    std::fs::write(
-        &config,
-        text.replacen("seed = 5\n", "seed = 5\ncheckpoint_every = 1\n", 1),
-    )
-    .unwrap();
+    let settings = Settings {
+        checkpoint_every: 1,
+        ..Settings::new("pegmarl", iterations)
+    };
+    let config = write_config(d, "discrestart", &settings);
     let ckpt_dir = d.join("disc");
     let port = free_port();
     let endpoint = format!("http://127.0.0.1:{port}");
