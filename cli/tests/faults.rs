@@ -923,3 +923,23 @@ fn discriminator_killed_during_a_run_restarts_from_the_learners_last_checkpoint(
     }
     drop(disc);
 }
+
+#[test]
+fn an_actor_id_outside_the_configured_range_is_refused_at_start() {
+    // A replacement actor reuses the id of the one it replaces; a fresh id beyond
+    // actors.count would have no slot in the learner's iteration.
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "badid", &Settings::new("mappo", 1));
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(["actor", "--config"])
+        .arg(&config)
+        .args(["--actor-id", "2"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("actor id 2 is out of range: actors.count = 2"),
+        "{stderr}"
+    );
+}
