@@ -75,6 +75,8 @@ pub struct Trainer {
     wall_offset_s: f64,
     started: Instant,
     weights: Vec<f32>,
+    /// Whether to ask the service to checkpoint with the learner (off once it said it cannot).
+    discriminator_checkpoints: bool,
 }
 
 impl Trainer {
@@ -102,6 +104,7 @@ impl Trainer {
             wall_offset_s: 0.0,
             started: Instant::now(),
             weights,
+            discriminator_checkpoints: true,
         })
     }
 
@@ -113,6 +116,14 @@ impl Trainer {
     /// The run configuration.
     pub fn config(&self) -> &RunConfig {
         &self.config
+    }
+
+    /// Discriminator-service calls repeated because the service was unreachable (0 without
+    /// a service).
+    pub fn discriminator_retries(&self) -> u64 {
+        self.discriminator
+            .as_ref()
+            .map_or(0, DiscriminatorClient::retries)
     }
 
     /// The MAPPO networks.
@@ -232,6 +243,34 @@ impl Trainer {
         Ok(())
     }
 
+    /// Asks the discriminator service (if any) to checkpoint too, right after
+    /// [`Self::save_checkpoint`], so that both restart from the same iteration. Not fatal: a
+    /// service without a checkpoint directory, or one that is unreachable, is logged (the
+    /// former once; the trainer stops asking it).
+    pub async fn checkpoint_discriminator(&mut self) {
+        if !self.discriminator_checkpoints {
+            return;
+        }
+        let Some(client) = self.discriminator.as_mut() else {
+            return;
+        };
+        match client.checkpoint().await {
+            Ok(model_version) => {
+                tracing::debug!(model_version, "discriminator service checkpointed");
+            }
+            Err(ShapingError::Rpc { status, .. })
+                if status.code() == pegmarl_proto::tonic::Code::FailedPrecondition =>
+            {
+                tracing::warn!(
+                    reason = status.message(),
+                    "the discriminator service keeps no checkpoints; a restarted service starts afresh"
+                );
+                self.discriminator_checkpoints = false;
+            }
+            Err(e) => tracing::warn!(error = %e, "discriminator service checkpoint failed"),
+        }
+    }
+
     /// Restores networks, optimiser states and counters from a checkpoint of the same scenario
     /// and network shapes. The RNG restarts from a stream derived from the iteration, so a
     /// resumed run is reproducible from its checkpoint.
@@ -293,4 +332,5 @@ fn fill_discriminator(m: &mut IterationMetrics, d: &DiscriminatorStats) {
     m.disc_transition_acc_expert = d.transition_acc_expert;
     m.d_behavior_mean = d.d_behavior_mean;
     m.d_transition_mean = d.d_transition_mean;
+    m.disc_model_version = Some(d.model_version);
 }
