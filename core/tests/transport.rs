@@ -3,8 +3,9 @@
 
 use pegmarl_core::config::TransportConfig;
 use pegmarl_core::transport::{
-    ChunkDims, ChunkFlags, ChunkLayout, ChunkRejected, Done, LearnerEndpoint, PolicySubscriber,
-    RejectKind, Section, TrajectoryPublisher, TrajectoryReceiver, TransportError, TransportNode,
+    ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected, ChunkRoute, Done,
+    EpisodeSummary, LearnerEndpoint, PolicySubscriber, RejectKind, RemoteChunk, Section,
+    TrajectoryPublisher, TrajectoryReceiver, TransportError, TransportNode, run_id_hash,
 };
 use std::thread;
 use std::time::{Duration, Instant};
@@ -321,6 +322,122 @@ fn bad_chunks_are_rejected_counted_and_the_next_good_one_arrives() {
         receiver.last_rejection(),
         Some(&ChunkRejected::StalePolicy { got: 0, min: 1 })
     );
+}
+
+/// The header a remote actor writes for a chunk of `layout`.
+fn remote_header(actor_id: u32, sequence: u64, version: u64, layout: &ChunkLayout) -> ChunkHeader {
+    ChunkHeader::for_chunk(
+        run_id_hash("test-run"),
+        actor_id,
+        sequence,
+        version,
+        ChunkFlags::END_OF_SHARE,
+        layout,
+        EpisodeSummary::default(),
+    )
+}
+
+#[test]
+fn remote_inbox_wakes_the_receiver_and_validates_like_shared_memory() {
+    let cfg = config("remote_inbox");
+    let n = node(&cfg, "both");
+    let mut receiver = TrajectoryReceiver::create(&n, dims(3), 1..=1).unwrap();
+    let inbox = receiver.open_remote_inbox(2).unwrap();
+    let layout = ChunkLayout::new(dims(3)).unwrap();
+    let good = payload(&layout, 4.0);
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .build()
+        .unwrap();
+
+    // A sender on another thread while the receiver blocks on its WaitSet: the inbox's
+    // wake-up must end the wait (the patience is far longer than the test's bound).
+    let sender = {
+        let inbox = inbox.clone();
+        let mut wrong_version = remote_header(3, 0, 1, &layout);
+        wrong_version.layout_version = 2;
+        let mut wrong_dims = remote_header(3, 1, 1, &layout);
+        wrong_dims.obs_dim = 9;
+        let chunks = [
+            (wrong_version, good.clone()),
+            (wrong_dims, good.clone()),
+            (remote_header(3, 2, 1, &layout), good.clone()),
+        ];
+        thread::spawn(move || {
+            runtime.block_on(async {
+                for (header, payload) in chunks {
+                    inbox
+                        .send(RemoteChunk {
+                            header,
+                            payload,
+                            stream_id: 1,
+                        })
+                        .await
+                        .unwrap();
+                }
+            })
+        })
+    };
+    let chunk = receiver.recv_timeout(PATIENCE).unwrap().unwrap();
+    sender.join().unwrap();
+    assert_eq!(chunk.route(), ChunkRoute::Remote);
+    assert_eq!((chunk.header().actor_id, chunk.header().sequence), (3, 2));
+    assert_eq!(
+        chunk.view().sections().global_state,
+        &good[..layout.range(Section::GlobalState).end]
+    );
+    let c = receiver.counters();
+    assert_eq!((c.received, c.remote, c.accepted), (3, 3, 1));
+    assert_eq!(c.rejected(RejectKind::WrongLayoutVersion), 1);
+    assert_eq!(c.rejected(RejectKind::DimsMismatch), 1);
+    // The wrong-version header does not identify its actor; the wrong-dims one does.
+    assert_eq!(
+        (
+            c.per_actor[&3].received,
+            c.per_actor[&3].rejected,
+            c.per_actor[&3].accepted
+        ),
+        (2, 1, 1)
+    );
+    assert_eq!(
+        c.per_actor[&3].sequence_gaps, 1,
+        "sequence 0 never identified actor 3"
+    );
+}
+
+#[test]
+fn a_new_remote_stream_for_an_actor_counts_as_a_restart() {
+    let cfg = config("remote_restart");
+    let n = node(&cfg, "both");
+    let mut receiver = TrajectoryReceiver::create(&n, dims(2), 0..=0).unwrap();
+    let inbox = receiver.open_remote_inbox(4).unwrap();
+    let layout = ChunkLayout::new(dims(2)).unwrap();
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        for (sequence, stream_id) in [(0, 1), (1, 1), (0, 2)] {
+            inbox
+                .send(RemoteChunk {
+                    header: remote_header(0, sequence, 0, &layout),
+                    payload: payload(&layout, 1.0),
+                    stream_id,
+                })
+                .await
+                .unwrap();
+        }
+    });
+    for _ in 0..3 {
+        receiver.recv_timeout(PATIENCE).unwrap().unwrap();
+    }
+    let a = &receiver.counters().per_actor[&0];
+    assert_eq!((a.accepted, a.restarts, a.sequence_gaps), (3, 1, 0));
+    drop(receiver);
+    let closed = runtime.block_on(inbox.send(RemoteChunk {
+        header: remote_header(0, 1, 0, &layout),
+        payload: Vec::new(),
+        stream_id: 2,
+    }));
+    assert!(closed.is_err(), "a dropped receiver closes the inbox");
 }
 
 #[test]

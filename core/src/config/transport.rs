@@ -1,4 +1,5 @@
-//! iceoryx2 transport between actors and learner (DESIGN §4).
+//! iceoryx2 transport between actors and learner (DESIGN §4), and the gRPC stream that
+//! replaces it for actors on other hosts (DESIGN §9).
 
 use super::error::Validator;
 use serde::{Deserialize, Serialize};
@@ -30,6 +31,20 @@ pub struct TransportConfig {
     /// gives up with a retryable error instead of blocking forever on a stuck learner.
     /// Default `30000`.
     pub send_timeout_ms: u64,
+    /// Address the learner serves `pegmarl.learner.v1.TrajectoryIngest` on, for actors on
+    /// other hosts (e.g. `"127.0.0.1:50052"`; port 0 picks a free one). `None` serves no gRPC.
+    /// Default `None`.
+    pub grpc_bind: Option<String>,
+    /// Allow a non-loopback `grpc_bind` (the stream has no TLS: use it on trusted networks
+    /// only). Default `false`.
+    pub grpc_allow_insecure_bind: bool,
+    /// Largest gRPC message (one chunk or one weight vector, encoded) the learner and a
+    /// gRPC actor accept or send, in bytes. Default `64 MiB`.
+    pub grpc_max_message_bytes: usize,
+    /// URL of a learner's gRPC ingest service (`http://HOST:PORT`): an actor with it set
+    /// exchanges chunks and weights over gRPC instead of shared memory
+    /// (`pegmarl actor --learner-grpc` sets it for one actor). Default `None`.
+    pub learner_grpc: Option<String>,
 }
 
 impl Default for TransportConfig {
@@ -43,6 +58,10 @@ impl Default for TransportConfig {
             learner_queue_chunks: 4,
             learner_max_borrowed_chunks: 8,
             send_timeout_ms: 30_000,
+            grpc_bind: None,
+            grpc_allow_insecure_bind: false,
+            grpc_max_message_bytes: 64 << 20,
+            learner_grpc: None,
         }
     }
 }
@@ -101,6 +120,36 @@ impl TransportConfig {
             "transport.send_timeout_ms",
             "must be >= 1",
         );
+        if let Some(bind) = &self.grpc_bind {
+            match bind.parse::<std::net::SocketAddr>() {
+                Ok(addr) => v.check(
+                    addr.ip().is_loopback() || self.grpc_allow_insecure_bind,
+                    "transport.grpc_bind",
+                    format!(
+                        "`{bind}` is not a loopback address; set \
+                         transport.grpc_allow_insecure_bind = true to expose the learner \
+                         without TLS"
+                    ),
+                ),
+                Err(e) => v.check(false, "transport.grpc_bind", format!("`{bind}`: {e}")),
+            }
+        }
+        v.check(
+            (1024..=(1 << 30)).contains(&self.grpc_max_message_bytes),
+            "transport.grpc_max_message_bytes",
+            format!(
+                "must be in [1024, 2^30], got {}",
+                self.grpc_max_message_bytes
+            ),
+        );
+        if let Some(url) = &self.learner_grpc {
+            let rest = url.strip_prefix("http://").unwrap_or("");
+            v.check(
+                !rest.is_empty() && !rest.contains(char::is_whitespace),
+                "transport.learner_grpc",
+                format!("must be `http://HOST:PORT`, got `{url}`"),
+            );
+        }
         v.check(
             self.publisher_headroom <= 1024,
             "transport.publisher_headroom",
@@ -124,6 +173,22 @@ mod tests {
     #[test]
     fn defaults_are_valid() {
         TransportConfig::default().check().unwrap();
+    }
+
+    #[test]
+    fn grpc_binds_loopback_unless_allowed() {
+        let loopback = TransportConfig {
+            grpc_bind: Some("127.0.0.1:0".to_owned()),
+            learner_grpc: Some("http://10.0.0.2:50052".to_owned()),
+            ..TransportConfig::default()
+        };
+        loopback.check().unwrap();
+        let exposed = TransportConfig {
+            grpc_bind: Some("0.0.0.0:50052".to_owned()),
+            grpc_allow_insecure_bind: true,
+            ..TransportConfig::default()
+        };
+        exposed.check().unwrap();
     }
 
     #[test]
@@ -164,6 +229,34 @@ mod tests {
                     ..d()
                 },
                 "transport.run_id",
+            ),
+            (
+                TransportConfig {
+                    grpc_bind: Some("0.0.0.0:50052".to_owned()),
+                    ..d()
+                },
+                "transport.grpc_bind",
+            ),
+            (
+                TransportConfig {
+                    grpc_bind: Some("localhost".to_owned()),
+                    ..d()
+                },
+                "transport.grpc_bind",
+            ),
+            (
+                TransportConfig {
+                    grpc_max_message_bytes: 10,
+                    ..d()
+                },
+                "transport.grpc_max_message_bytes",
+            ),
+            (
+                TransportConfig {
+                    learner_grpc: Some("10.0.0.2:50052".to_owned()),
+                    ..d()
+                },
+                "transport.learner_grpc",
             ),
         ];
         for (config, field) in cases {

@@ -77,6 +77,31 @@ pub struct ChunkHeader {
     pub length_sum: u64,
 }
 
+/// Appends the payload's wire bytes (little-endian `f32`, as in shared memory) to `out`.
+pub fn payload_to_le_bytes(payload: &[f32], out: &mut Vec<u8>) {
+    #[cfg(target_endian = "little")]
+    out.extend_from_slice(bytemuck::cast_slice(payload));
+    #[cfg(not(target_endian = "little"))]
+    out.extend(payload.iter().flat_map(|v| v.to_le_bytes()));
+}
+
+/// Reads a payload from its wire bytes into `out` (resized); `false`, leaving `out` empty,
+/// when the byte count is not a multiple of 4.
+pub fn payload_from_le_bytes(bytes: &[u8], out: &mut Vec<f32>) -> bool {
+    out.clear();
+    if bytes.len() % 4 != 0 {
+        return false;
+    }
+    out.resize(bytes.len() / 4, 0.0);
+    #[cfg(target_endian = "little")]
+    bytemuck::cast_slice_mut::<f32, u8>(out).copy_from_slice(bytes);
+    #[cfg(not(target_endian = "little"))]
+    for (v, b) in out.iter_mut().zip(bytes.chunks_exact(4)) {
+        *v = f32::from_le_bytes(b.try_into().expect("4 bytes"));
+    }
+    true
+}
+
 /// Outcomes of the episodes that ended inside a chunk, carried in its header so the learner
 /// reports returns and success rates without re-tracking episodes across chunks.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -93,7 +118,109 @@ pub struct EpisodeSummary {
     pub length_sum: u64,
 }
 
+/// Size of a [`ChunkHeader`] on the wire (shared memory and the gRPC stream alike).
+pub const CHUNK_HEADER_BYTES: usize = 104;
+
 impl ChunkHeader {
+    /// The header of a chunk laid out by `layout`, as every publisher writes it.
+    pub fn for_chunk(
+        run_id_hash: u64,
+        actor_id: u32,
+        sequence: u64,
+        policy_version: u64,
+        flags: ChunkFlags,
+        layout: &ChunkLayout,
+        summary: EpisodeSummary,
+    ) -> ChunkHeader {
+        let dims = layout.dims();
+        ChunkHeader {
+            magic: CHUNK_MAGIC,
+            layout_version: CHUNK_LAYOUT_VERSION,
+            run_id_hash,
+            actor_id,
+            flags: flags.bits(),
+            policy_version,
+            sequence,
+            num_envs: dims.num_envs,
+            steps_per_env: dims.steps_per_env,
+            num_agents: dims.num_agents,
+            global_state_dim: dims.global_state_dim,
+            obs_dim: dims.obs_dim,
+            personal_dim: dims.personal_dim,
+            num_actions: dims.num_actions,
+            episodes: summary.episodes,
+            payload_len: layout.total_len() as u64,
+            successes: summary.successes,
+            collision_steps: summary.collision_steps,
+            return_sum: summary.return_sum,
+            length_sum: summary.length_sum,
+        }
+    }
+
+    /// The header's 104 bytes, little-endian, in the field order and at the offsets of
+    /// docs/TRANSPORT.md: exactly what the `#[repr(C)]` struct holds in shared memory.
+    pub fn to_le_bytes(&self) -> [u8; CHUNK_HEADER_BYTES] {
+        let mut out = [0u8; CHUNK_HEADER_BYTES];
+        let mut at = 0;
+        let mut put = |bytes: &[u8]| {
+            out[at..at + bytes.len()].copy_from_slice(bytes);
+            at += bytes.len();
+        };
+        put(&self.magic.to_le_bytes());
+        put(&self.layout_version.to_le_bytes());
+        put(&self.run_id_hash.to_le_bytes());
+        put(&self.actor_id.to_le_bytes());
+        put(&self.flags.to_le_bytes());
+        put(&self.policy_version.to_le_bytes());
+        put(&self.sequence.to_le_bytes());
+        put(&self.num_envs.to_le_bytes());
+        put(&self.steps_per_env.to_le_bytes());
+        put(&self.num_agents.to_le_bytes());
+        put(&self.global_state_dim.to_le_bytes());
+        put(&self.obs_dim.to_le_bytes());
+        put(&self.personal_dim.to_le_bytes());
+        put(&self.num_actions.to_le_bytes());
+        put(&self.episodes.to_le_bytes());
+        put(&self.payload_len.to_le_bytes());
+        put(&self.successes.to_le_bytes());
+        put(&self.collision_steps.to_le_bytes());
+        put(&self.return_sum.to_le_bytes());
+        put(&self.length_sum.to_le_bytes());
+        out
+    }
+
+    /// Reads a header from its wire bytes ([`Self::to_le_bytes`]); `None` unless `bytes` is
+    /// exactly [`CHUNK_HEADER_BYTES`] long. Any values are accepted here: validation is
+    /// [`ChunkView::parse`]'s job, as for a header found in shared memory.
+    pub fn from_le_bytes(bytes: &[u8]) -> Option<ChunkHeader> {
+        let bytes: &[u8; CHUNK_HEADER_BYTES] = bytes.try_into().ok()?;
+        // Offsets as pinned by `header_layout_is_pinned`.
+        let le32 = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
+        let le64 = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().expect("8 bytes"));
+        Some(ChunkHeader {
+            magic: le32(0),
+            layout_version: le32(4),
+            run_id_hash: le64(8),
+            actor_id: le32(16),
+            flags: le32(20),
+            policy_version: le64(24),
+            sequence: le64(32),
+            num_envs: le32(40),
+            steps_per_env: le32(44),
+            num_agents: le32(48),
+            global_state_dim: le32(52),
+            obs_dim: le32(56),
+            personal_dim: le32(60),
+            num_actions: le32(64),
+            episodes: le32(68),
+            payload_len: le64(72),
+            successes: le32(80),
+            collision_steps: le32(84),
+            return_sum: f64::from_bits(le64(88)),
+            length_sum: le64(96),
+        })
+    }
+
     /// The episode outcomes the header carries.
     pub fn episode_summary(&self) -> EpisodeSummary {
         EpisodeSummary {
@@ -1066,6 +1193,85 @@ mod tests {
         assert_eq!(offset_of!(ChunkHeader, return_sum), 88);
         assert_eq!(offset_of!(ChunkHeader, length_sum), 96);
         assert_eq!(CHUNK_MAGIC.to_le_bytes(), *b"PMTC");
+    }
+
+    #[test]
+    fn header_bytes_match_the_struct_in_memory() {
+        let layout = ChunkLayout::new(lava4(3, 4)).unwrap();
+        let mut header = header_for(lava4(3, 4), &layout);
+        header.return_sum = -2.75;
+        header.length_sum = 0x0102_0304_0506_0708;
+        header.successes = 9;
+        let bytes = header.to_le_bytes();
+        assert_eq!(&bytes[0..4], b"PMTC");
+        assert_eq!(&bytes[32..40], &7u64.to_le_bytes(), "sequence at offset 32");
+        assert_eq!(
+            &bytes[88..96],
+            &(-2.75f64).to_le_bytes(),
+            "return_sum at 88"
+        );
+        #[cfg(target_endian = "little")]
+        {
+            // SAFETY: ChunkHeader is repr(C) without padding (pinned above), so all of its
+            // 104 bytes are initialised.
+            let in_memory: &[u8] = unsafe {
+                std::slice::from_raw_parts(
+                    (&header as *const ChunkHeader).cast::<u8>(),
+                    CHUNK_HEADER_BYTES,
+                )
+            };
+            assert_eq!(in_memory, &bytes[..]);
+        }
+        assert_eq!(ChunkHeader::from_le_bytes(&bytes), Some(header));
+        assert_eq!(ChunkHeader::from_le_bytes(&bytes[..103]), None);
+        assert_eq!(ChunkHeader::from_le_bytes(&[0u8; 105]), None);
+    }
+
+    #[test]
+    fn payload_bytes_round_trip() {
+        let payload = [1.5f32, -0.0, f32::MAX, 3.0];
+        let mut bytes = vec![7u8];
+        payload_to_le_bytes(&payload, &mut bytes);
+        assert_eq!(bytes.len(), 17);
+        assert_eq!(&bytes[1..5], &1.5f32.to_le_bytes());
+        let mut back = vec![9.0];
+        assert!(payload_from_le_bytes(&bytes[1..], &mut back));
+        assert_eq!(
+            back.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            payload.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+        assert!(!payload_from_le_bytes(&bytes, &mut back));
+        assert!(back.is_empty());
+    }
+
+    #[test]
+    fn for_chunk_fills_identity_dims_and_summary() {
+        let dims = lava4(3, 4);
+        let layout = ChunkLayout::new(dims).unwrap();
+        let summary = EpisodeSummary {
+            episodes: 2,
+            successes: 1,
+            collision_steps: 3,
+            return_sum: 4.5,
+            length_sum: 60,
+        };
+        let h = ChunkHeader::for_chunk(
+            run_id_hash("run-a"),
+            1,
+            7,
+            3,
+            ChunkFlags::END_OF_SHARE,
+            &layout,
+            summary,
+        );
+        let mut want = header_for(dims, &layout);
+        want.episodes = 2;
+        want.successes = 1;
+        want.collision_steps = 3;
+        want.return_sum = 4.5;
+        want.length_sum = 60;
+        assert_eq!(h, want);
+        assert_eq!(h.episode_summary(), summary);
     }
 
     #[test]

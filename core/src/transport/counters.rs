@@ -43,8 +43,11 @@ pub struct ActorCounters {
 /// The learner's trajectory counters.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct ReceiverCounters {
-    /// Every chunk taken from shared memory.
+    /// Every chunk taken from shared memory or the remote inbox.
     pub received: u64,
+    /// Of those, chunks that came through the remote inbox (the gRPC stream of a cross-host
+    /// actor) rather than shared memory.
+    pub remote: u64,
     /// Chunks that passed validation and were handed to the caller.
     pub accepted: u64,
     /// Chunks rejected, by [`RejectKind::index`].

@@ -6,6 +6,7 @@ use super::chunk::ChunkDims;
 use super::error::TransportError;
 use super::node::TransportNode;
 use super::policy::PolicyPublisher;
+use super::remote::RemoteChunkSender;
 use super::trajectory::{ReceivedChunk, TrajectoryReceiver};
 use std::ops::RangeInclusive;
 use std::time::Duration;
@@ -60,6 +61,15 @@ impl LearnerEndpoint {
     /// The trajectory receiver, mutably (e.g. [`TrajectoryReceiver::set_policy_versions`]).
     pub fn trajectories_mut(&mut self) -> &mut TrajectoryReceiver {
         &mut self.trajectories
+    }
+
+    /// Opens the receiver's inbox for chunks of remote actors
+    /// ([`TrajectoryReceiver::open_remote_inbox`]).
+    pub fn open_remote_inbox(
+        &mut self,
+        capacity: usize,
+    ) -> Result<RemoteChunkSender, TransportError> {
+        self.trajectories.open_remote_inbox(capacity)
     }
 
     /// The policy publisher.

@@ -13,6 +13,10 @@
 //! and a [`PolicySubscriber`], the learner a [`LearnerEndpoint`]. Waiting is done on iceoryx2
 //! WaitSets, never by polling. docs/TRANSPORT.md documents the wire format.
 //!
+//! Cross-host actors send the same chunk bytes over gRPC; the learner's gRPC service feeds
+//! them into the [`TrajectoryReceiver`] through its remote inbox ([`RemoteChunkSender`]), so
+//! they are validated and counted by the same code (see `remote`).
+//!
 //! Endpoints use iceoryx2's thread-safe IPC flavour ([`Ipc`]) so that they can be moved into
 //! the thread (or blocking task) that drives them.
 
@@ -22,24 +26,26 @@ mod error;
 mod learner;
 mod node;
 mod policy;
+mod remote;
 mod trajectory;
 mod wake;
 
 pub use chunk::{
-    CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
-    ChunkRejected, ChunkSections, ChunkSectionsMut, ChunkView, Done, EpisodeSummary,
+    CHUNK_HEADER_BYTES, CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader,
+    ChunkLayout, ChunkRejected, ChunkSections, ChunkSectionsMut, ChunkView, Done, EpisodeSummary,
     ExpectedChunks, LayoutError, MAX_CHUNK_ELEMENTS, MAX_NUM_ACTIONS, RejectKind, Section,
-    run_id_hash,
+    payload_from_le_bytes, payload_to_le_bytes, run_id_hash,
 };
 pub use counters::{ActorCounters, PublisherCounters, ReceiverCounters};
 pub use error::TransportError;
 pub use learner::LearnerEndpoint;
 pub use node::{ServiceNames, TransportNode};
 pub use policy::{
-    POLICY_LAYOUT_VERSION, POLICY_MAGIC, PolicyCounters, PolicyHeader, PolicyPublisher,
-    PolicyRejected, PolicySubscriber, PolicyView,
+    POLICY_HEADER_BYTES, POLICY_LAYOUT_VERSION, POLICY_MAGIC, PolicyCounters, PolicyHeader,
+    PolicyPublisher, PolicyRejected, PolicySubscriber, PolicyView, check_policy,
 };
-pub use trajectory::{ReceivedChunk, TrajectoryPublisher, TrajectoryReceiver};
+pub use remote::{InboxClosed, RemoteChunk, RemoteChunkSender};
+pub use trajectory::{ChunkRoute, ReceivedChunk, TrajectoryPublisher, TrajectoryReceiver};
 pub use wake::{actor_events, learner_events};
 
 /// The iceoryx2 service flavour every endpoint uses: inter-process, with ports that are

@@ -49,6 +49,87 @@ pub struct PolicyHeader {
     pub num_params: u64,
 }
 
+/// Size of a [`PolicyHeader`] on the wire.
+pub const POLICY_HEADER_BYTES: usize = 32;
+
+impl PolicyHeader {
+    /// The header of weights `policy_version` of a run, `num_params` values long.
+    pub fn new(run_id_hash: u64, policy_version: u64, num_params: usize) -> PolicyHeader {
+        PolicyHeader {
+            magic: POLICY_MAGIC,
+            layout_version: POLICY_LAYOUT_VERSION,
+            run_id_hash,
+            policy_version,
+            num_params: num_params as u64,
+        }
+    }
+
+    /// The header's 32 bytes, little-endian, in field order (as in shared memory).
+    pub fn to_le_bytes(&self) -> [u8; POLICY_HEADER_BYTES] {
+        let mut out = [0u8; POLICY_HEADER_BYTES];
+        out[0..4].copy_from_slice(&self.magic.to_le_bytes());
+        out[4..8].copy_from_slice(&self.layout_version.to_le_bytes());
+        out[8..16].copy_from_slice(&self.run_id_hash.to_le_bytes());
+        out[16..24].copy_from_slice(&self.policy_version.to_le_bytes());
+        out[24..32].copy_from_slice(&self.num_params.to_le_bytes());
+        out
+    }
+
+    /// Reads a header from [`Self::to_le_bytes`]'s bytes; `None` unless exactly
+    /// [`POLICY_HEADER_BYTES`] long. Values are checked by [`check_policy`].
+    pub fn from_le_bytes(bytes: &[u8]) -> Option<PolicyHeader> {
+        let bytes: &[u8; POLICY_HEADER_BYTES] = bytes.try_into().ok()?;
+        let le32 = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
+        let le64 = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().expect("8 bytes"));
+        Some(PolicyHeader {
+            magic: le32(0),
+            layout_version: le32(4),
+            run_id_hash: le64(8),
+            policy_version: le64(16),
+            num_params: le64(24),
+        })
+    }
+}
+
+/// Checks received weights against the actor's run and network size: the validation every
+/// actor applies, whether the weights came through shared memory or over gRPC.
+pub fn check_policy(
+    header: &PolicyHeader,
+    payload: &[f32],
+    run_id_hash: u64,
+    num_params: usize,
+) -> Result<(), PolicyRejected> {
+    if header.magic != POLICY_MAGIC {
+        return Err(PolicyRejected::WrongMagic { got: header.magic });
+    }
+    if header.layout_version != POLICY_LAYOUT_VERSION {
+        return Err(PolicyRejected::WrongLayoutVersion {
+            expected: POLICY_LAYOUT_VERSION,
+            got: header.layout_version,
+        });
+    }
+    if header.run_id_hash != run_id_hash {
+        return Err(PolicyRejected::WrongRun {
+            expected: run_id_hash,
+            got: header.run_id_hash,
+        });
+    }
+    if header.num_params != num_params as u64 || payload.len() != num_params {
+        return Err(PolicyRejected::ParamCount {
+            expected: num_params,
+            header: header.num_params,
+            payload: payload.len(),
+        });
+    }
+    if let Some(index) = payload.iter().position(|w| !w.is_finite()) {
+        return Err(PolicyRejected::NonFinite {
+            index,
+            value: payload[index],
+        });
+    }
+    Ok(())
+}
+
 /// Why an actor ignored a published weight vector.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PolicyRejected {
@@ -190,6 +271,11 @@ impl PolicyPublisher {
         self.num_params
     }
 
+    /// [`super::run_id_hash`] of the run the weights are published for.
+    pub fn run_id_hash(&self) -> u64 {
+        self.run_id_hash
+    }
+
     /// Weight vectors published so far.
     pub fn published(&self) -> u64 {
         self.published
@@ -218,13 +304,7 @@ impl PolicyPublisher {
                 reason: e.to_string(),
             })?
             .write_from_slice(weights);
-        *sample.user_header_mut() = PolicyHeader {
-            magic: POLICY_MAGIC,
-            layout_version: POLICY_LAYOUT_VERSION,
-            run_id_hash: self.run_id_hash,
-            policy_version: version,
-            num_params: weights.len() as u64,
-        };
+        *sample.user_header_mut() = PolicyHeader::new(self.run_id_hash, version, weights.len());
         let receivers = sample.send().map_err(|e| TransportError::Send {
             service: self.service.clone(),
             reason: e.to_string(),
@@ -354,38 +434,6 @@ impl PolicySubscriber {
         self.last_rejection.as_ref()
     }
 
-    fn check(&self, header: &PolicyHeader, payload: &[f32]) -> Result<(), PolicyRejected> {
-        if header.magic != POLICY_MAGIC {
-            return Err(PolicyRejected::WrongMagic { got: header.magic });
-        }
-        if header.layout_version != POLICY_LAYOUT_VERSION {
-            return Err(PolicyRejected::WrongLayoutVersion {
-                expected: POLICY_LAYOUT_VERSION,
-                got: header.layout_version,
-            });
-        }
-        if header.run_id_hash != self.run_id_hash {
-            return Err(PolicyRejected::WrongRun {
-                expected: self.run_id_hash,
-                got: header.run_id_hash,
-            });
-        }
-        if header.num_params != self.num_params as u64 || payload.len() != self.num_params {
-            return Err(PolicyRejected::ParamCount {
-                expected: self.num_params,
-                header: header.num_params,
-                payload: payload.len(),
-            });
-        }
-        if let Some(index) = payload.iter().position(|w| !w.is_finite()) {
-            return Err(PolicyRejected::NonFinite {
-                index,
-                value: payload[index],
-            });
-        }
-        Ok(())
-    }
-
     /// Takes everything queued, keeping the newest valid weights (the newest by arrival: a
     /// learner restarted from an older checkpoint is followed, not ignored).
     fn take_queued(&mut self) -> Result<(), TransportError> {
@@ -402,7 +450,12 @@ impl PolicySubscriber {
                 }
             };
             self.counters.received += 1;
-            match self.check(sample.user_header(), sample.payload()) {
+            match check_policy(
+                sample.user_header(),
+                sample.payload(),
+                self.run_id_hash,
+                self.num_params,
+            ) {
                 Ok(()) => {
                     self.counters.accepted += 1;
                     self.latest = Some(sample);
@@ -455,5 +508,54 @@ impl PolicySubscriber {
             }
             self.waker.wait(left)?;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{offset_of, size_of};
+
+    #[test]
+    fn header_bytes_are_pinned_and_round_trip() {
+        assert_eq!(size_of::<PolicyHeader>(), POLICY_HEADER_BYTES);
+        assert_eq!(offset_of!(PolicyHeader, policy_version), 16);
+        let h = PolicyHeader::new(0x1122_3344_5566_7788, 5, 12);
+        let bytes = h.to_le_bytes();
+        assert_eq!(&bytes[0..4], b"PMPW");
+        assert_eq!(&bytes[16..24], &5u64.to_le_bytes());
+        assert_eq!(PolicyHeader::from_le_bytes(&bytes), Some(h));
+        assert_eq!(PolicyHeader::from_le_bytes(&bytes[1..]), None);
+    }
+
+    #[test]
+    fn check_policy_names_what_is_wrong() {
+        let h = PolicyHeader::new(7, 1, 3);
+        assert_eq!(check_policy(&h, &[0.0; 3], 7, 3), Ok(()));
+        assert_eq!(
+            check_policy(&h, &[0.0; 3], 8, 3),
+            Err(PolicyRejected::WrongRun {
+                expected: 8,
+                got: 7
+            })
+        );
+        assert_eq!(
+            check_policy(&h, &[0.0; 2], 7, 3),
+            Err(PolicyRejected::ParamCount {
+                expected: 3,
+                header: 3,
+                payload: 2
+            })
+        );
+        assert!(matches!(
+            check_policy(&h, &[0.0, f32::NAN, 0.0], 7, 3),
+            Err(PolicyRejected::NonFinite { index: 1, value }) if value.is_nan()
+        ));
+        let mut bad = h;
+        bad.layout_version = 2;
+        assert!(matches!(
+            check_policy(&bad, &[0.0; 3], 7, 3),
+            Err(PolicyRejected::WrongLayoutVersion { got: 2, .. })
+        ));
     }
 }

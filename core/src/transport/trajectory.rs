@@ -13,12 +13,13 @@
 
 use super::Ipc;
 use super::chunk::{
-    CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
-    ChunkRejected, ChunkView, EpisodeSummary, ExpectedChunks, header_is_ours,
+    ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected, ChunkView, EpisodeSummary,
+    ExpectedChunks, header_is_ours,
 };
 use super::counters::{PublisherCounters, ReceiverCounters};
 use super::error::TransportError;
 use super::node::{TransportNode, service_name};
+use super::remote::{RemoteChunk, RemoteChunkSender};
 use super::wake::{
     Direction, Waker, deadline_after, event_service, learner_events, notifier, notify, remaining,
 };
@@ -37,6 +38,7 @@ use std::ops::RangeInclusive;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
 
 /// First pause before re-sending to a subscribed but not yet connected learner.
 const CONNECT_PAUSE_MIN: Duration = Duration::from_micros(50);
@@ -260,29 +262,15 @@ impl TrajectoryPublisher {
         summary: EpisodeSummary,
     ) -> Result<u64, TransportError> {
         let sequence = self.counters.published;
-        let dims = layout.dims();
-        *sample.user_header_mut() = ChunkHeader {
-            magic: CHUNK_MAGIC,
-            layout_version: CHUNK_LAYOUT_VERSION,
-            run_id_hash: self.run_id_hash,
-            actor_id: self.actor_id,
-            flags: flags.bits(),
-            policy_version,
+        *sample.user_header_mut() = ChunkHeader::for_chunk(
+            self.run_id_hash,
+            self.actor_id,
             sequence,
-            num_envs: dims.num_envs,
-            steps_per_env: dims.steps_per_env,
-            num_agents: dims.num_agents,
-            global_state_dim: dims.global_state_dim,
-            obs_dim: dims.obs_dim,
-            personal_dim: dims.personal_dim,
-            num_actions: dims.num_actions,
-            episodes: summary.episodes,
-            payload_len: layout.total_len() as u64,
-            successes: summary.successes,
-            collision_steps: summary.collision_steps,
-            return_sum: summary.return_sum,
-            length_sum: summary.length_sum,
-        };
+            policy_version,
+            flags,
+            layout,
+            summary,
+        );
         match sample.send() {
             Ok(0) => Err(TransportError::NotDelivered {
                 service: self.service.clone(),
@@ -314,28 +302,62 @@ impl TrajectoryPublisher {
     }
 }
 
-/// A validated chunk, still in shared memory (zero copy). Dropping it returns the memory to
-/// its actor; the learner may hold at most `learner_max_borrowed_chunks` at once.
+/// A validated chunk: still in shared memory (zero copy) for a same-host actor, or the owned
+/// payload of a remote actor's message. Dropping a shared-memory chunk returns the memory to
+/// its actor; the learner may hold at most `learner_max_borrowed_chunks` of those at once.
 #[derive(Debug)]
 pub struct ReceivedChunk {
-    sample: Sample<Ipc, [f32], ChunkHeader>,
+    data: ChunkData,
     layout: ChunkLayout,
+}
+
+#[derive(Debug)]
+enum ChunkData {
+    Shared(Sample<Ipc, [f32], ChunkHeader>),
+    Remote(RemoteChunk),
+}
+
+/// How a chunk reached the learner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChunkRoute {
+    /// iceoryx2 shared memory (same host).
+    SharedMemory,
+    /// The learner's gRPC stream (a remote actor).
+    Remote,
 }
 
 impl ReceivedChunk {
     /// The header.
     pub fn header(&self) -> &ChunkHeader {
-        self.sample.user_header()
+        match &self.data {
+            ChunkData::Shared(sample) => sample.user_header(),
+            ChunkData::Remote(chunk) => &chunk.header,
+        }
+    }
+
+    /// How the chunk came.
+    pub fn route(&self) -> ChunkRoute {
+        match self.data {
+            ChunkData::Shared(_) => ChunkRoute::SharedMemory,
+            ChunkData::Remote(_) => ChunkRoute::Remote,
+        }
     }
 
     /// The validated view of header and sections.
     pub fn view(&self) -> ChunkView<'_> {
-        ChunkView::from_validated(
-            self.sample.user_header(),
-            self.layout,
-            self.sample.payload(),
-        )
+        let payload = match &self.data {
+            ChunkData::Shared(sample) => sample.payload(),
+            ChunkData::Remote(chunk) => &chunk.payload,
+        };
+        ChunkView::from_validated(self.header(), self.layout, payload)
     }
+}
+
+/// Where the latest chunk of an actor id came from, to tell a restarted actor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Origin {
+    Publisher(UniquePublisherId),
+    Stream(u64),
 }
 
 /// The learner's end of the trajectory stream.
@@ -344,13 +366,14 @@ pub struct TrajectoryReceiver {
     subscriber: Subscriber<Ipc, [f32], ChunkHeader>,
     waker: Waker,
     _service: ChunkService,
-    _event_service: EventFactory<Ipc>,
+    event_factory: EventFactory<Ipc>,
     service: String,
+    event_service: String,
     expected: ExpectedChunks,
     counters: ReceiverCounters,
-    /// Publisher port of the latest chunk of each actor id, to tell a restarted actor.
-    origins: BTreeMap<u32, UniquePublisherId>,
+    origins: BTreeMap<u32, Origin>,
     last_rejection: Option<ChunkRejected>,
+    remote: Option<mpsc::Receiver<RemoteChunk>>,
 }
 
 impl TrajectoryReceiver {
@@ -378,8 +401,9 @@ impl TrajectoryReceiver {
             subscriber,
             waker,
             _service: factory,
-            _event_service: event_factory,
+            event_factory,
             service,
+            event_service,
             expected: ExpectedChunks {
                 run_id_hash: node.run_id_hash(),
                 dims,
@@ -388,7 +412,26 @@ impl TrajectoryReceiver {
             counters: ReceiverCounters::default(),
             origins: BTreeMap::new(),
             last_rejection: None,
+            remote: None,
         })
+    }
+
+    /// Opens the inbox for chunks of remote actors (see [`super::remote`]): what is sent
+    /// through the returned sender is validated, counted and handed out by this receiver like
+    /// a chunk from shared memory. `capacity` chunks wait at most; further sends wait for
+    /// room. Opening it again replaces the previous inbox (its senders then fail).
+    pub fn open_remote_inbox(
+        &mut self,
+        capacity: usize,
+    ) -> Result<RemoteChunkSender, TransportError> {
+        let (tx, rx) = mpsc::channel(capacity.max(1));
+        let notifier = notifier(&self.event_factory, &self.event_service)?;
+        self.remote = Some(rx);
+        Ok(RemoteChunkSender::new(
+            tx,
+            notifier,
+            self.event_service.clone(),
+        ))
     }
 
     /// Sets the policy versions accepted from now on (on-policy sync: just the current one).
@@ -412,12 +455,13 @@ impl TrajectoryReceiver {
     }
 
     /// Takes queued chunks without blocking until one is accepted; rejected ones are logged,
-    /// counted and released. `None` when the queue is empty.
+    /// counted and released. Shared memory is drained first, then the remote inbox. `None`
+    /// when both are empty.
     pub fn try_recv(&mut self) -> Result<Option<ReceivedChunk>, TransportError> {
         loop {
             let sample = match self.subscriber.receive() {
                 Ok(Some(sample)) => sample,
-                Ok(None) => return Ok(None),
+                Ok(None) => break,
                 Err(e) => {
                     return Err(TransportError::Receive {
                         service: self.service.clone(),
@@ -426,30 +470,58 @@ impl TrajectoryReceiver {
                 }
             };
             let header = *sample.user_header();
-            let identified = header_is_ours(&header, self.expected.run_id_hash);
-            let new_publisher = identified && {
-                let origin = sample.origin();
-                self.origins.insert(header.actor_id, origin) != Some(origin)
-            };
-            match ChunkView::parse(&header, sample.payload(), &self.expected) {
-                Ok(view) => {
-                    let layout = *view.layout();
-                    self.counters
-                        .record(&header, identified, new_publisher, Ok(()));
-                    return Ok(Some(ReceivedChunk { sample, layout }));
-                }
-                Err(reason) => {
-                    self.counters
-                        .record(&header, identified, new_publisher, Err(&reason));
-                    tracing::warn!(
-                        actor = header.actor_id,
-                        sequence = header.sequence,
-                        policy_version = header.policy_version,
-                        reason = reason.kind().name(),
-                        "rejected trajectory chunk: {reason}"
-                    );
-                    self.last_rejection = Some(reason);
-                }
+            let origin = Origin::Publisher(sample.origin());
+            if let Some(layout) = self.admit(&header, sample.payload(), origin) {
+                return Ok(Some(ReceivedChunk {
+                    data: ChunkData::Shared(sample),
+                    layout,
+                }));
+            }
+        }
+        while let Some(chunk) = self.remote.as_mut().and_then(|rx| rx.try_recv().ok()) {
+            self.counters.remote += 1;
+            let origin = Origin::Stream(chunk.stream_id);
+            if let Some(layout) = self.admit(&chunk.header, &chunk.payload, origin) {
+                return Ok(Some(ReceivedChunk {
+                    data: ChunkData::Remote(chunk),
+                    layout,
+                }));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Validates one received chunk, counts the outcome and logs a rejection; the layout of
+    /// an accepted one. The one place where chunks of either route are judged.
+    fn admit(
+        &mut self,
+        header: &ChunkHeader,
+        payload: &[f32],
+        origin: Origin,
+    ) -> Option<ChunkLayout> {
+        let identified = header_is_ours(header, self.expected.run_id_hash);
+        let new_publisher =
+            identified && self.origins.insert(header.actor_id, origin) != Some(origin);
+        match ChunkView::parse(header, payload, &self.expected) {
+            Ok(view) => {
+                let layout = *view.layout();
+                self.counters
+                    .record(header, identified, new_publisher, Ok(()));
+                Some(layout)
+            }
+            Err(reason) => {
+                self.counters
+                    .record(header, identified, new_publisher, Err(&reason));
+                tracing::warn!(
+                    actor = header.actor_id,
+                    sequence = header.sequence,
+                    policy_version = header.policy_version,
+                    reason = reason.kind().name(),
+                    remote = matches!(origin, Origin::Stream(_)),
+                    "rejected trajectory chunk: {reason}"
+                );
+                self.last_rejection = Some(reason);
+                None
             }
         }
     }
