@@ -28,14 +28,27 @@ pub struct LearnerArgs {
     /// Print the final counters as one JSON object on stdout when stopping.
     #[arg(long)]
     pub report_json: bool,
+    /// Also serve actors on other hosts over gRPC on this address (overrides
+    /// transport.grpc_bind; loopback only unless --grpc-allow-insecure-bind).
+    #[arg(long)]
+    pub grpc_bind: Option<String>,
+    /// Allow a non-loopback --grpc-bind (no TLS: trusted networks only).
+    #[arg(long)]
+    pub grpc_allow_insecure_bind: bool,
 }
 
 /// Loads the config and runs the learner until done or `shutdown`.
 pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(path) => RunConfig::load(path)?,
         None => RunConfig::default(),
     };
+    if let Some(bind) = &args.grpc_bind {
+        config.transport.grpc_bind = Some(bind.clone());
+    }
+    if args.grpc_allow_insecure_bind {
+        config.transport.grpc_allow_insecure_bind = true;
+    }
     let options = LearnerOptions {
         run_dir: args.run_dir,
         discriminator: args.discriminator,
@@ -51,6 +64,7 @@ pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> a
                 "iterations": report.iterations,
                 "env_steps": report.env_steps,
                 "chunks_received": report.chunks_received,
+                "chunks_remote": report.chunks_remote,
                 "chunks_accepted": report.chunks_accepted,
                 "chunks_rejected": report.chunks_rejected,
                 "accepted_per_actor": report.accepted_per_actor,

@@ -9,10 +9,12 @@
 //! Modules: [`ppo`] (GAE, losses, the per-agent update), [`mappo`] (all agents, an iteration),
 //! [`shaping`] (the discriminator-service client), [`trainer`] (an iteration with metrics and
 //! checkpoints, independent of where rollouts come from), [`local`] (in-process rollout
-//! workers), [`metrics`] (metrics.csv/jsonl), [`process`] (the learner process over iceoryx2).
+//! workers), [`metrics`] (metrics.csv/jsonl), [`process`] (the learner process over iceoryx2),
+//! [`ingest`] (the gRPC chunk and weight streams of actors on other hosts).
 #![deny(missing_docs)]
 
 pub mod cli;
+pub mod ingest;
 pub mod local;
 pub mod mappo;
 pub mod metrics;
@@ -21,4 +23,4 @@ pub mod process;
 pub mod shaping;
 pub mod trainer;
 
-pub use process::{LearnerOptions, LearnerReport, run};
+pub use process::{LearnerOptions, LearnerReport, run, run_with_listener};

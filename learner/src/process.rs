@@ -1,5 +1,6 @@
 //! The learner process: iterations assembled from actor chunks received over iceoryx2.
 
+use crate::ingest::{IngestError, IngestServer, MessageLimitTooSmall};
 use crate::metrics::{IterationMetrics, MetricsError, MetricsWriter};
 use crate::shaping::{DiscriminatorClient, ShapingError};
 use crate::trainer::{RolloutTimings, Trainer, TrainerError};
@@ -13,6 +14,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use tokio::net::TcpListener;
 
 /// How long one wait for chunks blocks before the stop flag is checked again.
 const STOP_CHECK: Duration = Duration::from_millis(200);
@@ -58,6 +60,20 @@ pub enum LearnerError {
         /// The directory.
         path: PathBuf,
     },
+    /// The gRPC ingest address could not be bound.
+    #[error("cannot bind the learner's grpc ingest: transport.grpc_bind = {addr}: {source}")]
+    GrpcBind {
+        /// The configured address.
+        addr: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The gRPC message limit cannot carry this run's chunks or weights.
+    #[error(transparent)]
+    GrpcMessageLimit(#[from] MessageLimitTooSmall),
+    /// The gRPC ingest server failed.
+    #[error(transparent)]
+    Ingest(#[from] IngestError),
     /// The blocking worker thread panicked.
     #[error("learner worker thread failed: {0}")]
     Worker(String),
@@ -86,6 +102,8 @@ pub struct LearnerReport {
     pub env_steps: u64,
     /// Chunks taken from shared memory.
     pub chunks_received: u64,
+    /// Of those, chunks from remote actors (the gRPC stream).
+    pub chunks_remote: u64,
     /// Chunks accepted.
     pub chunks_accepted: u64,
     /// Chunks rejected (any reason).
@@ -100,10 +118,36 @@ pub fn checkpoint_path(run_dir: &Path) -> PathBuf {
 }
 
 /// Runs the learner until the step budget is spent or `shutdown` resolves; writes a final
-/// checkpoint either way.
+/// checkpoint either way. With `transport.grpc_bind` set it also serves actors on other hosts
+/// over gRPC ([`crate::ingest`]).
 pub async fn run(
     config: RunConfig,
     options: LearnerOptions,
+    shutdown: impl Future<Output = ()>,
+) -> Result<LearnerReport, LearnerError> {
+    config.validate()?;
+    let grpc = match &config.transport.grpc_bind {
+        Some(addr) => {
+            Some(
+                TcpListener::bind(addr)
+                    .await
+                    .map_err(|source| LearnerError::GrpcBind {
+                        addr: addr.clone(),
+                        source,
+                    })?,
+            )
+        }
+        None => None,
+    };
+    run_with_listener(config, options, grpc, shutdown).await
+}
+
+/// [`run`] with the gRPC ingest served on a listener the caller bound (instead of
+/// `transport.grpc_bind`), so that it can learn the port first, e.g. of `127.0.0.1:0`.
+pub async fn run_with_listener(
+    config: RunConfig,
+    options: LearnerOptions,
+    grpc: Option<TcpListener>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<LearnerReport, LearnerError> {
     config.validate()?;
@@ -126,7 +170,7 @@ pub async fn run(
     let handle = tokio::runtime::Handle::current();
     let worker = {
         let stop = stop.clone();
-        tokio::task::spawn_blocking(move || run_blocking(trainer, &options, &stop, &handle))
+        tokio::task::spawn_blocking(move || run_blocking(trainer, &options, grpc, &stop, &handle))
     };
     tokio::pin!(worker);
     tokio::select! {
@@ -160,6 +204,7 @@ fn prepare_run_dir(trainer: &Trainer, run_dir: &Path, resume: bool) -> Result<()
 fn run_blocking(
     mut trainer: Trainer,
     options: &LearnerOptions,
+    grpc: Option<TcpListener>,
     stop: &AtomicBool,
     handle: &tokio::runtime::Handle,
 ) -> Result<LearnerReport, LearnerError> {
@@ -191,7 +236,26 @@ fn run_blocking(
         version..=version,
         trainer.policy_weights().len(),
     )?;
-    endpoint.publish_policy(version, trainer.policy_weights())?;
+    let remote = match grpc {
+        Some(listener) => Some(IngestServer::start(
+            handle,
+            listener,
+            endpoint.open_remote_inbox(config.transport.learner_queue_chunks)?,
+            node.run_id_hash(),
+            pegmarl_core::transport::ChunkLayout::new(max_dims)
+                .map_err(TransportError::from)?
+                .total_len(),
+            trainer.policy_weights().len(),
+            config.transport.grpc_max_message_bytes,
+        )?),
+        None => None,
+    };
+    publish_policy(
+        &mut endpoint,
+        remote.as_ref(),
+        version,
+        trainer.policy_weights(),
+    )?;
     let mut metrics = MetricsWriter::open(&options.run_dir)?;
     let timeout = Duration::from_millis(config.transport.actor_timeout_ms);
     tracing::info!(
@@ -274,18 +338,27 @@ fn run_blocking(
         // After the last iteration no actor needs new weights: publishing them would only make
         // actors collect a share nobody trains on.
         if !trainer.finished() {
-            endpoint.publish_policy(trainer.iteration(), trainer.policy_weights())?;
+            publish_policy(
+                &mut endpoint,
+                remote.as_ref(),
+                trainer.iteration(),
+                trainer.policy_weights(),
+            )?;
         }
         if trainer.iteration() % config.checkpoint_every == 0 {
             trainer.save_checkpoint(&ckpt)?;
         }
     }
     trainer.save_checkpoint(&ckpt)?;
+    if let Some(server) = remote {
+        server.shutdown_blocking(handle)?;
+    }
     let c = endpoint.trajectories().counters();
     let report = LearnerReport {
         iterations: trainer.iteration(),
         env_steps: trainer.env_steps(),
         chunks_received: c.received,
+        chunks_remote: c.remote,
         chunks_accepted: c.accepted,
         chunks_rejected: c.received - c.accepted,
         accepted_per_actor: c.per_actor.iter().map(|(&a, s)| (a, s.accepted)).collect(),
@@ -298,6 +371,20 @@ fn run_blocking(
         "learner stopped"
     );
     Ok(report)
+}
+
+/// Publishes weights to the same-host actors (iceoryx2) and, if served, the remote ones.
+fn publish_policy(
+    endpoint: &mut LearnerEndpoint,
+    remote: Option<&IngestServer>,
+    version: u64,
+    weights: &[f32],
+) -> Result<(), LearnerError> {
+    endpoint.publish_policy(version, weights)?;
+    if let Some(server) = remote {
+        server.publish_policy(version, weights);
+    }
+    Ok(())
 }
 
 fn rejected_total(endpoint: &LearnerEndpoint) -> u64 {

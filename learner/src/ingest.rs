@@ -1,0 +1,673 @@
+//! The learner's gRPC service for actors on other hosts (DESIGN §4 last bullet, §9):
+//! `pegmarl.learner.v1.TrajectoryIngest`.
+//!
+//! `PushChunks` decodes each message into the same `(ChunkHeader, [f32])` pair a same-host
+//! actor puts into shared memory and forwards it to the learner's
+//! [`TrajectoryReceiver`](pegmarl_core::transport::TrajectoryReceiver) through its remote
+//! inbox: validation, reject counting and iteration assembly are the shared-memory path's own.
+//! `SubscribePolicy` streams the latest weights, then every new version, from a
+//! [`PolicyBroadcast`] that the learner publishes to next to its iceoryx2 policy service.
+//!
+//! The service binds loopback unless `transport.grpc_allow_insecure_bind` is set, and both
+//! directions are limited to `transport.grpc_max_message_bytes`.
+
+use pegmarl_core::transport::{
+    CHUNK_HEADER_BYTES, ChunkHeader, PolicyHeader, RemoteChunk, RemoteChunkSender,
+    payload_from_le_bytes, payload_to_le_bytes,
+};
+use pegmarl_proto::learner::v1 as pb;
+use pegmarl_proto::prost::bytes::Bytes;
+use std::pin::Pin;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use tokio::net::TcpListener;
+use tokio::sync::{mpsc, watch};
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::transport::server::TcpIncoming;
+use tonic::{Request, Response, Status, Streaming};
+
+/// HTTP/2 flow-control windows of the ingest server and of gRPC actors. A chunk is about a
+/// megabyte; with HTTP/2's default 64 KiB window every chunk would wait for a dozen window
+/// updates.
+pub const STREAM_WINDOW_BYTES: u32 = 8 << 20;
+/// Connection-level window (all streams of one actor together).
+pub const CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
+
+/// Why a `PushChunks` message is not a chunk at all (it never reaches validation).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum MalformedChunk {
+    /// The header is not [`CHUNK_HEADER_BYTES`] long.
+    #[error("field = header, expected_bytes = {CHUNK_HEADER_BYTES}, got = {0}")]
+    HeaderLength(usize),
+    /// The payload is not a whole number of `f32`.
+    #[error("field = payload, reason = length is not a multiple of 4, got = {0}")]
+    PayloadLength(usize),
+}
+
+/// Decodes one message into the chunk the receiver validates.
+pub fn decode_chunk(
+    message: &pb::TrajectoryChunk,
+    stream_id: u64,
+) -> Result<RemoteChunk, MalformedChunk> {
+    let header = ChunkHeader::from_le_bytes(&message.header)
+        .ok_or(MalformedChunk::HeaderLength(message.header.len()))?;
+    let mut payload = Vec::new();
+    if !payload_from_le_bytes(&message.payload, &mut payload) {
+        return Err(MalformedChunk::PayloadLength(message.payload.len()));
+    }
+    Ok(RemoteChunk {
+        header,
+        payload,
+        stream_id,
+    })
+}
+
+/// Encodes a chunk as a `PushChunks` message: the header's wire bytes and the payload's.
+pub fn encode_chunk(header: &ChunkHeader, payload: &[f32]) -> pb::TrajectoryChunk {
+    let mut bytes = Vec::with_capacity(payload.len() * 4);
+    payload_to_le_bytes(payload, &mut bytes);
+    pb::TrajectoryChunk {
+        header: Bytes::copy_from_slice(&header.to_le_bytes()),
+        payload: Bytes::from(bytes),
+    }
+}
+
+/// Encoded size of a chunk message with `payload_len` values, for checking it against
+/// `transport.grpc_max_message_bytes` before a run starts (two length-delimited fields: a tag
+/// byte and at most 10 varint bytes each).
+pub fn chunk_message_bytes(payload_len: usize) -> usize {
+    CHUNK_HEADER_BYTES + payload_len * 4 + 2 * 11
+}
+
+/// Encoded size of a weights message with `num_params` values.
+pub fn policy_message_bytes(num_params: usize) -> usize {
+    pegmarl_core::transport::POLICY_HEADER_BYTES + num_params * 4 + 2 * 11
+}
+
+/// The learner's side of `SubscribePolicy`: every published version, encoded once and shared
+/// by all subscribers.
+#[derive(Debug)]
+pub struct PolicyBroadcast {
+    tx: watch::Sender<Option<pb::PolicyWeights>>,
+    run_id_hash: u64,
+}
+
+impl PolicyBroadcast {
+    /// Publishes weights `version` to every current and future subscriber.
+    pub fn publish(&self, version: u64, weights: &[f32]) {
+        let header = PolicyHeader::new(self.run_id_hash, version, weights.len());
+        let mut bytes = Vec::with_capacity(weights.len() * 4);
+        payload_to_le_bytes(weights, &mut bytes);
+        self.tx.send_replace(Some(pb::PolicyWeights {
+            header: Bytes::copy_from_slice(&header.to_le_bytes()),
+            weights: Bytes::from(bytes),
+        }));
+    }
+
+    /// Subscribers connected right now.
+    pub fn subscribers(&self) -> usize {
+        // The service keeps one receiver of its own.
+        self.tx.receiver_count().saturating_sub(1)
+    }
+}
+
+/// Counters of the ingest service (chunk outcomes are counted by the receiver).
+#[derive(Debug, Default)]
+pub struct IngestCounters {
+    /// `PushChunks` streams opened.
+    pub streams: AtomicU64,
+    /// Chunks forwarded to the receiver's validation.
+    pub forwarded: AtomicU64,
+    /// Messages that were not a chunk at all ([`MalformedChunk`]); each ended its stream.
+    pub malformed: AtomicU64,
+    /// `SubscribePolicy` streams opened.
+    pub policy_subscriptions: AtomicU64,
+}
+
+#[derive(Debug)]
+struct Inner {
+    chunks: RemoteChunkSender,
+    policy: watch::Receiver<Option<pb::PolicyWeights>>,
+    stop: watch::Receiver<bool>,
+    next_stream: AtomicU64,
+    counters: IngestCounters,
+}
+
+/// The tonic service. Cheap to clone.
+#[derive(Debug, Clone)]
+pub struct IngestService {
+    inner: Arc<Inner>,
+}
+
+/// Ends every stream of an [`IngestService`] and lets [`serve`] return: long-lived actor
+/// streams would otherwise keep a graceful shutdown waiting forever.
+#[derive(Debug)]
+pub struct IngestStop(watch::Sender<bool>);
+
+impl IngestStop {
+    /// Stops the service's streams (idempotent).
+    pub fn stop(&self) {
+        self.0.send_replace(true);
+    }
+}
+
+/// The service feeding `chunks` (the learner receiver's inbox), the broadcast the learner
+/// publishes weights of run `run_id_hash` to, and the switch that stops it.
+pub fn ingest_service(
+    chunks: RemoteChunkSender,
+    run_id_hash: u64,
+) -> (IngestService, PolicyBroadcast, IngestStop) {
+    let (policy_tx, policy_rx) = watch::channel(None);
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let service = IngestService {
+        inner: Arc::new(Inner {
+            chunks,
+            policy: policy_rx,
+            stop: stop_rx,
+            next_stream: AtomicU64::new(0),
+            counters: IngestCounters::default(),
+        }),
+    };
+    let broadcast = PolicyBroadcast {
+        tx: policy_tx,
+        run_id_hash,
+    };
+    (service, broadcast, IngestStop(stop_tx))
+}
+
+impl IngestService {
+    /// The service's counters.
+    pub fn counters(&self) -> &IngestCounters {
+        &self.inner.counters
+    }
+
+    /// The tonic server with explicit message size limits.
+    pub fn into_server(
+        self,
+        max_message_bytes: usize,
+    ) -> pb::trajectory_ingest_server::TrajectoryIngestServer<Self> {
+        pb::trajectory_ingest_server::TrajectoryIngestServer::new(self)
+            .max_decoding_message_size(max_message_bytes)
+            .max_encoding_message_size(max_message_bytes)
+    }
+}
+
+/// Why the ingest server stopped with an error.
+#[derive(Debug, thiserror::Error)]
+#[error("learner grpc ingest failed: addr = {addr}, reason = {reason}")]
+pub struct IngestError {
+    /// The listen address.
+    pub addr: String,
+    /// What failed.
+    pub reason: String,
+}
+
+/// Serves `service` on `listener` until [`IngestStop::stop`] is called.
+pub async fn serve(
+    service: IngestService,
+    listener: TcpListener,
+    max_message_bytes: usize,
+) -> Result<(), IngestError> {
+    let addr = listener
+        .local_addr()
+        .map(|a| a.to_string())
+        .unwrap_or_default();
+    let mut stop = service.inner.stop.clone();
+    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    tonic::transport::Server::builder()
+        .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
+        .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
+        .add_service(service.into_server(max_message_bytes))
+        .serve_with_incoming_shutdown(incoming, async move {
+            // An error means the switch was dropped: stop as well.
+            let _ = stop.wait_for(|stopped| *stopped).await;
+        })
+        .await
+        .map_err(|e| IngestError {
+            addr,
+            reason: e.to_string(),
+        })
+}
+
+type PolicyStream = Pin<Box<dyn Stream<Item = Result<pb::PolicyWeights, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
+    async fn push_chunks(
+        &self,
+        request: Request<Streaming<pb::TrajectoryChunk>>,
+    ) -> Result<Response<pb::PushChunksResponse>, Status> {
+        let inner = &self.inner;
+        let stream_id = inner.next_stream.fetch_add(1, Ordering::Relaxed) + 1;
+        inner.counters.streams.fetch_add(1, Ordering::Relaxed);
+        let peer = request.remote_addr();
+        tracing::info!(stream_id, ?peer, "remote actor stream opened");
+        let mut inbound = request.into_inner();
+        let mut stop = inner.stop.clone();
+        let mut forwarded = 0u64;
+        loop {
+            let message = tokio::select! {
+                message = inbound.message() => message?,
+                _ = stop.wait_for(|stopped| *stopped) => {
+                    return Err(Status::unavailable("the learner is stopping"));
+                }
+            };
+            let Some(message) = message else { break };
+            let chunk = decode_chunk(&message, stream_id).map_err(|e| {
+                inner.counters.malformed.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(stream_id, message = forwarded, error = %e, "malformed chunk message");
+                Status::invalid_argument(format!("message {forwarded}: {e}"))
+            })?;
+            tokio::select! {
+                sent = inner.chunks.send(chunk) => sent
+                    .map_err(|_| Status::unavailable("the learner no longer receives chunks"))?,
+                _ = stop.wait_for(|stopped| *stopped) => {
+                    return Err(Status::unavailable("the learner is stopping"));
+                }
+            }
+            forwarded += 1;
+            inner.counters.forwarded.fetch_add(1, Ordering::Relaxed);
+        }
+        tracing::info!(stream_id, forwarded, "remote actor stream closed");
+        Ok(Response::new(pb::PushChunksResponse {
+            chunks_forwarded: forwarded,
+        }))
+    }
+
+    type SubscribePolicyStream = PolicyStream;
+
+    async fn subscribe_policy(
+        &self,
+        request: Request<pb::SubscribePolicyRequest>,
+    ) -> Result<Response<Self::SubscribePolicyStream>, Status> {
+        let actor_id = request.get_ref().actor_id;
+        self.inner
+            .counters
+            .policy_subscriptions
+            .fetch_add(1, Ordering::Relaxed);
+        tracing::info!(actor_id, "remote actor subscribed to the policy");
+        let mut policy = self.inner.policy.clone();
+        let mut stop = self.inner.stop.clone();
+        // One message in flight: a slow subscriber then skips to the newest weights.
+        let (tx, rx) = mpsc::channel(1);
+        tokio::spawn(async move {
+            loop {
+                let current = policy.borrow_and_update().clone();
+                if let Some(weights) = current {
+                    tokio::select! {
+                        sent = tx.send(Ok(weights)) => if sent.is_err() { return },
+                        _ = stop.wait_for(|stopped| *stopped) => return,
+                    }
+                }
+                tokio::select! {
+                    changed = policy.changed() => if changed.is_err() { return },
+                    () = tx.closed() => return,
+                    _ = stop.wait_for(|stopped| *stopped) => return,
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}
+
+/// A running ingest server inside the learner process.
+#[derive(Debug)]
+pub struct IngestServer {
+    broadcast: PolicyBroadcast,
+    stop: IngestStop,
+    service: IngestService,
+    task: tokio::task::JoinHandle<Result<(), IngestError>>,
+    addr: std::net::SocketAddr,
+}
+
+/// The configured message limit cannot carry the run's chunks or weights.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "transport.grpc_max_message_bytes = {limit} is too small for this run's {what}: needs {needed} bytes"
+)]
+pub struct MessageLimitTooSmall {
+    /// `chunk` or `policy weights`.
+    pub what: &'static str,
+    /// Encoded size of the largest such message.
+    pub needed: usize,
+    /// The configured limit.
+    pub limit: usize,
+}
+
+impl IngestServer {
+    /// Checks that the largest chunk (`max_payload_len` values) and the weights
+    /// (`num_params` values) fit `max_message_bytes`, then serves on `listener` on the
+    /// runtime of `handle`, feeding `chunks`.
+    pub fn start(
+        handle: &tokio::runtime::Handle,
+        listener: TcpListener,
+        chunks: RemoteChunkSender,
+        run_id_hash: u64,
+        max_payload_len: usize,
+        num_params: usize,
+        max_message_bytes: usize,
+    ) -> Result<IngestServer, MessageLimitTooSmall> {
+        for (what, needed) in [
+            ("chunk", chunk_message_bytes(max_payload_len)),
+            ("policy weights", policy_message_bytes(num_params)),
+        ] {
+            if needed > max_message_bytes {
+                return Err(MessageLimitTooSmall {
+                    what,
+                    needed,
+                    limit: max_message_bytes,
+                });
+            }
+        }
+        let addr = listener
+            .local_addr()
+            .unwrap_or_else(|_| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
+        let (service, broadcast, stop) = ingest_service(chunks, run_id_hash);
+        let task = handle.spawn(serve(service.clone(), listener, max_message_bytes));
+        tracing::info!(%addr, max_message_bytes, "learner grpc ingest listening");
+        Ok(IngestServer {
+            broadcast,
+            stop,
+            service,
+            task,
+            addr,
+        })
+    }
+
+    /// The address it listens on.
+    pub fn local_addr(&self) -> std::net::SocketAddr {
+        self.addr
+    }
+
+    /// Publishes weights to the remote actors.
+    pub fn publish_policy(&self, version: u64, weights: &[f32]) {
+        self.broadcast.publish(version, weights);
+    }
+
+    /// The service's counters.
+    pub fn counters(&self) -> &IngestCounters {
+        self.service.counters()
+    }
+
+    /// Ends every stream, stops the server and waits for it (from a thread outside the
+    /// runtime, e.g. the learner's blocking worker).
+    pub fn shutdown_blocking(self, handle: &tokio::runtime::Handle) -> Result<(), IngestError> {
+        self.stop.stop();
+        let addr = self.addr.to_string();
+        handle.block_on(self.task).map_err(|e| IngestError {
+            addr,
+            reason: e.to_string(),
+        })?
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pb::trajectory_ingest_client::TrajectoryIngestClient;
+    use pegmarl_core::config::TransportConfig;
+    use pegmarl_core::transport::{
+        ChunkDims, ChunkFlags, ChunkLayout, ChunkRoute, Done, EpisodeSummary, LearnerEndpoint,
+        RejectKind, Section, TrajectoryPublisher, TransportNode, check_policy,
+    };
+    use std::time::Duration;
+
+    /// Bound for waits that end as soon as the awaited event happens.
+    const PATIENCE: Duration = Duration::from_secs(20);
+    const NUM_PARAMS: usize = 6;
+
+    fn transport(test: &str) -> TransportConfig {
+        TransportConfig {
+            prefix: format!("pi{}_{test}_", std::process::id()),
+            run_id: "ingest-test".to_owned(),
+            ..TransportConfig::default()
+        }
+    }
+
+    /// lava-4 dims, 2 envs × 3 steps.
+    fn dims() -> ChunkDims {
+        ChunkDims {
+            num_envs: 2,
+            steps_per_env: 3,
+            num_agents: 4,
+            global_state_dim: 8,
+            obs_dim: 8,
+            personal_dim: 2,
+            num_actions: 5,
+        }
+    }
+
+    fn payload(layout: &ChunkLayout) -> Vec<f32> {
+        let mut data: Vec<f32> = (0..layout.total_len()).map(|i| i as f32 * 0.25).collect();
+        let s = layout.sections_mut(&mut data).unwrap();
+        for (i, a) in s.actions.iter_mut().enumerate() {
+            *a = (i % 5) as f32;
+        }
+        s.dones.fill(Done::Running.as_f32());
+        s.dones[1] = Done::Truncated.as_f32();
+        data
+    }
+
+    struct Fixture {
+        runtime: tokio::runtime::Runtime,
+        _node: TransportNode,
+        endpoint: LearnerEndpoint,
+        server: Option<IngestServer>,
+        node_for_actor: TransportConfig,
+    }
+
+    impl Fixture {
+        fn new(test: &str) -> Fixture {
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()
+                .unwrap();
+            let config = transport(test);
+            let node = TransportNode::create(&config, 2, "learner").unwrap();
+            let mut endpoint = LearnerEndpoint::create(&node, dims(), 0..=0, NUM_PARAMS).unwrap();
+            let inbox = endpoint.open_remote_inbox(4).unwrap();
+            let listener = runtime.block_on(TcpListener::bind("127.0.0.1:0")).unwrap();
+            let server = IngestServer::start(
+                runtime.handle(),
+                listener,
+                inbox,
+                node.run_id_hash(),
+                ChunkLayout::new(dims()).unwrap().total_len(),
+                NUM_PARAMS,
+                1 << 20,
+            )
+            .unwrap();
+            Fixture {
+                runtime,
+                _node: node,
+                endpoint,
+                server: Some(server),
+                node_for_actor: config,
+            }
+        }
+
+        fn client(&self) -> TrajectoryIngestClient<tonic::transport::Channel> {
+            let url = format!("http://{}", self.server().local_addr());
+            self.runtime
+                .block_on(TrajectoryIngestClient::connect(url))
+                .unwrap()
+        }
+
+        fn server(&self) -> &IngestServer {
+            self.server.as_ref().unwrap()
+        }
+
+        fn push(&self, messages: Vec<pb::TrajectoryChunk>) -> Result<u64, Status> {
+            let mut client = self.client();
+            self.runtime
+                .block_on(client.push_chunks(tokio_stream::iter(messages)))
+                .map(|r| r.into_inner().chunks_forwarded)
+        }
+    }
+
+    impl Drop for Fixture {
+        fn drop(&mut self) {
+            if let Some(server) = self.server.take() {
+                server.shutdown_blocking(self.runtime.handle()).unwrap();
+            }
+        }
+    }
+
+    #[test]
+    fn a_chunk_over_grpc_is_accepted_and_equals_the_shared_memory_one() {
+        let mut f = Fixture::new("equal");
+        let layout = ChunkLayout::new(dims()).unwrap();
+        let data = payload(&layout);
+        let actor_node = TransportNode::create(&f.node_for_actor, 2, "actor-0").unwrap();
+        let mut publisher = TrajectoryPublisher::create(&actor_node, 0, dims()).unwrap();
+        let summary = EpisodeSummary {
+            episodes: 1,
+            successes: 1,
+            collision_steps: 0,
+            return_sum: 8.25,
+            length_sum: 17,
+        };
+        publisher
+            .publish_with_summary(3, &data, 0, ChunkFlags::END_OF_SHARE, summary)
+            .unwrap();
+        let shared = f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap();
+        assert_eq!(shared.route(), ChunkRoute::SharedMemory);
+        let shared_header = *shared.header();
+        let shared_sections: Vec<Vec<f32>> = Section::ALL
+            .iter()
+            .map(|&s| shared.view().sections().get(s).to_vec())
+            .collect();
+        drop(shared);
+
+        // The same header bytes and payload over the gRPC stream.
+        let forwarded = f.push(vec![encode_chunk(&shared_header, &data)]).unwrap();
+        assert_eq!(forwarded, 1);
+        let remote = f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap();
+        assert_eq!(remote.route(), ChunkRoute::Remote);
+        assert_eq!(remote.header(), &shared_header);
+        for (section, values) in Section::ALL.iter().zip(&shared_sections) {
+            assert_eq!(
+                remote.view().sections().get(*section),
+                &values[..],
+                "section {section}"
+            );
+        }
+        let c = f.endpoint.trajectories().counters();
+        assert_eq!((c.received, c.remote, c.accepted), (2, 1, 2));
+        assert_eq!(c.per_actor[&0].restarts, 1, "a new stream for actor 0");
+    }
+
+    #[test]
+    fn bad_chunks_are_rejected_counted_and_the_stream_keeps_working() {
+        let mut f = Fixture::new("bad");
+        let layout = ChunkLayout::new(dims()).unwrap();
+        let header = |sequence| {
+            ChunkHeader::for_chunk(
+                pegmarl_core::transport::run_id_hash("ingest-test"),
+                1,
+                sequence,
+                0,
+                ChunkFlags::END_OF_SHARE,
+                &layout,
+                EpisodeSummary::default(),
+            )
+        };
+        let mut wrong_version = header(0);
+        wrong_version.layout_version = 9;
+        let wrong_dims_layout = ChunkLayout::new(ChunkDims {
+            obs_dim: 9,
+            ..dims()
+        })
+        .unwrap();
+        let mut wrong_dims = ChunkHeader::for_chunk(
+            pegmarl_core::transport::run_id_hash("ingest-test"),
+            1,
+            1,
+            0,
+            ChunkFlags::END_OF_SHARE,
+            &wrong_dims_layout,
+            EpisodeSummary::default(),
+        );
+        wrong_dims.obs_dim = 9;
+        let forwarded = f
+            .push(vec![
+                encode_chunk(&wrong_version, &payload(&layout)),
+                encode_chunk(&wrong_dims, &payload(&wrong_dims_layout)),
+                encode_chunk(&header(2), &payload(&layout)),
+            ])
+            .unwrap();
+        assert_eq!(forwarded, 3, "the stream went on after both bad chunks");
+        let good = f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap();
+        assert_eq!(good.header().sequence, 2);
+        drop(good);
+        let c = f.endpoint.trajectories().counters();
+        assert_eq!((c.received, c.accepted), (3, 1));
+        assert_eq!(c.rejected(RejectKind::WrongLayoutVersion), 1);
+        assert_eq!(c.rejected(RejectKind::DimsMismatch), 1);
+        assert!(
+            f.endpoint
+                .trajectories()
+                .last_rejection()
+                .unwrap()
+                .to_string()
+                .contains("field = obs_dim")
+        );
+
+        // A message that is no chunk at all ends its stream with INVALID_ARGUMENT naming
+        // the field; the service keeps serving new streams.
+        let mut short = encode_chunk(&header(3), &payload(&layout));
+        short.header = short.header.slice(..100);
+        let status = f.push(vec![short]).unwrap_err();
+        assert_eq!(status.code(), tonic::Code::InvalidArgument);
+        assert!(status.message().contains("field = header"), "{status:?}");
+        assert_eq!(f.server().counters().malformed.load(Ordering::Relaxed), 1);
+        assert_eq!(
+            f.push(vec![encode_chunk(&header(3), &payload(&layout))])
+                .unwrap(),
+            1
+        );
+        assert_eq!(
+            f.endpoint
+                .recv_timeout(PATIENCE)
+                .unwrap()
+                .unwrap()
+                .header()
+                .sequence,
+            3
+        );
+    }
+
+    #[test]
+    fn policy_subscribers_get_the_latest_weights_then_every_new_version() {
+        let f = Fixture::new("policy");
+        let run_hash = pegmarl_core::transport::run_id_hash("ingest-test");
+        f.server().publish_policy(0, &[0.5; NUM_PARAMS]);
+        f.server().publish_policy(1, &[1.5; NUM_PARAMS]);
+        let mut client = f.client();
+        let mut stream = f
+            .runtime
+            .block_on(client.subscribe_policy(pb::SubscribePolicyRequest { actor_id: 3 }))
+            .unwrap()
+            .into_inner();
+        let mut next = || {
+            let message = f
+                .runtime
+                .block_on(async { tokio::time::timeout(PATIENCE, stream.message()).await })
+                .unwrap()
+                .unwrap()
+                .unwrap();
+            let header = PolicyHeader::from_le_bytes(&message.header).unwrap();
+            let mut weights = Vec::new();
+            assert!(payload_from_le_bytes(&message.weights, &mut weights));
+            check_policy(&header, &weights, run_hash, NUM_PARAMS).unwrap();
+            (header.policy_version, weights[0])
+        };
+        assert_eq!(next(), (1, 1.5), "the latest version first");
+        f.server().publish_policy(2, &[2.5; NUM_PARAMS]);
+        assert_eq!(next(), (2, 2.5));
+        f.server().publish_policy(3, &[3.5; NUM_PARAMS]);
+        assert_eq!(next(), (3, 3.5));
+    }
+}
