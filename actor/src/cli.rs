@@ -18,14 +18,22 @@ pub struct ActorArgs {
     /// Print the final counters as one JSON object on stdout when stopping.
     #[arg(long)]
     pub report_json: bool,
+    /// Reach the learner over gRPC at this URL (http://HOST:PORT, the learner's
+    /// --grpc-bind) instead of shared memory: for an actor on another host. Overrides
+    /// transport.learner_grpc.
+    #[arg(long)]
+    pub learner_grpc: Option<String>,
 }
 
 /// Loads the config and runs the actor until `shutdown`.
 pub async fn run_cli(args: ActorArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(path) => RunConfig::load(path)?,
         None => RunConfig::default(),
     };
+    if let Some(url) = &args.learner_grpc {
+        config.transport.learner_grpc = Some(url.clone());
+    }
     let report = crate::run(config, args.actor_id, shutdown).await?;
     if args.report_json {
         println!(

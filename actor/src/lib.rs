@@ -1,7 +1,7 @@
 //! PegMARL rollout actor process.
 //!
 //! An actor steps `actors.envs_per_actor` environments with the latest policy it received over
-//! iceoryx2, and publishes its share of each iteration's buffer as one trajectory chunk tagged
+//! iceoryx2 (or, from another host, over the learner's gRPC stream: [`grpc`]), and publishes its share of each iteration's buffer as one trajectory chunk tagged
 //! with the policy version that produced it (DESIGN §4, on-policy sync). It blocks on iceoryx2
 //! WaitSets — never polls — and may join (or rejoin after a crash) a running learner at any
 //! time: the policy service keeps the latest weights for late subscribers.
@@ -10,16 +10,16 @@
 #![deny(missing_docs)]
 
 pub mod cli;
+pub mod grpc;
+pub mod link;
 
+pub use link::{Link, LinkError};
 use pegmarl_core::config::{ConfigError, RunConfig};
 use pegmarl_core::env::{EnvError, scenario_spec};
 use pegmarl_core::nn::MlpSpec;
 use pegmarl_core::policy::{ActionSelection, PolicySet, PolicyWeightsError};
 use pegmarl_core::rollout::{Rollout, RolloutWorker, chunk as rollout_chunk};
-use pegmarl_core::transport::{
-    ChunkFlags, EpisodeSummary, LayoutError, PolicySubscriber, TrajectoryPublisher, TransportError,
-    TransportNode,
-};
+use pegmarl_core::transport::{ChunkFlags, EpisodeSummary, LayoutError, TransportError};
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -51,6 +51,15 @@ pub enum ActorError {
     /// Shared memory failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
+    /// Publishing a chunk failed (either route).
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// The gRPC link to the learner failed.
+    #[error(transparent)]
+    Grpc(#[from] grpc::GrpcLinkError),
+    /// A gRPC link was asked for outside a tokio runtime.
+    #[error("transport.learner_grpc needs a tokio runtime")]
+    NoRuntime,
     /// The chunk layout could not be built.
     #[error(transparent)]
     Layout(#[from] LayoutError),
@@ -93,7 +102,8 @@ pub async fn run(
     let stop = Arc::new(AtomicBool::new(false));
     let worker = {
         let stop = stop.clone();
-        tokio::task::spawn_blocking(move || run_blocking(&config, actor_id, &stop))
+        let handle = tokio::runtime::Handle::current();
+        tokio::task::spawn_blocking(move || run_blocking(&config, actor_id, &stop, Some(&handle)))
     };
     tokio::pin!(worker);
     tokio::select! {
@@ -105,11 +115,13 @@ pub async fn run(
     }
 }
 
-/// The actor loop on the calling thread; returns when `stop` is set.
+/// The actor loop on the calling thread (outside the runtime); returns when `stop` is set.
+/// `runtime` drives the gRPC link when `transport.learner_grpc` is set.
 pub fn run_blocking(
     config: &RunConfig,
     actor_id: u32,
     stop: &AtomicBool,
+    runtime: Option<&tokio::runtime::Handle>,
 ) -> Result<ActorReport, ActorError> {
     config.validate()?;
     if actor_id >= config.actors.count {
@@ -121,11 +133,6 @@ pub fn run_blocking(
     let spec = scenario_spec(&config.scenario)?;
     let envs = config.actors.envs_per_actor as usize;
     let steps = config.share_steps_per_env();
-    let node = TransportNode::create(
-        &config.transport,
-        config.actors.count,
-        &format!("actor-{actor_id}"),
-    )?;
     // Every actor explores differently; a restarted actor continues with fresh episodes.
     let seed = config
         .seed
@@ -135,14 +142,13 @@ pub fn run_blocking(
     let mut rollout = Rollout::new(&spec, envs, steps);
     let mlp = policy_spec(config, spec.obs_dim, spec.num_actions);
     let num_params = spec.num_agents * mlp.num_params();
-    let mut subscriber = PolicySubscriber::create(&node, num_params)?;
     let max_dims = rollout_chunk::dims_of(&rollout, spec.num_actions);
-    let mut publisher = TrajectoryPublisher::create(&node, actor_id, max_dims)?;
+    let mut link = Link::open(config, actor_id, max_dims, num_params, runtime)?;
     let mut policies: Option<PolicySet> = None;
     let mut payload = Vec::new();
     let mut report = ActorReport::default();
     let mut next_version = 0u64;
-    tracing::info!(actor_id, scenario = %config.scenario, envs, steps_per_env = steps, "actor started");
+    tracing::info!(actor_id, scenario = %config.scenario, envs, steps_per_env = steps, route = link.route(), "actor started");
 
     // A subscriber that joined while the learner was being created can miss its hand-over of
     // the weights; one that has waited this long without any re-subscribes (a new join
@@ -151,7 +157,7 @@ pub fn run_blocking(
         Duration::from_millis(config.transport.actor_timeout_ms).max(RESUBSCRIBE_MIN);
     let mut waiting_since = Instant::now();
     while !stop.load(Ordering::Relaxed) {
-        let Some(view) = subscriber.wait_for_version(next_version, STOP_CHECK)? else {
+        let Some((version, weights)) = link.wait_for_version(next_version, STOP_CHECK)? else {
             // Before the first weights the learner answers within a second; afterwards an
             // iteration may legitimately take up to the actor timeout.
             let patience = if policies.is_none() {
@@ -165,22 +171,14 @@ pub fn run_blocking(
                     policy_version = next_version,
                     "no weights for a while, subscribing again"
                 );
-                drop(subscriber);
-                subscriber = PolicySubscriber::create(&node, num_params)?;
+                link.resubscribe()?;
                 waiting_since = Instant::now();
             }
             continue;
         };
-        let version = view.version();
         match policies.as_mut() {
-            Some(p) => p.set_weights(view.weights())?,
-            None => {
-                policies = Some(PolicySet::from_weights(
-                    &mlp,
-                    spec.num_agents,
-                    view.weights(),
-                )?)
-            }
+            Some(p) => p.set_weights(weights)?,
+            None => policies = Some(PolicySet::from_weights(&mlp, spec.num_agents, weights)?),
         }
         let policy_set = policies.as_mut().expect("set above");
         worker.collect(policy_set, ActionSelection::Sample, &mut rollout)?;
@@ -193,7 +191,7 @@ pub fn run_blocking(
         let summary = EpisodeSummary::from(&rollout.episodes);
         // Retry while no learner listens (it may be restarting); give up only on stop.
         loop {
-            match publisher.publish_with_summary(
+            match link.publish(
                 steps as u32,
                 &payload,
                 version,
@@ -208,12 +206,13 @@ pub fn run_blocking(
                 Err(err) => return Err(err.into()),
             }
         }
-        report.chunks_published = publisher.counters().published;
+        report.chunks_published = link.published();
         report.env_steps += rollout.rows() as u64;
         report.last_policy_version = Some(version);
         next_version = version + 1;
         waiting_since = Instant::now();
     }
+    link.close();
     tracing::info!(
         actor_id,
         chunks_published = report.chunks_published,

@@ -63,16 +63,6 @@ pub fn decode_chunk(
     })
 }
 
-/// Encodes a chunk as a `PushChunks` message: the header's wire bytes and the payload's.
-pub fn encode_chunk(header: &ChunkHeader, payload: &[f32]) -> pb::TrajectoryChunk {
-    let mut bytes = Vec::with_capacity(payload.len() * 4);
-    payload_to_le_bytes(payload, &mut bytes);
-    pb::TrajectoryChunk {
-        header: Bytes::copy_from_slice(&header.to_le_bytes()),
-        payload: Bytes::from(bytes),
-    }
-}
-
 /// Encoded size of a chunk message with `payload_len` values, for checking it against
 /// `transport.grpc_max_message_bytes` before a run starts (two length-delimited fields: a tag
 /// byte and at most 10 varint bytes each).
@@ -412,6 +402,16 @@ mod tests {
         RejectKind, Section, TrajectoryPublisher, TransportNode, check_policy,
     };
     use std::time::Duration;
+
+    /// A chunk as a `PushChunks` message, the way a remote actor encodes it.
+    fn encode_chunk(header: &ChunkHeader, payload: &[f32]) -> pb::TrajectoryChunk {
+        let mut bytes = Vec::new();
+        payload_to_le_bytes(payload, &mut bytes);
+        pb::TrajectoryChunk {
+            header: Bytes::copy_from_slice(&header.to_le_bytes()),
+            payload: Bytes::from(bytes),
+        }
+    }
 
     /// Bound for waits that end as soon as the awaited event happens.
     const PATIENCE: Duration = Duration::from_secs(20);

@@ -1,0 +1,469 @@
+//! The actor's gRPC link to a learner on another host (`pegmarl.learner.v1`): chunks go out
+//! on one long-lived `PushChunks` stream, weights come in on `SubscribePolicy`.
+//!
+//! The chunk bytes are those of the shared-memory transport (header from
+//! [`ChunkHeader::for_chunk`], payload as laid out by the actor), and received weights pass
+//! [`check_policy`] like weights from shared memory. The link is driven from the actor's
+//! blocking thread; its streams run as tasks on the tokio runtime it was created on.
+//!
+//! Delivery: a chunk counts as published once the push stream took it. If the stream then
+//! breaks before the chunk was transmitted, the chunk is lost with it; the learner sees the
+//! hole as a sequence gap on this actor id (counted) and drops the actor from that iteration
+//! after `transport.actor_timeout_ms`. The next publish opens a new stream.
+
+use pegmarl_core::config::TransportConfig;
+use pegmarl_core::transport::{
+    ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, EpisodeSummary, LayoutError, PolicyCounters,
+    PolicyHeader, PolicyRejected, check_policy, payload_from_le_bytes, payload_to_le_bytes,
+};
+use pegmarl_proto::learner::v1 as pb;
+use pegmarl_proto::learner::v1::trajectory_ingest_client::TrajectoryIngestClient;
+use pegmarl_proto::prost::bytes::Bytes;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::runtime::Handle;
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::transport::{Channel, Endpoint};
+
+/// HTTP/2 windows, as on the learner's side (see `pegmarl_learner::ingest`): a chunk is
+/// about a megabyte.
+const STREAM_WINDOW_BYTES: u32 = 8 << 20;
+const CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
+/// Pause before subscribing again after the policy stream ended or failed.
+const RESUBSCRIBE_PAUSE: Duration = Duration::from_millis(200);
+/// Pause after a push stream ended, before the caller's retry opens the next one: a learner
+/// that is down refuses connections at once, and retries should not spin.
+const REOPEN_PAUSE: Duration = Duration::from_millis(100);
+
+/// Why a gRPC link operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum GrpcLinkError {
+    /// The learner URL is not a valid endpoint.
+    #[error("invalid learner grpc url: transport.learner_grpc = {url}: {reason}")]
+    Url {
+        /// The URL.
+        url: String,
+        /// Why.
+        reason: String,
+    },
+    /// The chunk dims do not give a layout.
+    #[error(transparent)]
+    Layout(#[from] LayoutError),
+    /// A chunk with more steps than the link was created for.
+    #[error("chunk exceeds the link's size: steps_per_env = {steps}, max_steps = {max_steps}")]
+    ChunkTooLarge {
+        /// Requested steps per env.
+        steps: u32,
+        /// The largest chunk.
+        max_steps: u32,
+    },
+    /// The payload does not match the layout.
+    #[error("payload length mismatch: expected = {expected}, got = {got}")]
+    PayloadLength {
+        /// Layout length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// The encoded chunk exceeds `transport.grpc_max_message_bytes`.
+    #[error(
+        "chunk message exceeds transport.grpc_max_message_bytes: bytes = {bytes}, limit = {limit}"
+    )]
+    MessageTooLarge {
+        /// Encoded size.
+        bytes: usize,
+        /// The limit.
+        limit: usize,
+    },
+    /// The push stream to the learner broke (or could not be opened); the chunk was not taken
+    /// and the sequence number not advanced: publish it again.
+    #[error(
+        "chunk not delivered, stream to the learner ended: url = {url}, sequence = {sequence}, reason = {reason}"
+    )]
+    NotDelivered {
+        /// The learner URL.
+        url: String,
+        /// The sequence number the chunk would have had.
+        sequence: u64,
+        /// Why the stream ended.
+        reason: String,
+    },
+    /// The push stream took no chunk for `transport.send_timeout_ms` (learner stuck or
+    /// overloaded); publish it again.
+    #[error(
+        "chunk delivery timed out: url = {url}, sequence = {sequence}, waited_ms = {waited_ms}"
+    )]
+    DeliveryTimedOut {
+        /// The learner URL.
+        url: String,
+        /// The sequence number the chunk would have had.
+        sequence: u64,
+        /// How long the send waited.
+        waited_ms: u64,
+    },
+}
+
+impl GrpcLinkError {
+    /// Whether publishing the same chunk again may succeed.
+    pub fn is_retryable(&self) -> bool {
+        matches!(
+            self,
+            GrpcLinkError::NotDelivered { .. } | GrpcLinkError::DeliveryTimedOut { .. }
+        )
+    }
+}
+
+/// Weights received and validated.
+#[derive(Debug)]
+struct Weights {
+    version: u64,
+    values: Vec<f32>,
+}
+
+/// Counters of one gRPC link.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct GrpcLinkCounters {
+    /// Chunks taken by a push stream (also the next sequence number).
+    pub published: u64,
+    /// Publish attempts that found the stream ended.
+    pub not_delivered: u64,
+    /// Publish attempts that timed out.
+    pub timed_out: u64,
+    /// Push streams opened.
+    pub streams_opened: u64,
+}
+
+/// An actor's connection to the learner's `TrajectoryIngest` service.
+#[derive(Debug)]
+pub struct GrpcLink {
+    handle: Handle,
+    url: String,
+    client: TrajectoryIngestClient<Channel>,
+    run_id_hash: u64,
+    actor_id: u32,
+    max_dims: ChunkDims,
+    max_message_bytes: usize,
+    send_timeout: Duration,
+    push: Option<PushStream>,
+    policy: watch::Receiver<Option<Arc<Weights>>>,
+    policy_task: JoinHandle<()>,
+    policy_counters: Arc<Mutex<PolicyCounters>>,
+    current: Option<Arc<Weights>>,
+    counters: GrpcLinkCounters,
+}
+
+#[derive(Debug)]
+struct PushStream {
+    tx: mpsc::Sender<pb::TrajectoryChunk>,
+    call: JoinHandle<Result<pb::PushChunksResponse, tonic::Status>>,
+}
+
+impl GrpcLink {
+    /// Connects (lazily: the first stream opens the connection, and a broken one is opened
+    /// again) to the learner at `transport.learner_grpc` and subscribes to its weights of
+    /// `num_params` values. `max_dims` is the largest chunk the actor sends.
+    pub fn connect(
+        handle: &Handle,
+        transport: &TransportConfig,
+        url: &str,
+        actor_id: u32,
+        max_dims: ChunkDims,
+        num_params: usize,
+    ) -> Result<GrpcLink, GrpcLinkError> {
+        ChunkLayout::new(max_dims)?;
+        let url_error = |reason: String| GrpcLinkError::Url {
+            url: url.to_owned(),
+            reason,
+        };
+        let endpoint = Endpoint::from_shared(url.to_owned())
+            .map_err(|e| url_error(e.to_string()))?
+            .tcp_nodelay(true)
+            .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
+            .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES));
+        let channel = {
+            let _runtime = handle.enter();
+            endpoint.connect_lazy()
+        };
+        let max_message_bytes = transport.grpc_max_message_bytes;
+        let client = TrajectoryIngestClient::new(channel)
+            .max_decoding_message_size(max_message_bytes)
+            .max_encoding_message_size(max_message_bytes);
+        let run_id_hash = pegmarl_core::transport::run_id_hash(&transport.run_id);
+        let (policy_tx, policy) = watch::channel(None);
+        let policy_counters = Arc::new(Mutex::new(PolicyCounters::default()));
+        let policy_task = handle.spawn(follow_policy(
+            client.clone(),
+            actor_id,
+            run_id_hash,
+            num_params,
+            policy_tx,
+            policy_counters.clone(),
+        ));
+        Ok(GrpcLink {
+            handle: handle.clone(),
+            url: url.to_owned(),
+            client,
+            run_id_hash,
+            actor_id,
+            max_dims,
+            max_message_bytes,
+            send_timeout: Duration::from_millis(transport.send_timeout_ms),
+            push: None,
+            policy,
+            policy_task,
+            policy_counters,
+            current: None,
+            counters: GrpcLinkCounters::default(),
+        })
+    }
+
+    /// Publishing counters.
+    pub fn counters(&self) -> &GrpcLinkCounters {
+        &self.counters
+    }
+
+    /// Weights received, accepted and rejected.
+    pub fn policy_counters(&self) -> PolicyCounters {
+        self.policy_counters
+            .lock()
+            .map(|c| c.clone())
+            .unwrap_or_default()
+    }
+
+    /// Blocks until weights of version `>= min_version` are here or `timeout` passed; the
+    /// version and weights, `None` on timeout. Call from outside the runtime.
+    pub fn wait_for_version(
+        &mut self,
+        min_version: u64,
+        timeout: Duration,
+    ) -> Option<(u64, &[f32])> {
+        let mut policy = self.policy.clone();
+        let ready = self.handle.block_on(async move {
+            let wait = policy.wait_for(|w| w.as_ref().is_some_and(|w| w.version >= min_version));
+            match tokio::time::timeout(timeout, wait).await {
+                Ok(Ok(weights)) => weights.clone(),
+                // Closed (the follower task ended) or timed out: nothing new.
+                _ => None,
+            }
+        });
+        self.current = Some(ready?);
+        self.current.as_ref().map(|w| (w.version, &w.values[..]))
+    }
+
+    /// Sends one chunk (laid out for `steps_per_env` steps) on the push stream, opening one if
+    /// needed; returns its sequence number. After a retryable error call it again with the
+    /// same data. Call from outside the runtime.
+    pub fn publish(
+        &mut self,
+        steps_per_env: u32,
+        payload: &[f32],
+        policy_version: u64,
+        flags: ChunkFlags,
+        summary: EpisodeSummary,
+    ) -> Result<u64, GrpcLinkError> {
+        if steps_per_env > self.max_dims.steps_per_env {
+            return Err(GrpcLinkError::ChunkTooLarge {
+                steps: steps_per_env,
+                max_steps: self.max_dims.steps_per_env,
+            });
+        }
+        let layout = ChunkLayout::new(self.max_dims.with_steps(steps_per_env))?;
+        if payload.len() != layout.total_len() {
+            return Err(GrpcLinkError::PayloadLength {
+                expected: layout.total_len(),
+                got: payload.len(),
+            });
+        }
+        let sequence = self.counters.published;
+        let header = ChunkHeader::for_chunk(
+            self.run_id_hash,
+            self.actor_id,
+            sequence,
+            policy_version,
+            flags,
+            &layout,
+            summary,
+        );
+        let mut bytes = Vec::with_capacity(payload.len() * 4);
+        payload_to_le_bytes(payload, &mut bytes);
+        let message = pb::TrajectoryChunk {
+            header: Bytes::copy_from_slice(&header.to_le_bytes()),
+            payload: Bytes::from(bytes),
+        };
+        let size = message.header.len() + message.payload.len();
+        if size > self.max_message_bytes {
+            return Err(GrpcLinkError::MessageTooLarge {
+                bytes: size,
+                limit: self.max_message_bytes,
+            });
+        }
+        let tx = self.push_stream();
+        let send_timeout = self.send_timeout;
+        let sent = self
+            .handle
+            .block_on(async move { tokio::time::timeout(send_timeout, tx.send(message)).await });
+        match sent {
+            Ok(Ok(())) => {
+                self.counters.published += 1;
+                Ok(sequence)
+            }
+            Ok(Err(_)) => {
+                self.counters.not_delivered += 1;
+                let reason = self.close_push_stream();
+                std::thread::sleep(REOPEN_PAUSE);
+                Err(GrpcLinkError::NotDelivered {
+                    url: self.url.clone(),
+                    sequence,
+                    reason,
+                })
+            }
+            Err(_) => {
+                self.counters.timed_out += 1;
+                Err(GrpcLinkError::DeliveryTimedOut {
+                    url: self.url.clone(),
+                    sequence,
+                    waited_ms: send_timeout.as_millis() as u64,
+                })
+            }
+        }
+    }
+
+    /// The sender of the open push stream, opening one first if there is none.
+    fn push_stream(&mut self) -> mpsc::Sender<pb::TrajectoryChunk> {
+        if let Some(push) = &self.push {
+            return push.tx.clone();
+        }
+        // One chunk in flight: `send` waits while the stream (and HTTP/2 flow control) has not
+        // taken the previous one, which is the backpressure of this route.
+        let (tx, rx) = mpsc::channel(1);
+        let mut client = self.client.clone();
+        let call = self.handle.spawn(async move {
+            client
+                .push_chunks(ReceiverStream::new(rx))
+                .await
+                .map(tonic::Response::into_inner)
+        });
+        self.counters.streams_opened += 1;
+        self.push = Some(PushStream {
+            tx: tx.clone(),
+            call,
+        });
+        tx
+    }
+
+    /// Drops the push stream and says why it ended.
+    fn close_push_stream(&mut self) -> String {
+        let Some(push) = self.push.take() else {
+            return "no stream".to_owned();
+        };
+        drop(push.tx);
+        match self.handle.block_on(push.call) {
+            Ok(Ok(response)) => format!(
+                "the learner closed the stream after {} chunks",
+                response.chunks_forwarded
+            ),
+            Ok(Err(status)) => status.to_string(),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    /// Closes the push stream cleanly (the learner answers with the chunks it took) and stops
+    /// following the policy. Returns that count, if the learner answered.
+    pub fn close(mut self) -> Option<u64> {
+        self.policy_task.abort();
+        let push = self.push.take()?;
+        drop(push.tx);
+        match self.handle.block_on(push.call) {
+            Ok(Ok(response)) => Some(response.chunks_forwarded),
+            _ => None,
+        }
+    }
+}
+
+impl Drop for GrpcLink {
+    fn drop(&mut self) {
+        self.policy_task.abort();
+    }
+}
+
+/// Follows `SubscribePolicy` for as long as anyone holds the link: validates every message
+/// and publishes accepted weights to `tx`; subscribes again when the stream ends or fails.
+async fn follow_policy(
+    mut client: TrajectoryIngestClient<Channel>,
+    actor_id: u32,
+    run_id_hash: u64,
+    num_params: usize,
+    tx: watch::Sender<Option<Arc<Weights>>>,
+    counters: Arc<Mutex<PolicyCounters>>,
+) {
+    let count = |f: &dyn Fn(&mut PolicyCounters)| {
+        if let Ok(mut c) = counters.lock() {
+            f(&mut c);
+        }
+    };
+    while !tx.is_closed() {
+        match client
+            .subscribe_policy(pb::SubscribePolicyRequest { actor_id })
+            .await
+        {
+            Ok(response) => {
+                let mut stream = response.into_inner();
+                loop {
+                    let message = match stream.message().await {
+                        Ok(Some(message)) => message,
+                        Ok(None) => break,
+                        Err(status) => {
+                            tracing::warn!(actor_id, %status, "policy stream failed");
+                            break;
+                        }
+                    };
+                    count(&|c| c.received += 1);
+                    match decode_weights(&message, run_id_hash, num_params) {
+                        Ok(weights) => {
+                            count(&|c| c.accepted += 1);
+                            tx.send_replace(Some(Arc::new(weights)));
+                        }
+                        Err(reason) => {
+                            count(&|c| c.rejected += 1);
+                            tracing::warn!(actor_id, "rejected policy weights: {reason}");
+                        }
+                    }
+                }
+            }
+            Err(status) => {
+                tracing::warn!(actor_id, %status, "cannot subscribe to the learner's policy");
+            }
+        }
+        // A pause, not a synchronisation: the learner may be restarting.
+        tokio::time::sleep(RESUBSCRIBE_PAUSE).await;
+    }
+}
+
+/// Why a weights message was ignored.
+#[derive(Debug, thiserror::Error)]
+enum WeightsRejected {
+    #[error("malformed weights message: field = {0}")]
+    Malformed(&'static str),
+    #[error(transparent)]
+    Policy(#[from] PolicyRejected),
+}
+
+fn decode_weights(
+    message: &pb::PolicyWeights,
+    run_id_hash: u64,
+    num_params: usize,
+) -> Result<Weights, WeightsRejected> {
+    let header =
+        PolicyHeader::from_le_bytes(&message.header).ok_or(WeightsRejected::Malformed("header"))?;
+    let mut values = Vec::new();
+    if !payload_from_le_bytes(&message.weights, &mut values) {
+        return Err(WeightsRejected::Malformed("weights"));
+    }
+    check_policy(&header, &values, run_id_hash, num_params)?;
+    Ok(Weights {
+        version: header.policy_version,
+        values,
+    })
+}

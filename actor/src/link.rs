@@ -1,0 +1,162 @@
+//! How an actor reaches its learner: iceoryx2 shared memory on the same host (the default), or
+//! the learner's gRPC ingest service from another host (`transport.learner_grpc`). The actor
+//! loop is the same for both; only where weights come from and chunks go differs.
+
+use crate::grpc::{GrpcLink, GrpcLinkError};
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::transport::{
+    ChunkDims, ChunkFlags, EpisodeSummary, PolicySubscriber, TrajectoryPublisher, TransportError,
+    TransportNode,
+};
+use std::time::Duration;
+
+/// A publish that failed; [`LinkError::is_retryable`] says whether to send the same chunk again.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// Shared memory failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The gRPC link failed.
+    #[error(transparent)]
+    Grpc(#[from] GrpcLinkError),
+}
+
+impl LinkError {
+    /// Whether publishing the same data again may succeed.
+    pub fn is_retryable(&self) -> bool {
+        match self {
+            LinkError::Transport(e) => e.is_retryable(),
+            LinkError::Grpc(e) => e.is_retryable(),
+        }
+    }
+}
+
+/// Same host: the iceoryx2 ports of an actor.
+#[derive(Debug)]
+pub struct SharedMemoryLink {
+    /// Weights in.
+    subscriber: PolicySubscriber,
+    /// Chunks out.
+    publisher: TrajectoryPublisher,
+    /// Weight vector length (to subscribe again).
+    num_params: usize,
+    /// The process's node; must outlive the ports above (declared last, dropped last).
+    node: TransportNode,
+}
+
+/// The actor's end of the chunk and weight streams.
+#[derive(Debug)]
+pub enum Link {
+    /// Same host: iceoryx2 services of the run.
+    SharedMemory(Box<SharedMemoryLink>),
+    /// Another host: the learner's gRPC ingest service.
+    Grpc(Box<GrpcLink>),
+}
+
+impl Link {
+    /// Opens the link `config` asks for: gRPC when `transport.learner_grpc` is set, otherwise
+    /// shared memory. gRPC needs a tokio runtime (`Handle::try_current`).
+    pub fn open(
+        config: &RunConfig,
+        actor_id: u32,
+        max_dims: ChunkDims,
+        num_params: usize,
+        runtime: Option<&tokio::runtime::Handle>,
+    ) -> Result<Link, crate::ActorError> {
+        if let Some(url) = &config.transport.learner_grpc {
+            let handle = runtime.ok_or(crate::ActorError::NoRuntime)?;
+            let link = GrpcLink::connect(
+                handle,
+                &config.transport,
+                url,
+                actor_id,
+                max_dims,
+                num_params,
+            )?;
+            return Ok(Link::Grpc(Box::new(link)));
+        }
+        let node = TransportNode::create(
+            &config.transport,
+            config.actors.count,
+            &format!("actor-{actor_id}"),
+        )?;
+        let subscriber = PolicySubscriber::create(&node, num_params)?;
+        let publisher = TrajectoryPublisher::create(&node, actor_id, max_dims)?;
+        Ok(Link::SharedMemory(Box::new(SharedMemoryLink {
+            subscriber,
+            publisher,
+            num_params,
+            node,
+        })))
+    }
+
+    /// Which route, for logs.
+    pub fn route(&self) -> &'static str {
+        match self {
+            Link::SharedMemory(_) => "iceoryx2",
+            Link::Grpc(_) => "grpc",
+        }
+    }
+
+    /// Blocks until weights of version `>= min_version` are here or `timeout` passed.
+    pub fn wait_for_version(
+        &mut self,
+        min_version: u64,
+        timeout: Duration,
+    ) -> Result<Option<(u64, &[f32])>, TransportError> {
+        match self {
+            Link::SharedMemory(shm) => Ok(shm
+                .subscriber
+                .wait_for_version(min_version, timeout)?
+                .map(|view| (view.version(), view.weights()))),
+            Link::Grpc(link) => Ok(link.wait_for_version(min_version, timeout)),
+        }
+    }
+
+    /// Subscribes to the weights again (shared memory: a new join announcement the learner
+    /// answers; gRPC re-subscribes on its own whenever its stream ends, so nothing to do).
+    pub fn resubscribe(&mut self) -> Result<(), TransportError> {
+        if let Link::SharedMemory(shm) = self {
+            shm.subscriber = PolicySubscriber::create(&shm.node, shm.num_params)?;
+        }
+        Ok(())
+    }
+
+    /// Publishes one chunk; its sequence number.
+    pub fn publish(
+        &mut self,
+        steps_per_env: u32,
+        payload: &[f32],
+        policy_version: u64,
+        flags: ChunkFlags,
+        summary: EpisodeSummary,
+    ) -> Result<u64, LinkError> {
+        match self {
+            Link::SharedMemory(shm) => Ok(shm.publisher.publish_with_summary(
+                steps_per_env,
+                payload,
+                policy_version,
+                flags,
+                summary,
+            )?),
+            Link::Grpc(link) => {
+                Ok(link.publish(steps_per_env, payload, policy_version, flags, summary)?)
+            }
+        }
+    }
+
+    /// Chunks delivered so far.
+    pub fn published(&self) -> u64 {
+        match self {
+            Link::SharedMemory(shm) => shm.publisher.counters().published,
+            Link::Grpc(link) => link.counters().published,
+        }
+    }
+
+    /// Closes the link; a gRPC push stream is ended cleanly so the learner has every chunk.
+    pub fn close(self) {
+        if let Link::Grpc(link) = self {
+            link.close();
+        }
+    }
+}
