@@ -467,3 +467,47 @@ fn decode_weights(
         values,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn message(header: &PolicyHeader, weights: &[f32]) -> pb::PolicyWeights {
+        let mut bytes = Vec::new();
+        payload_to_le_bytes(weights, &mut bytes);
+        pb::PolicyWeights {
+            header: Bytes::copy_from_slice(&header.to_le_bytes()),
+            weights: Bytes::from(bytes),
+        }
+    }
+
+    #[test]
+    fn weights_are_decoded_and_checked_like_shared_memory_ones() {
+        let header = PolicyHeader::new(11, 4, 3);
+        let w = decode_weights(&message(&header, &[1.0, -2.0, 0.5]), 11, 3).unwrap();
+        assert_eq!((w.version, w.values), (4, vec![1.0, -2.0, 0.5]));
+        assert!(matches!(
+            decode_weights(&message(&header, &[1.0, 2.0]), 11, 3),
+            Err(WeightsRejected::Policy(PolicyRejected::ParamCount {
+                payload: 2,
+                ..
+            }))
+        ));
+        assert!(matches!(
+            decode_weights(&message(&header, &[1.0, 2.0, 3.0]), 12, 3),
+            Err(WeightsRejected::Policy(PolicyRejected::WrongRun { .. }))
+        ));
+        let mut short = message(&header, &[1.0, 2.0, 3.0]);
+        short.header = short.header.slice(..31);
+        assert!(matches!(
+            decode_weights(&short, 11, 3),
+            Err(WeightsRejected::Malformed("header"))
+        ));
+        let mut ragged = message(&header, &[1.0, 2.0, 3.0]);
+        ragged.weights = ragged.weights.slice(..11);
+        assert!(matches!(
+            decode_weights(&ragged, 11, 3),
+            Err(WeightsRejected::Malformed("weights"))
+        ));
+    }
+}

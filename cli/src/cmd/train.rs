@@ -209,16 +209,18 @@ async fn read_address(
     }
 }
 
-/// Runs `pegmarl train`.
-pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
-    let config = resolve_config(&args)?;
-    let run_dir = &args.run_dir;
-    if !args.resume && run_dir.join("metrics.csv").exists() {
-        bail!(
-            "run directory {} already holds a run (metrics.csv); pass --resume to continue it or choose a new directory",
-            run_dir.display()
-        );
-    }
+/// Starts the discriminator service (unless mode = mappo), the learner and
+/// `config.actors.count` actors as processes of this executable on `config` (already resolved:
+/// its run id and iceoryx2 prefix are the run's own), follows the learner's progress until it
+/// is done or Ctrl-C, stops everything and writes `summary.json` into `run_dir`. Returns the
+/// summary (learner and actor reports). `pegmarl train` and `pegmarl bench train` both launch
+/// runs through here.
+pub async fn launch(
+    config: &RunConfig,
+    run_dir: &Path,
+    resume: bool,
+    show_progress: bool,
+) -> anyhow::Result<serde_json::Value> {
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let config_path = run_dir.join("config.toml");
@@ -268,7 +270,7 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     if let Some(e) = &endpoint {
         a.extend(["--discriminator".to_owned(), e.clone()]);
     }
-    if args.resume {
+    if resume {
         a.push("--resume".into());
     }
     let mut learner = spawn(&exe, "learner", &a, &logs, true)?;
@@ -287,10 +289,10 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     tracing::info!(run_dir = %run_dir.display(), scenario = %config.scenario, mode = %config.mode, actors = config.actors.count, "training started");
 
     // 3. Progress from the learner's JSON lines until it exits or Ctrl-C.
-    let bar = if args.no_progress {
-        ProgressBar::hidden()
-    } else {
+    let bar = if show_progress {
         ProgressBar::new(config.total_env_steps)
+    } else {
+        ProgressBar::hidden()
     };
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}")
@@ -365,6 +367,20 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
         run_dir.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,
     )?;
+    Ok(summary)
+}
+
+/// Runs `pegmarl train`.
+pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&args)?;
+    let run_dir = &args.run_dir;
+    if !args.resume && run_dir.join("metrics.csv").exists() {
+        bail!(
+            "run directory {} already holds a run (metrics.csv); pass --resume to continue it or choose a new directory",
+            run_dir.display()
+        );
+    }
+    let summary = launch(&config, run_dir, args.resume, !args.no_progress).await?;
     crate::cmd::plot::plot_run(run_dir, &config)?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

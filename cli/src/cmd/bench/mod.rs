@@ -6,6 +6,7 @@
 pub mod discriminator;
 pub mod envs;
 pub mod nn;
+pub mod train;
 pub mod transport;
 
 use clap::Subcommand;
@@ -20,6 +21,9 @@ pub enum BenchCommand {
     Envs(envs::EnvsArgs),
     /// Transport: one lava-4 trajectory chunk through iceoryx2 (publish, receive, validate).
     Transport(transport::TransportArgs),
+    /// A real short training run (service, learner, actor processes) end to end: env steps/s,
+    /// the per-iteration time breakdown, and one of its chunks over iceoryx2 vs gRPC.
+    Train(train::TrainBenchArgs),
     /// The discriminator gRPC service over loopback: ShapedReward/Update throughput and
     /// small-request latency under 1, 16 and 64 concurrent clients.
     Discriminator(discriminator::DiscriminatorArgs),
@@ -32,6 +36,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Envs(args) => envs::run(args),
         BenchCommand::Transport(args) => transport::run(&args),
         BenchCommand::Discriminator(args) => discriminator::run(&args),
+        BenchCommand::Train(args) => train::run(&args),
     }
 }
 

@@ -60,7 +60,7 @@ fn lava4(envs: u32, steps: u32) -> ChunkDims {
 }
 
 /// A chunk with plausible, valid contents.
-fn chunk_payload(layout: &ChunkLayout, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {
+pub(crate) fn chunk_payload(layout: &ChunkLayout, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {
     let mut data: Vec<f32> = (0..layout.total_len())
         .map(|_| rng.random_range(0.0..1.0))
         .collect();
@@ -68,7 +68,7 @@ fn chunk_payload(layout: &ChunkLayout, rng: &mut Xoshiro256PlusPlus) -> Vec<f32>
         .sections_mut(&mut data)
         .expect("buffer sized by its layout");
     for a in s.actions.iter_mut() {
-        *a = rng.random_range(0..5) as f32;
+        *a = rng.random_range(0..layout.dims().num_actions) as f32;
     }
     for l in s.log_probs.iter_mut() {
         *l = -rng.random_range(0.0..3.0f32);
