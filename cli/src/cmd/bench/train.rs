@@ -8,7 +8,10 @@
 //! - `env_steps_per_s`: env steps trained per second of wall time from the end of the first
 //!   iteration to the end of the last (the first one also waits for every process to start);
 //! - `rollout_s`, `transport_s`, `discriminator_s`, `ppo_s`: the per-iteration wall-time
-//!   breakdown, means over the same iterations (see `IterationMetrics`).
+//!   breakdown, means over the same iterations (see `IterationMetrics`);
+//! - `processes_cpu_s`: CPU time (user + system) of all the run's processes, start-up
+//!   included, and `env_steps_per_processes_cpu_s`: env steps per such second — on a shared
+//!   machine the wall-clock rate includes time spent waiting for a core, this one does not.
 //!
 //! Then, in this process, the same lava chunk (the run's share size: `envs_per_actor` envs ×
 //! `share_steps_per_env` steps) is delivered `--deliveries` times over each route, and the
@@ -94,8 +97,11 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     }
     let runtime = tokio::runtime::Runtime::new()?;
     let launched = Instant::now();
+    let cpu_before = children_cpu_seconds();
     let summary = runtime.block_on(crate::cmd::train::launch(&config, &run_dir, false, false))?;
     let launch_wall_s = launched.elapsed().as_secs_f64();
+    // Every child has been waited for by now, so its CPU time is in the count.
+    let processes_cpu_s = children_cpu_seconds() - cpu_before;
     ensure!(
         summary["learner"]["chunks_rejected"] == 0,
         "the run rejected chunks: {summary}"
@@ -150,6 +156,8 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         "grpc_over_iceoryx2": grpc_us / iceoryx2_us,
         "chunk_bytes": CHUNK_HEADER_BYTES + layout.total_len() * 4,
         "launch_wall_s": launch_wall_s,
+        "processes_cpu_s": processes_cpu_s,
+        "env_steps_per_processes_cpu_s": last.env_steps as f64 / processes_cpu_s.max(1e-9),
     });
     if args.json {
         println!("{}", serde_json::to_string(&figures)?);
@@ -159,6 +167,20 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// User + system CPU seconds of every child process this process has waited for.
+fn children_cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes into the zeroed struct we pass; RUSAGE_CHILDREN is valid.
+    let usage = unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        if libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) != 0 {
+            return f64::NAN;
+        }
+        usage
+    };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    seconds(usage.ru_utime) + seconds(usage.ru_stime)
 }
 
 /// The rows of a run's `metrics.csv` (empty cells, i.e. quantities the mode does not produce,
