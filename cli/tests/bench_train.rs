@@ -1,0 +1,57 @@
+//! `pegmarl bench train` end to end on a tiny run: the real launcher, learner and actor
+//! processes (mappo, so no discriminator service), then the chunk over both routes.
+
+use std::process::Command;
+
+#[test]
+fn bench_train_prints_one_json_object_with_every_figure() {
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args([
+            "bench",
+            "train",
+            "--scenario",
+            "lava-2",
+            "--mode",
+            "mappo",
+            "--actors",
+            "2",
+            "--steps",
+            "16384",
+            "--deliveries",
+            "10",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "bench train failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(stdout.lines().count(), 1, "exactly one line: {stdout}");
+    let figures: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(figures["scenario"], "lava-2");
+    assert_eq!(figures["mode"], "mappo");
+    assert_eq!(figures["actors"], 2);
+    // The preset's 4096-step iterations: exactly 4 of them.
+    assert_eq!(figures["steps"], 16384);
+    assert_eq!(figures["iterations"], 4);
+    for key in [
+        "env_steps_per_s",
+        "rollout_s",
+        "transport_s",
+        "ppo_s",
+        "iceoryx2_chunk_us",
+        "grpc_chunk_us",
+        "processes_cpu_s",
+    ] {
+        let value = figures[key].as_f64().unwrap_or(f64::NAN);
+        assert!(value.is_finite() && value > 0.0, "{key} = {value}: {figures}");
+    }
+    // mappo calls no discriminator service: only skipping the call is timed.
+    let discriminator_s = figures["discriminator_s"].as_f64().unwrap();
+    assert!((0.0..1e-3).contains(&discriminator_s), "{figures}");
+    // lava-2 share: 16 envs x 128 steps of (G=4, N=2, O=4, P=2): 128*16*(4+8+4+2+8)+16*(4+8).
+    assert_eq!(figures["chunk_bytes"], 104 + 4 * (128 * 16 * 26 + 16 * 12));
+}
