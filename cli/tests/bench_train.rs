@@ -47,7 +47,10 @@ fn bench_train_prints_one_json_object_with_every_figure() {
         "processes_cpu_s",
     ] {
         let value = figures[key].as_f64().unwrap_or(f64::NAN);
-        assert!(value.is_finite() && value > 0.0, "{key} = {value}: {figures}");
+        assert!(
+            value.is_finite() && value > 0.0,
+            "{key} = {value}: {figures}"
+        );
     }
     // mappo calls no discriminator service: only skipping the call is timed.
     let discriminator_s = figures["discriminator_s"].as_f64().unwrap();

@@ -640,6 +640,43 @@ mod tests {
     }
 
     #[test]
+    fn a_message_limit_below_the_largest_chunk_is_refused_at_start() {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let config = transport("limit");
+        let node = TransportNode::create(&config, 1, "learner").unwrap();
+        let mut endpoint = LearnerEndpoint::create(&node, dims(), 0..=0, NUM_PARAMS).unwrap();
+        let payload_len = ChunkLayout::new(dims()).unwrap().total_len();
+        let needed = chunk_message_bytes(payload_len);
+        let start = |limit: usize, endpoint: &mut LearnerEndpoint| {
+            let listener = runtime.block_on(TcpListener::bind("127.0.0.1:0")).unwrap();
+            IngestServer::start(
+                runtime.handle(),
+                listener,
+                endpoint.open_remote_inbox(1).unwrap(),
+                node.run_id_hash(),
+                payload_len,
+                NUM_PARAMS,
+                limit,
+            )
+        };
+        let err = start(needed - 1, &mut endpoint).unwrap_err();
+        assert_eq!(
+            (err.what, err.needed, err.limit),
+            ("chunk", needed, needed - 1)
+        );
+        assert!(
+            err.to_string().contains("transport.grpc_max_message_bytes"),
+            "{err}"
+        );
+        let server = start(needed, &mut endpoint).unwrap();
+        server.shutdown_blocking(runtime.handle()).unwrap();
+    }
+
+    #[test]
     fn policy_subscribers_get_the_latest_weights_then_every_new_version() {
         let f = Fixture::new("policy");
         let run_hash = pegmarl_core::transport::run_id_hash("ingest-test");
