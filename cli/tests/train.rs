@@ -137,3 +137,45 @@ fn demonstrations_of_other_dimensions_fail_at_start_with_a_clear_message() {
         "the error names both scenarios: {stderr}"
     );
 }
+
+#[test]
+fn an_actor_over_grpc_and_one_over_shared_memory_in_one_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "mixed", "mappo", 3 * 4096);
+    let run_dir = dir.path().join("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .args(["--no-progress", "--grpc-actors", "1"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "train failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let learner = &summary["learner"];
+    assert_eq!(learner["iterations"], 3, "{summary}");
+    assert_eq!(learner["chunks_rejected"], 0, "{summary}");
+    assert_eq!(
+        learner["accepted_per_actor"],
+        serde_json::json!([[0, 3], [1, 3]]),
+        "both shares in every iteration: {summary}"
+    );
+    assert_eq!(
+        learner["chunks_remote"], 3,
+        "actor 1 came over gRPC: {summary}"
+    );
+    let log = std::fs::read_to_string(run_dir.join("logs/actor-1.log")).unwrap();
+    // The log line is `actor started ... route="grpc"` (with colour codes between the words).
+    assert!(
+        log.lines()
+            .any(|l| l.contains("actor started") && l.contains("\"grpc\"")),
+        "{log}"
+    );
+}

@@ -89,7 +89,7 @@ pub struct LearnerOptions {
     /// Continue from `<run-dir>/checkpoints/learner.ckpt`.
     pub resume: bool,
     /// Print every metrics row as one JSON line on stdout (the `pegmarl train` launcher reads
-    /// them for its progress bar).
+    /// them for its progress bar), and first, when serving gRPC, `{"grpc_addr": "HOST:PORT"}`.
     pub progress_json: bool,
 }
 
@@ -250,6 +250,12 @@ fn run_blocking(
         )?),
         None => None,
     };
+    if let (Some(server), true) = (&remote, options.progress_json) {
+        println!(
+            "{}",
+            serde_json::json!({ "grpc_addr": server.local_addr().to_string() })
+        );
+    }
     publish_policy(
         &mut endpoint,
         remote.as_ref(),

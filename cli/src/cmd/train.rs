@@ -49,6 +49,10 @@ pub struct TrainArgs {
     /// No progress bar (e.g. in scripts); progress is still logged.
     #[arg(long)]
     no_progress: bool,
+    /// Of the actors, how many reach the learner over its gRPC ingest service (on loopback)
+    /// instead of shared memory, as actors on other hosts do.
+    #[arg(long, default_value_t = 0)]
+    grpc_actors: u32,
 }
 
 /// A spawned child process with a name for messages.
@@ -214,13 +218,21 @@ async fn read_address(
 /// its run id and iceoryx2 prefix are the run's own), follows the learner's progress until it
 /// is done or Ctrl-C, stops everything and writes `summary.json` into `run_dir`. Returns the
 /// summary (learner and actor reports). `pegmarl train` and `pegmarl bench train` both launch
-/// runs through here.
+/// runs through here. The last `grpc_actors` actors reach the learner over its gRPC ingest
+/// service on loopback instead of shared memory (the route of actors on other hosts).
 pub async fn launch(
     config: &RunConfig,
     run_dir: &Path,
     resume: bool,
     show_progress: bool,
+    grpc_actors: u32,
 ) -> anyhow::Result<serde_json::Value> {
+    if grpc_actors > config.actors.count {
+        bail!(
+            "--grpc-actors {grpc_actors} exceeds actors.count = {}",
+            config.actors.count
+        );
+    }
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let config_path = run_dir.join("config.toml");
@@ -273,10 +285,21 @@ pub async fn launch(
     if resume {
         a.push("--resume".into());
     }
+    if grpc_actors > 0 {
+        a.extend(["--grpc-bind".to_owned(), "127.0.0.1:0".into()]);
+    }
     let mut learner = spawn(&exe, "learner", &a, &logs, true)?;
+    let stdout = learner.child.stdout.take().context("learner stdout")?;
+    let mut lines = BufReader::new(stdout).lines();
+    // The learner announces its gRPC address before it publishes the first weights.
+    let learner_grpc = if grpc_actors > 0 {
+        Some(read_grpc_url(&mut lines, &logs, Duration::from_secs(60)).await?)
+    } else {
+        None
+    };
     let mut actors = Vec::new();
     for id in 0..config.actors.count {
-        let a = vec![
+        let mut a = vec![
             "actor".to_owned(),
             "--config".into(),
             cfg.clone(),
@@ -284,6 +307,12 @@ pub async fn launch(
             id.to_string(),
             "--report-json".into(),
         ];
+        // The last `grpc_actors` ids take the gRPC route.
+        if let Some(url) = &learner_grpc
+            && id >= config.actors.count - grpc_actors
+        {
+            a.extend(["--learner-grpc".to_owned(), url.clone()]);
+        }
         actors.push(spawn(&exe, &format!("actor-{id}"), &a, &logs, true)?);
     }
     tracing::info!(run_dir = %run_dir.display(), scenario = %config.scenario, mode = %config.mode, actors = config.actors.count, "training started");
@@ -299,8 +328,6 @@ pub async fn launch(
             .expect("static template")
             .progress_chars("=> "),
     );
-    let stdout = learner.child.stdout.take().context("learner stdout")?;
-    let mut lines = BufReader::new(stdout).lines();
     let mut report = None;
     let mut interrupted = false;
     let ctrl_c = pegmarl_core::process::shutdown_signal();
@@ -370,6 +397,36 @@ pub async fn launch(
     Ok(summary)
 }
 
+/// Reads the learner's stdout until its `{"grpc_addr": ...}` line; the URL actors connect to.
+async fn read_grpc_url(
+    lines: &mut tokio::io::Lines<BufReader<tokio::process::ChildStdout>>,
+    logs: &Path,
+    patience: Duration,
+) -> anyhow::Result<String> {
+    let read = async {
+        while let Some(line) = lines.next_line().await? {
+            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
+                && let Some(addr) = v["grpc_addr"].as_str()
+            {
+                return Ok(Some(format!("http://{addr}")));
+            }
+        }
+        Ok::<_, std::io::Error>(None)
+    };
+    match tokio::time::timeout(patience, read).await {
+        Ok(Ok(Some(url))) => Ok(url),
+        Ok(Ok(None)) => bail!(
+            "the learner exited before serving grpc: {}",
+            log_tail(logs, "learner")
+        ),
+        Ok(Err(e)) => Err(e).context("reading the learner's output"),
+        Err(_) => bail!(
+            "the learner did not serve grpc within {patience:?}: {}",
+            log_tail(logs, "learner")
+        ),
+    }
+}
+
 /// Runs `pegmarl train`.
 pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args)?;
@@ -380,7 +437,14 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
             run_dir.display()
         );
     }
-    let summary = launch(&config, run_dir, args.resume, !args.no_progress).await?;
+    let summary = launch(
+        &config,
+        run_dir,
+        args.resume,
+        !args.no_progress,
+        args.grpc_actors,
+    )
+    .await?;
     crate::cmd::plot::plot_run(run_dir, &config)?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

@@ -98,7 +98,9 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let runtime = tokio::runtime::Runtime::new()?;
     let launched = Instant::now();
     let cpu_before = children_cpu_seconds();
-    let summary = runtime.block_on(crate::cmd::train::launch(&config, &run_dir, false, false))?;
+    let summary = runtime.block_on(crate::cmd::train::launch(
+        &config, &run_dir, false, false, 0,
+    ))?;
     let launch_wall_s = launched.elapsed().as_secs_f64();
     // Every child has been waited for by now, so its CPU time is in the count.
     let processes_cpu_s = children_cpu_seconds() - cpu_before;
