@@ -31,8 +31,11 @@ use tonic::transport::{Channel, Endpoint};
 /// about a megabyte.
 const STREAM_WINDOW_BYTES: u32 = 8 << 20;
 const CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
-/// Pause before subscribing again after the policy stream ended or failed.
+/// Pause before subscribing again after the policy stream ended or failed; doubled after
+/// every failed attempt up to [`RESUBSCRIBE_PAUSE_MAX`], so a learner that is gone for long is
+/// not hammered (nor the log filled).
 const RESUBSCRIBE_PAUSE: Duration = Duration::from_millis(200);
+const RESUBSCRIBE_PAUSE_MAX: Duration = Duration::from_secs(5);
 /// Pause after a push stream ended, before the caller's retry opens the next one: a learner
 /// that is down refuses connections at once, and retries should not spin.
 const REOPEN_PAUSE: Duration = Duration::from_millis(100);
@@ -403,12 +406,14 @@ async fn follow_policy(
             f(&mut c);
         }
     };
+    let mut pause = RESUBSCRIBE_PAUSE;
     while !tx.is_closed() {
         match client
             .subscribe_policy(pb::SubscribePolicyRequest { actor_id })
             .await
         {
             Ok(response) => {
+                pause = RESUBSCRIBE_PAUSE;
                 let mut stream = response.into_inner();
                 loop {
                     let message = match stream.message().await {
@@ -433,11 +438,14 @@ async fn follow_policy(
                 }
             }
             Err(status) => {
-                tracing::warn!(actor_id, %status, "cannot subscribe to the learner's policy");
+                tracing::warn!(actor_id, %status, retry_in_ms = pause.as_millis() as u64, "cannot subscribe to the learner's policy");
+                // A pause, not a synchronisation: the learner may be restarting.
+                tokio::time::sleep(pause).await;
+                pause = (pause * 2).min(RESUBSCRIBE_PAUSE_MAX);
+                continue;
             }
         }
-        // A pause, not a synchronisation: the learner may be restarting.
-        tokio::time::sleep(RESUBSCRIBE_PAUSE).await;
+        tokio::time::sleep(pause).await;
     }
 }
 

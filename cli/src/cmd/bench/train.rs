@@ -3,7 +3,8 @@
 //!
 //! The run is launched exactly as `pegmarl train` launches it (the discriminator service,
 //! learner and `--actors` actor processes of this executable, iceoryx2 under a prefix of the
-//! benchmark's own), for `--steps` env steps. Figures, from the run's `metrics.csv`:
+//! benchmark's own; the last `--grpc-actors` of them over the learner's gRPC route instead),
+//! for `--steps` env steps. Figures, from the run's `metrics.csv`:
 //!
 //! - `env_steps_per_s`: env steps trained per second of wall time from the end of the first
 //!   iteration to the end of the last (the first one also waits for every process to start);
@@ -56,6 +57,10 @@ pub struct TrainBenchArgs {
     /// Actor processes.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=64))]
     actors: u32,
+    /// Of the actors, how many reach the learner over its gRPC ingest service (loopback)
+    /// instead of shared memory.
+    #[arg(long, default_value_t = 0)]
+    grpc_actors: u32,
     /// Env steps to train for (the preset's 4096-step iterations: 500,000 is 123 of them).
     #[arg(long, default_value_t = 500_000, value_parser = clap::value_parser!(u64).range(16_384..=100_000_000))]
     steps: u64,
@@ -99,7 +104,11 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let launched = Instant::now();
     let cpu_before = children_cpu_seconds();
     let summary = runtime.block_on(crate::cmd::train::launch(
-        &config, &run_dir, false, false, 0,
+        &config,
+        &run_dir,
+        false,
+        false,
+        args.grpc_actors,
     ))?;
     let launch_wall_s = launched.elapsed().as_secs_f64();
     // Every child has been waited for by now, so its CPU time is in the count.
@@ -107,6 +116,12 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     ensure!(
         summary["learner"]["chunks_rejected"] == 0,
         "the run rejected chunks: {summary}"
+    );
+    let chunks_remote = summary["learner"]["chunks_remote"].as_u64().unwrap_or(0);
+    ensure!(
+        (chunks_remote > 0) == (args.grpc_actors > 0),
+        "{chunks_remote} chunks came over grpc with --grpc-actors {}: {summary}",
+        args.grpc_actors
     );
     let rows = read_metrics(&run_dir.join("metrics.csv"))?;
     ensure!(
@@ -146,6 +161,7 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         "scenario": args.scenario,
         "mode": args.mode.as_str(),
         "actors": args.actors,
+        "grpc_actors": args.grpc_actors,
         "steps": last.env_steps,
         "iterations": rows.len(),
         "env_steps_per_s": env_steps_per_s,
