@@ -640,6 +640,53 @@ mod tests {
     }
 
     #[test]
+    fn an_actor_whose_stream_breaks_rejoins_on_a_new_stream() {
+        let mut f = Fixture::new("rejoin");
+        let layout = ChunkLayout::new(dims()).unwrap();
+        let header = |sequence| {
+            ChunkHeader::for_chunk(
+                pegmarl_core::transport::run_id_hash("ingest-test"),
+                2,
+                sequence,
+                0,
+                ChunkFlags::END_OF_SHARE,
+                &layout,
+                EpisodeSummary::default(),
+            )
+        };
+        // A stream that delivers one chunk, then dies without ending (the actor was killed).
+        let (tx, rx) = mpsc::channel(1);
+        let mut client = f.client();
+        let call = f
+            .runtime
+            .spawn(async move { client.push_chunks(ReceiverStream::new(rx)).await });
+        f.runtime
+            .block_on(tx.send(encode_chunk(&header(0), &payload(&layout))))
+            .unwrap();
+        let first = f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap();
+        assert_eq!(first.header().sequence, 0);
+        drop(first);
+        call.abort();
+        drop(tx);
+        // The restarted actor numbers its chunks from 0 again, on a new stream.
+        assert_eq!(
+            f.push(vec![
+                encode_chunk(&header(0), &payload(&layout)),
+                encode_chunk(&header(1), &payload(&layout)),
+            ])
+            .unwrap(),
+            2
+        );
+        for sequence in [0, 1] {
+            let chunk = f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap();
+            assert_eq!(chunk.header().sequence, sequence);
+        }
+        let a = &f.endpoint.trajectories().counters().per_actor[&2];
+        assert_eq!((a.accepted, a.restarts, a.sequence_gaps), (3, 1, 0));
+        assert_eq!(f.server().counters().streams.load(Ordering::Relaxed), 2);
+    }
+
+    #[test]
     fn a_message_limit_below_the_largest_chunk_is_refused_at_start() {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
