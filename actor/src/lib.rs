@@ -166,12 +166,13 @@ pub fn run_blocking(
                 resubscribe_after
             };
             if waiting_since.elapsed() >= patience {
-                tracing::warn!(
-                    actor_id,
-                    policy_version = next_version,
-                    "no weights for a while, subscribing again"
-                );
-                link.resubscribe()?;
+                if link.resubscribe()? {
+                    tracing::warn!(
+                        actor_id,
+                        policy_version = next_version,
+                        "no weights for a while, subscribed again"
+                    );
+                }
                 waiting_since = Instant::now();
             }
             continue;

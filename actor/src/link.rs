@@ -113,13 +113,17 @@ impl Link {
         }
     }
 
-    /// Subscribes to the weights again (shared memory: a new join announcement the learner
-    /// answers; gRPC re-subscribes on its own whenever its stream ends, so nothing to do).
-    pub fn resubscribe(&mut self) -> Result<(), TransportError> {
-        if let Link::SharedMemory(shm) = self {
-            shm.subscriber = PolicySubscriber::create(&shm.node, shm.num_params)?;
+    /// Subscribes to the weights again: shared memory needs a new join announcement for the
+    /// learner to answer; the gRPC link re-subscribes on its own whenever its stream ends, so
+    /// there is nothing to do. Whether it subscribed again.
+    pub fn resubscribe(&mut self) -> Result<bool, TransportError> {
+        match self {
+            Link::SharedMemory(shm) => {
+                shm.subscriber = PolicySubscriber::create(&shm.node, shm.num_params)?;
+                Ok(true)
+            }
+            Link::Grpc(_) => Ok(false),
         }
-        Ok(())
     }
 
     /// Publishes one chunk; its sequence number.
