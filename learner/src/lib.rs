@@ -10,10 +10,12 @@
 //! [`shaping`] (the discriminator-service client), [`trainer`] (an iteration with metrics and
 //! checkpoints, independent of where rollouts come from), [`local`] (in-process rollout
 //! workers), [`metrics`] (metrics.csv/jsonl), [`presence`] (which actors an iteration waits
-//! for), [`process`] (the learner process over iceoryx2).
+//! for), [`process`] (the learner process over iceoryx2), [`ingest`] (the gRPC chunk and weight
+//! streams of actors on other hosts).
 #![deny(missing_docs)]
 
 pub mod cli;
+pub mod ingest;
 pub mod local;
 pub mod mappo;
 pub mod metrics;
@@ -23,4 +25,4 @@ pub mod process;
 pub mod shaping;
 pub mod trainer;
 
-pub use process::{LearnerOptions, LearnerReport, run};
+pub use process::{LearnerOptions, LearnerReport, run, run_with_listener};
