@@ -6,6 +6,7 @@
 //! changes. [`RunConfig::load`] parses and validates; its errors name the file and the field.
 
 mod actor;
+mod demos;
 mod discriminator;
 mod error;
 mod ppo;
@@ -13,6 +14,7 @@ mod service;
 mod transport;
 
 pub use actor::ActorConfig;
+pub use demos::{DemosConfig, SolveConfig, SuboptimalConfig};
 pub use discriminator::{DiscriminatorConfig, EtaSchedule};
 pub use error::ConfigError;
 pub use ppo::{AdamSettings, PpoConfig};

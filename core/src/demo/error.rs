@@ -48,3 +48,21 @@ impl DemoError {
         }
     }
 }
+
+/// Why demonstrations could not be recorded.
+#[derive(Debug, thiserror::Error)]
+pub enum CollectError {
+    /// The environment refused (unknown scenario, not a personalized MDP, no BFS expert, ...).
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    /// A suboptimal set is a fraction of the optimal return, which must then be positive.
+    #[error(
+        "{scenario}: the policy's mean return is {mean_return}; a suboptimal set needs a positive optimal return"
+    )]
+    NoPositiveReturn {
+        /// The personalized MDP.
+        scenario: String,
+        /// The optimal policy's mean return.
+        mean_return: f64,
+    },
+}

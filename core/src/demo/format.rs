@@ -26,6 +26,9 @@ pub const MAX_NUM_ACTIONS: u32 = 4096;
 
 const MANIFEST: &str = "manifest.json";
 
+/// Name of the optional provenance record of a set (how it was collected); readers ignore it.
+pub const PROVENANCE: &str = "collection.json";
+
 fn meta_path(dir: &Path, agent: u32) -> PathBuf {
     dir.join(format!("agent{agent}.meta.json"))
 }
@@ -132,6 +135,12 @@ pub fn write_demo_set(dir: &Path, set: &DemoSet) -> Result<(), DemoError> {
         write_agent(dir, agent)?;
     }
     write_json(&dir.join(MANIFEST), &set.manifest())
+}
+
+/// Writes `collection.json` into `dir` (which must exist): a free-form JSON record of how the set
+/// was made (source, quality, ε search, PPO training). Not part of what readers check.
+pub fn write_provenance(dir: &Path, record: &serde_json::Value) -> Result<(), DemoError> {
+    write_json(&dir.join(PROVENANCE), record)
 }
 
 /// Reads and checks `manifest.json` of a demonstration directory.

@@ -17,16 +17,20 @@
 //! [`write_demo_set`] and [`read_demo_set`] are in [`format`]; the reader streams each CSV and
 //! rejects corrupt input with an error naming the file and line.
 
+pub mod collect;
 mod error;
 pub mod expert;
 pub mod format;
+pub mod quality;
 
-pub use error::DemoError;
+pub use collect::{BfsPolicy, CollectPlan, DemoPolicy, NetworkPolicy, collect_permdp};
+pub use error::{CollectError, DemoError};
 pub use expert::bfs_demo_set;
 pub use format::{
-    AgentRowReader, DemoRow, FORMAT_VERSION, read_agent, read_demo_set, read_manifest, write_agent,
-    write_demo_set,
+    AgentRowReader, DemoRow, FORMAT_VERSION, PROVENANCE, read_agent, read_demo_set, read_manifest,
+    write_agent, write_demo_set, write_provenance,
 };
+pub use quality::{AgentCollection, EpsilonSearch, Quality, collect_agent, collect_set};
 
 use serde::{Deserialize, Serialize};
 

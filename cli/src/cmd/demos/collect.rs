@@ -1,0 +1,140 @@
+//! `pegmarl demos collect`.
+
+use anyhow::{Context, ensure};
+use clap::{Args, ValueEnum};
+use pegmarl_core::config::DemosConfig;
+use pegmarl_core::demo::{
+    AgentCollection, BfsPolicy, CollectError, DemoPolicy, DemoSet, Quality, collect_set,
+    write_demo_set, write_provenance,
+};
+use std::path::{Path, PathBuf};
+
+/// Where demonstrations come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Source {
+    /// The exact BFS shortest-path expert of each agent's personalized MDP (gridworlds).
+    Bfs,
+}
+
+/// How good the demonstrations are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum QualityArg {
+    /// The policy as it is.
+    Optimal,
+    /// ε-random actions, ε searched so the mean return is about half the optimal one
+    /// (`[suboptimal]` in --config).
+    Suboptimal,
+}
+
+impl From<QualityArg> for Quality {
+    fn from(q: QualityArg) -> Self {
+        match q {
+            QualityArg::Optimal => Quality::Optimal,
+            QualityArg::Suboptimal => Quality::Suboptimal,
+        }
+    }
+}
+
+/// Arguments of `pegmarl demos collect`.
+#[derive(Debug, Args)]
+pub struct CollectArgs {
+    /// Joint scenario, e.g. lava-4 or door-hard.
+    #[arg(long)]
+    scenario: String,
+    /// Demonstration source.
+    #[arg(long, value_enum, default_value = "bfs")]
+    source: Source,
+    /// Optimal or suboptimal demonstrations (personalized sources).
+    #[arg(long, value_enum, default_value = "optimal")]
+    quality: QualityArg,
+    /// Episodes per agent.
+    #[arg(long, default_value_t = 200)]
+    episodes: usize,
+    /// Seed (agent i uses seed + i).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Collection settings (TOML; every key optional): envs, [suboptimal], [solve], [ppo].
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output directory (created).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Runs `pegmarl demos collect`.
+pub fn run(a: CollectArgs) -> anyhow::Result<()> {
+    ensure!(a.episodes > 0, "--episodes must be at least 1");
+    let config = match &a.config {
+        Some(path) => DemosConfig::load(path)?,
+        None => DemosConfig::default(),
+    };
+    let quality = Quality::from(a.quality);
+    let (set, collections) = match a.source {
+        Source::Bfs => collect_set::<CollectError>(
+            &a.scenario,
+            quality,
+            &config,
+            a.episodes,
+            a.seed,
+            "bfs-expert",
+            |_, permdp| Ok(Box::new(BfsPolicy::new(permdp)?) as Box<dyn DemoPolicy>),
+        )
+        .with_context(|| format!("collecting BFS demonstrations for `{}`", a.scenario))?,
+    };
+    let record = provenance(&a, &config, quality, &collections, serde_json::Value::Null);
+    write_set(&a.out, &set, &record)
+}
+
+/// The `collection.json` record: the command's settings and, per agent, the achieved return and
+/// the ε search.
+fn provenance(
+    a: &CollectArgs,
+    config: &DemosConfig,
+    quality: Quality,
+    collections: &[AgentCollection],
+    training: serde_json::Value,
+) -> serde_json::Value {
+    let agents: Vec<serde_json::Value> = collections
+        .iter()
+        .map(|c| {
+            let m = c.demos.meta();
+            serde_json::json!({
+                "agent": m.agent,
+                "rows": m.rows,
+                "episodes": m.episodes,
+                "returns": m.returns,
+                "epsilon": c.search.as_ref().map_or(0.0, |s| s.epsilon),
+                "search": c.search,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "scenario": a.scenario,
+        "source": format!("{:?}", a.source).to_lowercase(),
+        "quality": quality,
+        "episodes": a.episodes,
+        "seed": a.seed,
+        "config": config,
+        "agents": agents,
+        "training": training,
+    })
+}
+
+/// Writes the set and its provenance, then prints the manifest and per-agent returns.
+fn write_set(out: &Path, set: &DemoSet, record: &serde_json::Value) -> anyhow::Result<()> {
+    write_demo_set(out, set)?;
+    write_provenance(out, record)?;
+    let returns: Vec<serde_json::Value> = set
+        .agents
+        .iter()
+        .map(|d| {
+            let m = d.meta();
+            serde_json::json!({"agent": m.agent, "rows": m.rows, "mean_return": m.returns.mean})
+        })
+        .collect();
+    println!(
+        "{}",
+        serde_json::json!({"manifest": set.manifest(), "agents": returns})
+    );
+    Ok(())
+}

@@ -1,0 +1,189 @@
+//! Demonstration collection (DESIGN §6): how rollouts are recorded, how a suboptimal set is
+//! made, and when a single-agent PPO run in a personalized MDP counts as solved.
+
+use super::error::{ConfigError, Validator};
+use super::ppo::PpoConfig;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Everything `pegmarl demos collect` needs besides the scenario, source and seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DemosConfig {
+    /// Environments stepped together while recording demonstrations (each plays a quota of
+    /// episodes fixed in advance, so long episodes are not under-represented). Default `16`.
+    pub envs: u32,
+    /// How a suboptimal set is made.
+    pub suboptimal: SuboptimalConfig,
+    /// When single-agent PPO in a personalized MDP counts as solved (`--source ppo`).
+    pub solve: SolveConfig,
+    /// PPO hyperparameters of the single-agent runs (`--source ppo`). Default: the MAPPO
+    /// defaults of `[ppo]` in a run config (DESIGN §3).
+    pub ppo: PpoConfig,
+}
+
+impl Default for DemosConfig {
+    fn default() -> Self {
+        DemosConfig {
+            envs: 16,
+            suboptimal: SuboptimalConfig::default(),
+            solve: SolveConfig::default(),
+            ppo: PpoConfig::default(),
+        }
+    }
+}
+
+/// A suboptimal set is the optimal policy with ε-random actions: at every step, with
+/// probability ε, the action is replaced by one drawn uniformly. ε is found by bisection so that
+/// the mean return is `target_fraction` of the optimal policy's mean return.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SuboptimalConfig {
+    /// Target mean return as a fraction of the optimal one (paper Table 5: ≈ 4.4 / 8.38).
+    /// Default `0.5`.
+    pub target_fraction: f64,
+    /// The search stops once the mean return is within this fraction of the optimal return of
+    /// the target. Default `0.03`.
+    pub tolerance: f64,
+    /// Episodes per evaluation of a candidate ε (always with the same seed, so candidates are
+    /// compared on common random numbers). Default `400`.
+    pub search_episodes: u32,
+    /// Most bisection steps. Default `16`.
+    pub search_steps: u32,
+}
+
+impl Default for SuboptimalConfig {
+    fn default() -> Self {
+        SuboptimalConfig {
+            target_fraction: 0.5,
+            tolerance: 0.03,
+            search_episodes: 400,
+            search_steps: 16,
+        }
+    }
+}
+
+/// Success criterion and step cap of a single-agent PPO run in a personalized MDP.
+///
+/// Every `check_every` iterations the current policy is evaluated for `eval_episodes` episodes
+/// (actions as `greedy` says); the run is solved when the success rate is at least
+/// `success_rate` and the mean return at least `return_fraction` of the scenario's optimal
+/// return where one is known (gridworld: the BFS expert's return). A run that is not solved
+/// within `max_env_steps` is an error.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolveConfig {
+    /// Success rate needed. Default `0.95`.
+    pub success_rate: f64,
+    /// Fraction of the optimal return needed (ignored where none is known). Default `0.95`.
+    pub return_fraction: f64,
+    /// Episodes of each evaluation. Default `100`.
+    pub eval_episodes: u32,
+    /// Iterations between evaluations. Default `5`.
+    pub check_every: u32,
+    /// Step cap of the run. Default `3_000_000`.
+    pub max_env_steps: u64,
+    /// Evaluate and record demonstrations with the most probable action (`true`) or by
+    /// sampling from the policy (`false`). Default `true`: a solved policy's arg-max is its
+    /// best behaviour; sampling keeps the entropy bonus's residual randomness.
+    pub greedy: bool,
+    /// Environments per iteration of the PPO run (the buffer is `ppo.buffer_steps` over them).
+    /// Default `16`.
+    pub train_envs: u32,
+}
+
+impl Default for SolveConfig {
+    fn default() -> Self {
+        SolveConfig {
+            success_rate: 0.95,
+            return_fraction: 0.95,
+            eval_episodes: 100,
+            check_every: 5,
+            max_env_steps: 3_000_000,
+            greedy: true,
+            train_envs: 16,
+        }
+    }
+}
+
+impl DemosConfig {
+    /// Reads, parses and validates a TOML file (the whole file is this struct).
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        let config: DemosConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            file: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        config.validate().map_err(|e| e.in_file(Some(path)))?;
+        Ok(config)
+    }
+
+    /// Checks every field's range; the error names the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let v = &mut Validator::default();
+        v.check(
+            (1..=4096).contains(&self.envs),
+            "envs",
+            "must be in [1, 4096]",
+        );
+        let s = &self.suboptimal;
+        v.in_open(s.target_fraction, 0.0, 1.0, "suboptimal.target_fraction");
+        v.in_open(s.tolerance, 0.0, 1.0, "suboptimal.tolerance");
+        v.check(
+            s.search_episodes >= 1,
+            "suboptimal.search_episodes",
+            "must be >= 1",
+        );
+        v.check(
+            (1..=64).contains(&s.search_steps),
+            "suboptimal.search_steps",
+            "must be in [1, 64]",
+        );
+        let p = &self.solve;
+        v.in_closed(p.success_rate, 0.0, 1.0, "solve.success_rate");
+        v.in_closed(p.return_fraction, 0.0, 1.0, "solve.return_fraction");
+        v.check(p.eval_episodes >= 1, "solve.eval_episodes", "must be >= 1");
+        v.check(p.check_every >= 1, "solve.check_every", "must be >= 1");
+        v.check(p.max_env_steps >= 1, "solve.max_env_steps", "must be >= 1");
+        v.check(
+            (1..=4096).contains(&p.train_envs),
+            "solve.train_envs",
+            "must be in [1, 4096]",
+        );
+        self.ppo.validate(v);
+        v.finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_round_trip() {
+        let c = DemosConfig::default();
+        c.validate().unwrap();
+        let text = toml::to_string_pretty(&c).unwrap();
+        let back: DemosConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, c);
+        assert_eq!(c.suboptimal.target_fraction, 0.5);
+    }
+
+    #[test]
+    fn bad_values_and_keys_name_the_field_and_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("demos.toml");
+        std::fs::write(&path, "[suboptimal]\ntarget_fraction = 1.5\n").unwrap();
+        let e = DemosConfig::load(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("demos.toml") && e.contains("suboptimal.target_fraction"),
+            "{e}"
+        );
+        std::fs::write(&path, "[solve]\nsucess_rate = 0.9\n").unwrap();
+        let e = DemosConfig::load(&path).unwrap_err().to_string();
+        assert!(e.contains("demos.toml") && e.contains("sucess_rate"), "{e}");
+    }
+}
