@@ -45,7 +45,7 @@ async fn main() -> anyhow::Result<()> {
                 );
             }
         },
-        || false,
+        |_| false,
     )
     .await?;
     Ok(())

@@ -9,13 +9,15 @@
 //! Modules: [`ppo`] (GAE, losses, the per-agent update), [`mappo`] (all agents, an iteration),
 //! [`shaping`] (the discriminator-service client), [`trainer`] (an iteration with metrics and
 //! checkpoints, independent of where rollouts come from), [`local`] (in-process rollout
-//! workers), [`metrics`] (metrics.csv/jsonl), [`process`] (the learner process over iceoryx2).
+//! workers), [`metrics`] (metrics.csv/jsonl), [`permdp`] (single-agent PPO in a personalized
+//! MDP until solved, for demonstrations), [`process`] (the learner process over iceoryx2).
 #![deny(missing_docs)]
 
 pub mod cli;
 pub mod local;
 pub mod mappo;
 pub mod metrics;
+pub mod permdp;
 pub mod ppo;
 pub mod process;
 pub mod shaping;

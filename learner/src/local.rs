@@ -26,14 +26,16 @@ pub enum LocalRunError {
     Metrics(#[from] crate::metrics::MetricsError),
 }
 
-/// Trains until the step budget is spent, `stop()` says so, or an error. Each iteration every
-/// worker collects its share with the current policy; `on_iteration` sees every metrics row
-/// (progress bars, logs) after it was written to `run_dir`'s metrics files (if given).
+/// Trains until the step budget is spent, `stop(trainer)` says so, or an error. Each iteration
+/// every worker collects its share with the current policy; `on_iteration` sees every metrics
+/// row (progress bars, logs) after it was written to `run_dir`'s metrics files (if given).
+/// `stop` is asked before every iteration and sees the trainer with its current weights, so it
+/// can evaluate them (a success criterion).
 pub async fn train_local(
     trainer: &mut Trainer,
     run_dir: Option<&Path>,
     mut on_iteration: impl FnMut(&IterationMetrics),
-    mut stop: impl FnMut() -> bool,
+    mut stop: impl FnMut(&Trainer) -> bool,
 ) -> Result<(), LocalRunError> {
     let config = trainer.config().clone();
     let spec = trainer.spec().clone();
@@ -52,7 +54,7 @@ pub async fn train_local(
         trainer.policy_weights(),
     )?;
     let mut metrics = run_dir.map(MetricsWriter::open).transpose()?;
-    while !trainer.finished() && !stop() {
+    while !trainer.finished() && !stop(trainer) {
         policies.set_weights(trainer.policy_weights())?;
         let start = Instant::now();
         let mut episodes = EpisodeStats::default();

@@ -81,11 +81,13 @@ pub struct SolveConfig {
     pub eval_episodes: u32,
     /// Iterations between evaluations. Default `5`.
     pub check_every: u32,
-    /// Step cap of the run. Default `3_000_000`.
+    /// Step cap of the run. Default `5_000_000`.
     pub max_env_steps: u64,
     /// Evaluate and record demonstrations with the most probable action (`true`) or by
-    /// sampling from the policy (`false`). Default `true`: a solved policy's arg-max is its
-    /// best behaviour; sampling keeps the entropy bonus's residual randomness.
+    /// sampling from the policy (`false`). Default `false`: a personalized MDP is
+    /// deterministic, so a greedy policy repeats one trajectory in every episode; sampled
+    /// rollouts of a solved policy vary their paths the way the policy does (and the criterion
+    /// is checked on sampled rollouts too).
     pub greedy: bool,
     /// Environments per iteration of the PPO run (the buffer is `ppo.buffer_steps` over them).
     /// Default `16`.
@@ -99,8 +101,8 @@ impl Default for SolveConfig {
             return_fraction: 0.95,
             eval_episodes: 100,
             check_every: 5,
-            max_env_steps: 3_000_000,
-            greedy: true,
+            max_env_steps: 5_000_000,
+            greedy: false,
             train_envs: 16,
         }
     }

@@ -148,6 +148,43 @@ pub fn collect_permdp(
     plan: CollectPlan,
     source: &str,
 ) -> Result<AgentDemos, EnvError> {
+    record(permdp, policy, plan, source).map(|(demos, _)| demos)
+}
+
+/// Outcome of evaluation episodes in a personalized MDP.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EvalStats {
+    /// Episodes run.
+    pub episodes: usize,
+    /// Mean return.
+    pub mean_return: f64,
+    /// Fraction of episodes whose last step met the success condition (gridworld: goal
+    /// reached; coopnav: a landmark covered).
+    pub success_rate: f64,
+}
+
+/// Runs `plan.episodes` episodes of `policy` in `permdp` and reports return and success rate.
+pub fn evaluate_permdp(
+    permdp: &str,
+    policy: &mut dyn DemoPolicy,
+    plan: CollectPlan,
+) -> Result<EvalStats, EnvError> {
+    let (demos, successes) = record(permdp, policy, plan, "evaluation")?;
+    let n = successes.len().max(1) as f64;
+    Ok(EvalStats {
+        episodes: successes.len(),
+        mean_return: super::ReturnStats::of(&demos.episode_returns()).mean,
+        success_rate: successes.iter().filter(|&&s| s).count() as f64 / n,
+    })
+}
+
+/// The rows and, per episode, whether it ended in success.
+fn record(
+    permdp: &str,
+    policy: &mut dyn DemoPolicy,
+    plan: CollectPlan,
+    source: &str,
+) -> Result<(AgentDemos, Vec<bool>), EnvError> {
     let spec = scenario_spec(permdp)?;
     let Some(agent) = spec.personal_agent else {
         return Err(EnvError::NotPersonalized {
@@ -157,8 +194,9 @@ pub fn collect_permdp(
     };
     let p = spec.personal_dim;
     let mut demos = AgentDemos::new(&spec.base, agent as u32, p, spec.num_actions as u32, source);
+    let mut successes = Vec::with_capacity(plan.episodes);
     if plan.episodes == 0 {
-        return Ok(demos);
+        return Ok((demos, successes));
     }
     let num_envs = plan.num_envs.clamp(1, plan.episodes);
     let mut env = make_vec_env(permdp, num_envs, plan.seed)?;
@@ -196,23 +234,13 @@ pub fn collect_permdp(
                     quota[e] -= 1;
                     recorded += 1;
                     buf.append_to(&mut demos);
+                    successes.push(out.success[e]);
                 }
                 buf.clear();
             }
         }
     }
-    Ok(demos)
-}
-
-/// Mean return of `episodes` episodes of `policy` with ε-random actions in `permdp` (what the
-/// suboptimal search evaluates).
-pub fn mean_return(
-    permdp: &str,
-    policy: &mut dyn DemoPolicy,
-    plan: CollectPlan,
-) -> Result<f64, EnvError> {
-    let demos = collect_permdp(permdp, policy, plan, "evaluation")?;
-    Ok(super::ReturnStats::of(&demos.episode_returns()).mean)
+    Ok((demos, successes))
 }
 
 #[cfg(test)]

@@ -22,6 +22,9 @@ pub enum DemoError {
         /// The parser's message.
         message: String,
     },
+    /// The scenario or agent is unknown, or the environment refused a replayed step.
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
     /// A file parsed but its content is wrong (bad value, mismatched metadata). `line` is the
     /// 1-based line of a CSV file, where the problem is in one line.
     #[error("demonstrations {}{}: {reason}", file.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]

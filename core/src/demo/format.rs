@@ -422,6 +422,7 @@ pub fn read_agent(dir: &Path, agent: u32) -> Result<AgentDemos, DemoError> {
         m.num_actions,
         &m.source,
     );
+    demos.view = m.view;
     let mut row = DemoRow::default();
     while reader.read_row(&mut row)? {
         if row.step == 0 {

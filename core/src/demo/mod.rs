@@ -21,16 +21,24 @@ pub mod collect;
 mod error;
 pub mod expert;
 pub mod format;
+pub mod inspect;
+pub mod plain;
 pub mod quality;
+pub mod replay;
 
-pub use collect::{BfsPolicy, CollectPlan, DemoPolicy, NetworkPolicy, collect_permdp};
+pub use collect::{
+    BfsPolicy, CollectPlan, DemoPolicy, EvalStats, NetworkPolicy, collect_permdp, evaluate_permdp,
+};
 pub use error::{CollectError, DemoError};
 pub use expert::bfs_demo_set;
 pub use format::{
     AgentRowReader, DemoRow, FORMAT_VERSION, PROVENANCE, read_agent, read_demo_set, read_manifest,
     write_agent, write_demo_set, write_provenance,
 };
+pub use inspect::{InspectError, SetReport, inspect_set, visitation_heatmap};
+pub use plain::import_plain;
 pub use quality::{AgentCollection, EpsilonSearch, Quality, collect_agent, collect_set};
+pub use replay::{ReplayMismatch, Replayer, replay_returns};
 
 use serde::{Deserialize, Serialize};
 
@@ -66,6 +74,27 @@ impl ReturnStats {
     }
 }
 
+/// What a demonstration state is: which view of the environment the discriminators see.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DemoView {
+    /// The agent's personal state `s_i` (DESIGN §2 projection): personalized demonstrations.
+    #[default]
+    Personal,
+    /// The agent's full observation in the joint scenario: joint demonstrations.
+    Observation,
+}
+
+impl DemoView {
+    /// `personal` or `observation`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DemoView::Personal => "personal",
+            DemoView::Observation => "observation",
+        }
+    }
+}
+
 /// Metadata of one agent's demonstrations (`agent<i>.meta.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -76,8 +105,12 @@ pub struct AgentMeta {
     pub scenario: String,
     /// Agent index in the scenario.
     pub agent: u32,
-    /// Dimension of the agent's personal state view.
+    /// Dimension of the agent's states (of its personal view, or of its observation for
+    /// `view = observation`).
     pub personal_dim: usize,
+    /// Which view the states are. Optional in the file; default `personal`.
+    #[serde(default)]
+    pub view: DemoView,
     /// Number of discrete actions; action ids are in `[0, num_actions)`.
     pub num_actions: u32,
     /// Where the rows come from (e.g. `bfs-expert`, `ppo-permdp`, `import:<path>`).
@@ -117,6 +150,8 @@ pub struct AgentDemos {
     pub agent: u32,
     /// Personal state dimension `P`.
     pub personal_dim: usize,
+    /// Which view the states are (personal unless set otherwise after [`AgentDemos::new`]).
+    pub view: DemoView,
     /// Number of discrete actions.
     pub num_actions: u32,
     /// Source description (see [`AgentMeta::source`]).
@@ -148,6 +183,7 @@ impl AgentDemos {
             scenario: scenario.to_owned(),
             agent,
             personal_dim,
+            view: DemoView::Personal,
             num_actions,
             source: source.to_owned(),
             states: Vec::new(),
@@ -239,6 +275,7 @@ impl AgentDemos {
             scenario: self.scenario.clone(),
             agent: self.agent,
             personal_dim: self.personal_dim,
+            view: self.view,
             num_actions: self.num_actions,
             source: self.source.clone(),
             rows: self.rows() as u64,

@@ -13,7 +13,7 @@
 //! demonstrations keep the optimal policy's state distribution plus the detours and failures
 //! (lava, time limit) that make them suboptimal.
 
-use super::collect::{CollectPlan, DemoPolicy, collect_permdp, mean_return};
+use super::collect::{CollectPlan, DemoPolicy, collect_permdp, evaluate_permdp};
 use super::{AgentDemos, CollectError, DemoSet};
 use crate::config::{DemosConfig, SuboptimalConfig};
 use crate::env::{EnvError, scenario_spec};
@@ -144,15 +144,16 @@ pub fn collect_agent(
                 num_envs,
                 epsilon,
             };
-            let optimal = mean_return(permdp, policy, plan(0.0))?;
+            let optimal = evaluate_permdp(permdp, policy, plan(0.0))?.mean_return;
             if optimal.is_nan() || optimal <= 0.0 {
                 return Err(CollectError::NoPositiveReturn {
                     scenario: permdp.to_owned(),
                     mean_return: optimal,
                 });
             }
-            let search =
-                search_epsilon(optimal, sub, |eps| mean_return(permdp, policy, plan(eps)))?;
+            let search = search_epsilon(optimal, sub, |eps| {
+                evaluate_permdp(permdp, policy, plan(eps)).map(|s| s.mean_return)
+            })?;
             tracing::info!(
                 scenario = permdp,
                 optimal_return = search.optimal_return,

@@ -4,9 +4,12 @@ use anyhow::{Context, ensure};
 use clap::{Args, ValueEnum};
 use pegmarl_core::config::DemosConfig;
 use pegmarl_core::demo::{
-    AgentCollection, BfsPolicy, CollectError, DemoPolicy, DemoSet, Quality, collect_set,
-    write_demo_set, write_provenance,
+    AgentCollection, BfsPolicy, CollectError, CollectPlan, DemoPolicy, DemoSet, NetworkPolicy,
+    Quality, collect_set, evaluate_permdp, write_demo_set, write_provenance,
 };
+use pegmarl_core::env::{ScenarioKind, scenario_spec};
+use pegmarl_core::policy::ActionSelection;
+use pegmarl_learner::permdp::{SolveReport, train_until_solved};
 use std::path::{Path, PathBuf};
 
 /// Where demonstrations come from.
@@ -14,6 +17,10 @@ use std::path::{Path, PathBuf};
 pub enum Source {
     /// The exact BFS shortest-path expert of each agent's personalized MDP (gridworlds).
     Bfs,
+    /// Single-agent PPO trained in each agent's personalized MDP until it solves it
+    /// (`[solve]` and `[ppo]` in --config), then rolled out; the run of agent i is kept in
+    /// OUT/ppo/agent<i>/ (metrics.csv, learner.ckpt).
+    Ppo,
 }
 
 /// How good the demonstrations are.
@@ -80,9 +87,96 @@ pub fn run(a: CollectArgs) -> anyhow::Result<()> {
             |_, permdp| Ok(Box::new(BfsPolicy::new(permdp)?) as Box<dyn DemoPolicy>),
         )
         .with_context(|| format!("collecting BFS demonstrations for `{}`", a.scenario))?,
+        Source::Ppo => {
+            let (set, collections, reports) = collect_ppo(&a, &config, quality)?;
+            let record = provenance(
+                &a,
+                &config,
+                quality,
+                &collections,
+                serde_json::json!(reports),
+            );
+            return write_set(&a.out, &set, &record);
+        }
     };
     let record = provenance(&a, &config, quality, &collections, serde_json::Value::Null);
     write_set(&a.out, &set, &record)
+}
+
+/// `--source ppo`: per agent, PPO in its personalized MDP until solved, then its rollouts.
+fn collect_ppo(
+    a: &CollectArgs,
+    config: &DemosConfig,
+    quality: Quality,
+) -> anyhow::Result<(DemoSet, Vec<AgentCollection>, Vec<SolveReport>)> {
+    let runtime = tokio::runtime::Runtime::new()?;
+    let selection = if config.solve.greedy {
+        ActionSelection::Greedy
+    } else {
+        ActionSelection::Sample
+    };
+    let mut reports = Vec::new();
+    let label = format!(
+        "ppo-permdp {}",
+        if config.solve.greedy {
+            "greedy"
+        } else {
+            "sampled"
+        }
+    );
+    let (set, collections) = collect_set::<anyhow::Error>(
+        &a.scenario,
+        quality,
+        config,
+        a.episodes,
+        a.seed,
+        &label,
+        |agent, permdp| {
+            let optimal = optimal_return(permdp, config)?;
+            let run_dir = a.out.join("ppo").join(format!("agent{agent}"));
+            let seed = a.seed.wrapping_add(agent as u64);
+            eprintln!(
+                "training ppo in {permdp} (seed {seed}, at most {} env steps)",
+                config.solve.max_env_steps
+            );
+            let solved = runtime
+                .block_on(train_until_solved(
+                    permdp,
+                    config,
+                    seed,
+                    optimal,
+                    Some(&run_dir),
+                ))
+                .with_context(|| format!("training ppo in `{permdp}`"))?;
+            eprintln!(
+                "{permdp}: solved after {} env steps ({:.0} s): success rate {:.3}, mean return {:.3}",
+                solved.report.env_steps,
+                solved.report.wall_s,
+                solved.report.eval.success_rate,
+                solved.report.eval.mean_return
+            );
+            reports.push(solved.report);
+            Ok(Box::new(NetworkPolicy::new(solved.policy, selection)) as Box<dyn DemoPolicy>)
+        },
+    )?;
+    Ok((set, collections, reports))
+}
+
+/// The optimal return of a personalized MDP where it is known: the BFS expert's (gridworld).
+fn optimal_return(permdp: &str, config: &DemosConfig) -> anyhow::Result<Option<f64>> {
+    let spec = scenario_spec(permdp)?;
+    if !matches!(spec.kind, ScenarioKind::Grid { .. }) {
+        return Ok(None);
+    }
+    let mut bfs = BfsPolicy::new(permdp)?;
+    // Every shortest path has the same length, so one episode per env is exact.
+    let plan = CollectPlan {
+        episodes: 1,
+        seed: 0,
+        num_envs: config.envs as usize,
+        epsilon: 0.0,
+    };
+    Ok(Some(evaluate_permdp(permdp, &mut bfs, plan)?.mean_return))
 }
 
 /// The `collection.json` record: the command's settings and, per agent, the achieved return and

@@ -1,0 +1,209 @@
+//! `pegmarl demos collect | import | inspect` end to end with the real executable, and a short
+//! `pegmarl train --demos` on a collected suboptimal set.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn pegmarl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok_json(out: Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"))
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+#[test]
+fn suboptimal_bfs_set_is_inspected_and_trained_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("sub");
+    let collected = ok_json(pegmarl(&[
+        "demos",
+        "collect",
+        "--scenario",
+        "lava-2",
+        "--source",
+        "bfs",
+        "--quality",
+        "suboptimal",
+        "--episodes",
+        "100",
+        "--seed",
+        "1",
+        "--out",
+        p(&demos),
+    ]));
+    assert_eq!(collected["manifest"]["num_agents"], 2, "{collected}");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(demos.join("collection.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["quality"], "suboptimal");
+    let eps = record["agents"][0]["epsilon"].as_f64().unwrap();
+    assert!(eps > 0.0 && eps < 1.0, "{record}");
+
+    let report = ok_json(pegmarl(&["demos", "inspect", p(&demos), "--json"]));
+    let agents = report["agents"].as_array().unwrap();
+    assert_eq!(agents.len(), 2);
+    for (i, a) in agents.iter().enumerate() {
+        assert_eq!(a["agent"], i as u64);
+        assert_eq!(a["episodes"], 100);
+        assert!(a["samples"].as_u64().unwrap() >= 100 * 18 / 2, "{a}");
+        let mean = a["mean_return"].as_f64().unwrap();
+        // Half of 8.38, give or take sampling noise of 100 episodes.
+        assert!((2.5..6.0).contains(&mean), "{a}");
+        assert_eq!(a["min_return"], 0.0, "some episode ends in lava: {a}");
+        assert!(a["max_return"].as_f64().unwrap() <= 8.38 + 1e-5);
+    }
+    assert!(demos.join("heatmap.png").exists());
+
+    // The set trains: a pegmarl run of one iteration reads it in the discriminator service.
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "scenario = \"lava-2\"\nmode = \"pegmarl\"\ntotal_env_steps = 4096\n\
+             [actors]\ncount = 1\nenvs_per_actor = 8\n\
+             [transport]\nprefix = \"t{}_demos\"\nrun_id = \"demos\"\n",
+            std::process::id()
+        ),
+    )
+    .unwrap();
+    let run_dir = dir.path().join("run");
+    let out = pegmarl(&[
+        "train",
+        "--config",
+        p(&config),
+        "--demos",
+        p(&demos),
+        "--run-dir",
+        p(&run_dir),
+        "--no-progress",
+    ]);
+    let summary = ok_json(out);
+    assert_eq!(summary["learner"]["iterations"], 1, "{summary}");
+    let resolved = std::fs::read_to_string(run_dir.join("config.toml")).unwrap();
+    assert!(resolved.contains("demos = "), "{resolved}");
+}
+
+#[test]
+fn plain_files_import_agent_by_agent() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    // door-easy: red (2,0) → (2,6) through the door (6 moves); green (2,5) → (2,9) via the gap.
+    let s0 = write("s0.txt", "2 0\n2 1\n2 2\n2 3\n2 4\n2 5\n2 0\n2 1\n");
+    let a0 = write("a0.txt", "1\n1\n1\n1\n1\n1\n1\n1\n");
+    let s1 = write("s1.txt", "2 5\n2 6\n1 6\n0 6\n0 7\n0 8\n1 8\n2 8\n");
+    let a1 = write("a1.txt", "1\n3\n3\n1\n1\n2\n2\n1\n");
+    let out = dir.path().join("imported");
+    let import = |agent: &str, s: &Path, a: &Path| {
+        ok_json(pegmarl(&[
+            "demos",
+            "import",
+            "--scenario",
+            "door-easy",
+            "--agent",
+            agent,
+            "--states",
+            p(s),
+            "--actions",
+            p(a),
+            "--out",
+            p(&out),
+        ]))
+    };
+    let first = import("0", &s0, &a0);
+    assert_eq!(first["episodes"], 2, "{first}");
+    assert_eq!(first["missing_agents"], serde_json::json!([1]));
+    assert!(first["manifest"].is_null());
+    assert!(!out.join("manifest.json").exists());
+    let second = import("1", &s1, &a1);
+    assert_eq!(second["missing_agents"], serde_json::json!([]));
+    assert!(out.join("manifest.json").exists());
+
+    let report = ok_json(pegmarl(&["demos", "inspect", p(&out), "--json"]));
+    let a = &report["agents"];
+    // Red: one success in 6 steps (10 − 0.54) and one episode cut after 2 steps (0).
+    assert_eq!(a[0]["samples"], 8);
+    assert!(
+        (a[0]["max_return"].as_f64().unwrap() - 9.46).abs() < 1e-5,
+        "{report}"
+    );
+    assert_eq!(a[0]["min_return"], 0.0);
+    assert!(
+        (a[1]["mean_return"].as_f64().unwrap() - 9.28).abs() < 1e-5,
+        "{report}"
+    );
+
+    // A corrupt file names itself and the line.
+    let bad = write("bad.txt", "2 0\n2 1\n2 x\n");
+    let out = pegmarl(&[
+        "demos",
+        "import",
+        "--scenario",
+        "door-easy",
+        "--agent",
+        "0",
+        "--states",
+        p(&bad),
+        "--actions",
+        p(&a0),
+        "--out",
+        p(&dir.path().join("never")),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.txt:3"), "{err}");
+}
+
+#[test]
+fn ppo_source_trains_in_each_personalized_mdp_on_a_small_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("demos.toml");
+    // A short task and a loose criterion so the test takes seconds.
+    std::fs::write(
+        &config,
+        "[solve]\nsuccess_rate = 0.9\nreturn_fraction = 0.8\neval_episodes = 20\n\
+         check_every = 2\nmax_env_steps = 400000\n[ppo]\nbuffer_steps = 1024\nlr = 0.003\n",
+    )
+    .unwrap();
+    let out_dir = dir.path().join("ppo");
+    let collected = ok_json(pegmarl(&[
+        "demos",
+        "collect",
+        "--scenario",
+        "door-easy",
+        "--source",
+        "ppo",
+        "--episodes",
+        "20",
+        "--config",
+        p(&config),
+        "--out",
+        p(&out_dir),
+    ]));
+    for a in collected["agents"].as_array().unwrap() {
+        // Sampled rollouts of a policy that met 0.8 × the optimal return.
+        assert!(a["mean_return"].as_f64().unwrap() > 5.0, "{collected}");
+    }
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("collection.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["training"].as_array().unwrap().len(), 2, "{record}");
+    assert!(out_dir.join("ppo/agent1/learner.ckpt").exists());
+}

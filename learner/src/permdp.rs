@@ -1,0 +1,317 @@
+//! Single-agent PPO in a personalized MDP until it solves the task — how the paper makes
+//! personalized demonstrations (DESIGN §6, collection (a)).
+//!
+//! The run is the learner's own [`Trainer`] in mode `mappo` on the one-agent scenario
+//! `<scenario>:agent<i>`, fed by in-process rollout workers ([`train_local`]). Every
+//! `solve.check_every` iterations the current policy is evaluated in fresh envs
+//! (`solve.eval_episodes` episodes, each env with a fixed quota); the run stops as soon as the
+//! success rate reaches `solve.success_rate` and the mean return `solve.return_fraction` of the
+//! optimal return (where the caller knows one). Not solved within `solve.max_env_steps` is an
+//! error.
+
+use crate::local::{LocalRunError, train_local};
+use crate::trainer::{Trainer, TrainerError};
+use pegmarl_core::config::{DemosConfig, RunConfig};
+use pegmarl_core::demo::{CollectPlan, EvalStats, NetworkPolicy, evaluate_permdp};
+use pegmarl_core::env::{EnvError, scenario_spec};
+use pegmarl_core::mode::Mode;
+use pegmarl_core::policy::{ActionSelection, PolicySet, PolicyWeightsError};
+use serde::Serialize;
+use std::path::Path;
+
+/// Seed offset of the evaluation envs (independent of the training envs).
+const EVAL_SEED_OFFSET: u64 = 0xE7A1_0000;
+
+/// Why a personalized PPO run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PerMdpError {
+    /// The scenario is unknown or not a personalized MDP.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// The run configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] pegmarl_core::config::ConfigError),
+    /// Training failed.
+    #[error(transparent)]
+    Run(#[from] LocalRunError),
+    /// The trainer failed (set-up or checkpoint).
+    #[error(transparent)]
+    Trainer(#[from] TrainerError),
+    /// The weights could not be turned into a policy.
+    #[error(transparent)]
+    Weights(#[from] PolicyWeightsError),
+    /// The step cap was reached before the success criterion.
+    #[error(
+        "{scenario}: not solved within {env_steps} env steps (solve.max_env_steps); last evaluation: success rate {success_rate:.3}, mean return {mean_return:.3}"
+    )]
+    NotSolved {
+        /// The personalized MDP.
+        scenario: String,
+        /// Steps trained.
+        env_steps: u64,
+        /// Success rate of the last evaluation.
+        success_rate: f64,
+        /// Mean return of the last evaluation.
+        mean_return: f64,
+    },
+}
+
+/// A solved run: the policy and how it got there.
+#[derive(Debug)]
+pub struct SolvedPolicy {
+    /// The policy network (one agent).
+    pub policy: PolicySet,
+    /// What the run took and reached.
+    pub report: SolveReport,
+}
+
+/// Summary of a solved run (recorded in `collection.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct SolveReport {
+    /// The personalized MDP.
+    pub scenario: String,
+    /// Seed of the run.
+    pub seed: u64,
+    /// Iterations trained.
+    pub iterations: u64,
+    /// Env steps trained.
+    pub env_steps: u64,
+    /// The evaluation that met the criterion.
+    pub eval: EvalStats,
+    /// The optimal return the criterion used, if any.
+    pub optimal_return: Option<f64>,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+}
+
+/// Whether an evaluation meets the criterion of `config.solve`.
+pub fn is_solved(config: &DemosConfig, eval: &EvalStats, optimal_return: Option<f64>) -> bool {
+    let s = &config.solve;
+    eval.success_rate >= s.success_rate
+        && optimal_return.is_none_or(|best| eval.mean_return >= s.return_fraction * best)
+}
+
+/// The run configuration of a personalized PPO run: mode mappo on `permdp`, `config.ppo`,
+/// one in-process worker with `solve.train_envs` envs, `solve.max_env_steps` as the budget.
+pub fn run_config(permdp: &str, config: &DemosConfig, seed: u64) -> RunConfig {
+    let mut run = RunConfig::preset(permdp, Mode::Mappo);
+    run.seed = seed;
+    run.ppo = config.ppo.clone();
+    run.total_env_steps = config.solve.max_env_steps;
+    run.actors.count = 1;
+    run.actors.envs_per_actor = config.solve.train_envs;
+    run
+}
+
+/// Trains PPO in the personalized MDP `permdp` until the criterion of `config.solve` holds.
+/// With `run_dir`, its metrics and the final checkpoint (`learner.ckpt`) are written there.
+pub async fn train_until_solved(
+    permdp: &str,
+    config: &DemosConfig,
+    seed: u64,
+    optimal_return: Option<f64>,
+    run_dir: Option<&Path>,
+) -> Result<SolvedPolicy, PerMdpError> {
+    let spec = scenario_spec(permdp)?;
+    if !spec.is_personalized() {
+        return Err(EnvError::NotPersonalized {
+            scenario: permdp.to_owned(),
+            what: "personalized PPO",
+        }
+        .into());
+    }
+    let run = run_config(permdp, config, seed);
+    run.validate()?;
+    let mut trainer = Trainer::new(run, None)?;
+    let selection = if config.solve.greedy {
+        ActionSelection::Greedy
+    } else {
+        ActionSelection::Sample
+    };
+    let plan = CollectPlan {
+        episodes: config.solve.eval_episodes as usize,
+        seed: seed ^ EVAL_SEED_OFFSET,
+        num_envs: config.envs as usize,
+        epsilon: 0.0,
+    };
+    let check_every = u64::from(config.solve.check_every);
+    let started = std::time::Instant::now();
+    let mut last: Option<(u64, Result<EvalStats, PerMdpError>)> = None;
+    let mut solved: Option<EvalStats> = None;
+    if let Some(dir) = run_dir {
+        std::fs::create_dir_all(dir).map_err(|e| {
+            LocalRunError::Metrics(crate::metrics::MetricsError {
+                path: dir.to_path_buf(),
+                source: e,
+            })
+        })?;
+    }
+    train_local(
+        &mut trainer,
+        run_dir,
+        |_| {},
+        |t| {
+            let it = t.iteration();
+            if it == 0 || it % check_every != 0 || last.as_ref().is_some_and(|(i, _)| *i == it) {
+                return false;
+            }
+            let eval = evaluate(t, permdp, selection, plan);
+            let stop = match &eval {
+                Ok(e) => {
+                    tracing::info!(
+                        scenario = permdp,
+                        iteration = it,
+                        env_steps = t.env_steps(),
+                        success_rate = e.success_rate,
+                        mean_return = e.mean_return,
+                        "personalized ppo evaluation"
+                    );
+                    if is_solved(config, e, optimal_return) {
+                        solved = Some(*e);
+                        true
+                    } else {
+                        false
+                    }
+                }
+                // Stop and report the error below.
+                Err(_) => true,
+            };
+            last = Some((it, eval));
+            stop
+        },
+    )
+    .await?;
+    if let Some((_, Err(e))) = last {
+        return Err(e);
+    }
+    // The budget ran out between two checks: the final policy gets its evaluation too.
+    if solved.is_none() && last.as_ref().is_none_or(|(i, _)| *i != trainer.iteration()) {
+        let e = evaluate(&trainer, permdp, selection, plan)?;
+        if is_solved(config, &e, optimal_return) {
+            solved = Some(e);
+        }
+        last = Some((trainer.iteration(), Ok(e)));
+    }
+    let Some(eval) = solved else {
+        let (success_rate, mean_return) = match &last {
+            Some((_, Ok(e))) => (e.success_rate, e.mean_return),
+            _ => (f64::NAN, f64::NAN),
+        };
+        return Err(PerMdpError::NotSolved {
+            scenario: permdp.to_owned(),
+            env_steps: trainer.env_steps(),
+            success_rate,
+            mean_return,
+        });
+    };
+    if let Some(dir) = run_dir {
+        trainer.save_checkpoint(&dir.join("learner.ckpt"))?;
+    }
+    let policy =
+        PolicySet::from_weights(&trainer.mappo().policy_spec(), 1, trainer.policy_weights())?;
+    Ok(SolvedPolicy {
+        policy,
+        report: SolveReport {
+            scenario: permdp.to_owned(),
+            seed,
+            iterations: trainer.iteration(),
+            env_steps: trainer.env_steps(),
+            eval,
+            optimal_return,
+            wall_s: started.elapsed().as_secs_f64(),
+        },
+    })
+}
+
+/// Evaluates the trainer's current policy in fresh envs of `permdp`.
+fn evaluate(
+    trainer: &Trainer,
+    permdp: &str,
+    selection: ActionSelection,
+    plan: CollectPlan,
+) -> Result<EvalStats, PerMdpError> {
+    let set = PolicySet::from_weights(&trainer.mappo().policy_spec(), 1, trainer.policy_weights())?;
+    let mut policy = NetworkPolicy::new(set, selection);
+    Ok(evaluate_permdp(permdp, &mut policy, plan)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pegmarl_core::config::SolveConfig;
+
+    fn eval(success_rate: f64, mean_return: f64) -> EvalStats {
+        EvalStats {
+            episodes: 100,
+            mean_return,
+            success_rate,
+        }
+    }
+
+    #[test]
+    fn criterion_needs_both_success_and_return() {
+        let c = DemosConfig::default();
+        assert!(is_solved(&c, &eval(0.95, 8.0), Some(8.38)));
+        assert!(!is_solved(&c, &eval(0.94, 8.38), Some(8.38)));
+        // 0.95 × 8.38 = 7.961.
+        assert!(!is_solved(&c, &eval(1.0, 7.9), Some(8.38)));
+        assert!(is_solved(&c, &eval(1.0, 0.1), None));
+    }
+
+    #[test]
+    fn run_config_is_single_agent_mappo_with_the_cap() {
+        let c = DemosConfig {
+            solve: SolveConfig {
+                max_env_steps: 12345,
+                train_envs: 8,
+                ..SolveConfig::default()
+            },
+            ..DemosConfig::default()
+        };
+        let r = run_config("lava-4:agent2", &c, 9);
+        assert_eq!(r.mode, Mode::Mappo);
+        assert_eq!((r.total_env_steps, r.seed), (12345, 9));
+        assert_eq!((r.actors.count, r.actors.envs_per_actor), (1, 8));
+        r.validate().unwrap();
+    }
+
+    /// A tiny run on the shortest personalized task (door-easy green: 8 moves to the right).
+    /// The buffer is small and the criterion loose, so it finishes in a few seconds.
+    #[tokio::test]
+    async fn door_easy_green_is_solved_on_a_small_budget() {
+        let mut c = DemosConfig::default();
+        c.ppo.buffer_steps = 1024;
+        c.ppo.lr = 3e-3;
+        c.solve = SolveConfig {
+            success_rate: 0.9,
+            return_fraction: 0.8,
+            eval_episodes: 20,
+            check_every: 2,
+            max_env_steps: 400_000,
+            greedy: true,
+            train_envs: 16,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let solved = train_until_solved("door-easy:agent1", &c, 1, Some(9.28), Some(dir.path()))
+            .await
+            .unwrap();
+        assert!(
+            solved.report.eval.success_rate >= 0.9,
+            "{:?}",
+            solved.report
+        );
+        assert!(solved.report.env_steps <= 400_000);
+        assert!(dir.path().join("learner.ckpt").exists());
+        assert!(dir.path().join("metrics.csv").exists());
+        // The step cap is an error naming the field.
+        c.solve.max_env_steps = 1024;
+        c.solve.check_every = 1;
+        c.solve.success_rate = 1.0;
+        c.solve.return_fraction = 1.0;
+        let e = train_until_solved("door-easy:agent1", &c, 1, Some(9.28), None)
+            .await
+            .unwrap_err();
+        assert!(matches!(e, PerMdpError::NotSolved { .. }), "{e}");
+        assert!(e.to_string().contains("solve.max_env_steps"), "{e}");
+    }
+}
