@@ -207,3 +207,102 @@ fn ppo_source_trains_in_each_personalized_mdp_on_a_small_budget() {
     assert_eq!(record["training"].as_array().unwrap().len(), 2, "{record}");
     assert!(out_dir.join("ppo/agent1/learner.ckpt").exists());
 }
+
+#[test]
+fn joint_demos_come_from_one_run_or_one_run_per_agent() {
+    let dir = tempfile::tempdir().unwrap();
+    // Two tiny mappo runs of lava-2 (one iteration each) provide checkpoints.
+    let mut runs = Vec::new();
+    for seed in [1, 2] {
+        let config = dir.path().join(format!("run{seed}.toml"));
+        std::fs::write(
+            &config,
+            format!(
+                "scenario = \"lava-2\"\nmode = \"mappo\"\nseed = {seed}\ntotal_env_steps = 4096\n\
+                 [actors]\ncount = 1\nenvs_per_actor = 8\n\
+                 [transport]\nprefix = \"t{}_joint{seed}\"\nrun_id = \"joint{seed}\"\n",
+                std::process::id()
+            ),
+        )
+        .unwrap();
+        let run_dir = dir.path().join(format!("run{seed}"));
+        ok_json(pegmarl(&[
+            "train",
+            "--config",
+            p(&config),
+            "--run-dir",
+            p(&run_dir),
+            "--no-progress",
+        ]));
+        runs.push(run_dir);
+    }
+    let co = dir.path().join("co");
+    let collected = ok_json(pegmarl(&[
+        "demos",
+        "collect",
+        "--scenario",
+        "lava-2",
+        "--source",
+        "joint",
+        "--policy",
+        p(&runs[0]),
+        "--episodes",
+        "10",
+        "--out",
+        p(&co),
+    ]));
+    assert!(
+        collected["manifest"]["source"]
+            .as_str()
+            .unwrap()
+            .contains("co-trained"),
+        "{collected}"
+    );
+    let report = ok_json(pegmarl(&["demos", "inspect", p(&co), "--json"]));
+    for a in report["agents"].as_array().unwrap() {
+        // The full observation of lava-2: both agents' positions.
+        assert_eq!(a["state_dims"], 4, "{report}");
+        assert_eq!(a["view"], "observation");
+        assert_eq!(a["returns_from"], "stored-rewards");
+        assert_eq!(a["episodes"], 10);
+    }
+    let nonco = dir.path().join("nonco");
+    let both = format!("{},{}", p(&runs[0]), p(&runs[1]));
+    let collected = ok_json(pegmarl(&[
+        "demos",
+        "collect",
+        "--scenario",
+        "lava-2",
+        "--source",
+        "joint",
+        "--policy",
+        &both,
+        "--episodes",
+        "10",
+        "--out",
+        p(&nonco),
+    ]));
+    assert!(
+        collected["manifest"]["source"]
+            .as_str()
+            .unwrap()
+            .contains("non-co-trained"),
+        "{collected}"
+    );
+    // A run of another scenario is refused, naming it.
+    let out = pegmarl(&[
+        "demos",
+        "collect",
+        "--scenario",
+        "lava-3",
+        "--source",
+        "joint",
+        "--policy",
+        p(&runs[0]),
+        "--out",
+        p(&dir.path().join("never")),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is a run of `lava-2`"), "{err}");
+}

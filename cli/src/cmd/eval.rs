@@ -6,9 +6,10 @@ use clap::Args;
 use pegmarl_core::checkpoint::Checkpoint;
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::scenario_spec;
+use pegmarl_core::nn::Mlp;
 use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_core::rollout::{EpisodeStats, Rollout, RolloutWorker};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `pegmarl eval`.
 #[derive(Debug, Args)]
@@ -30,18 +31,44 @@ pub struct EvalArgs {
     json: bool,
 }
 
-/// Runs `pegmarl eval`.
-pub fn run(args: EvalArgs) -> anyhow::Result<()> {
-    ensure!(args.episodes >= 1, "--episodes must be at least 1");
-    let config = RunConfig::load(&args.run_dir.join("config.toml"))?;
+/// A run directory's latest policies: its resolved config, every agent's policy network from
+/// `checkpoints/learner.ckpt`, and the checkpoint's version.
+pub struct RunPolicies {
+    /// The run's config.toml.
+    pub config: RunConfig,
+    /// One network per agent of the run's scenario.
+    pub policies: Vec<Mlp>,
+    /// Policy version (learner iteration) of the checkpoint.
+    pub version: u64,
+}
+
+/// Reads a `pegmarl train` run directory's latest policies.
+pub fn load_run_policies(run_dir: &Path) -> anyhow::Result<RunPolicies> {
+    let config = RunConfig::load(&run_dir.join("config.toml"))?;
     let spec = scenario_spec(&config.scenario)?;
-    let ckpt_path = pegmarl_learner::process::checkpoint_path(&args.run_dir);
+    let ckpt_path = pegmarl_learner::process::checkpoint_path(run_dir);
     let ckpt = Checkpoint::read(&ckpt_path)?;
     let mlp = pegmarl_actor::policy_spec(&config, spec.obs_dim, spec.num_actions);
     let policies = (0..spec.num_agents)
         .map(|a| ckpt.mlp(&pegmarl_learner::trainer::policy_section(a), &mlp))
         .collect::<Result<Vec<_>, _>>()
         .with_context(|| format!("reading the policies from {}", ckpt_path.display()))?;
+    Ok(RunPolicies {
+        config,
+        policies,
+        version: ckpt.version,
+    })
+}
+
+/// Runs `pegmarl eval`.
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    ensure!(args.episodes >= 1, "--episodes must be at least 1");
+    let RunPolicies {
+        config,
+        policies,
+        version,
+    } = load_run_policies(&args.run_dir)?;
+    let spec = scenario_spec(&config.scenario)?;
     let mut policies = PolicySet::new(policies);
     // Enough envs to finish the episodes in a few rollouts; extra episodes are not counted.
     let num_envs = args.episodes.min(64) as usize;
@@ -62,7 +89,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         "success_rate": stats.success_rate(),
         "collisions_per_episode": stats.collisions_per_episode(),
         "episodes": stats.count,
-        "policy_version": ckpt.version,
+        "policy_version": version,
         "scenario": config.scenario,
         "mode": config.mode.as_str(),
         "greedy": args.greedy,
@@ -74,7 +101,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             "{} {} (policy version {}): mean return {:.3}, success rate {:.3} over {} episodes",
             config.scenario,
             config.mode,
-            ckpt.version,
+            version,
             stats.mean_return(),
             stats.success_rate(),
             stats.count

@@ -22,6 +22,7 @@ mod error;
 pub mod expert;
 pub mod format;
 pub mod inspect;
+pub mod joint;
 pub mod plain;
 pub mod quality;
 pub mod replay;
@@ -36,6 +37,7 @@ pub use format::{
     write_agent, write_demo_set, write_provenance,
 };
 pub use inspect::{InspectError, SetReport, inspect_set, visitation_heatmap};
+pub use joint::collect_joint;
 pub use plain::import_plain;
 pub use quality::{AgentCollection, EpsilonSearch, Quality, collect_agent, collect_set};
 pub use replay::{ReplayMismatch, Replayer, replay_returns};

@@ -415,6 +415,10 @@ impl CoopNavBatch {
                 let k = (e * n + a) * COOPNAV_PERSONAL_DIM;
                 out.next_personal[k..k + COOPNAV_PERSONAL_DIM]
                     .copy_from_slice(&o[..COOPNAV_PERSONAL_DIM]);
+                if truncated {
+                    let k = (e * n + a) * COOPNAV_OBS_DIM;
+                    out.terminal_obs[k..k + COOPNAV_OBS_DIM].copy_from_slice(&o);
+                }
             }
             if truncated {
                 self.write_global(

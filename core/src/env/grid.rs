@@ -581,6 +581,9 @@ impl GridBatch {
             if terminated || truncated {
                 out.terminal_global_state[e * gd..(e + 1) * gd]
                     .copy_from_slice(reached.as_flattened());
+                for chunk in out.terminal_obs[e * N * gd..(e + 1) * N * gd].chunks_exact_mut(gd) {
+                    chunk.copy_from_slice(reached.as_flattened());
+                }
                 out.episode_return[e] = s.ret;
                 out.episode_length[e] = u32::from(s.t);
                 out.episode_collisions[e] = s.collisions;

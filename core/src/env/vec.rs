@@ -18,9 +18,10 @@ use super::spec::{EnvError, ScenarioSpec};
 /// - `global_state`, `obs` and `personal` hold the *current* state, i.e. the first state of
 ///   the new episode where the episode just ended (`terminated[e] || truncated[e]`); they are
 ///   the inputs of the next step, and `personal` is its `s_i`;
-/// - `terminal_global_state`, `episode_return`, `episode_length` and `episode_collisions` are
-///   written only where the episode ended (the last global state, e.g. to bootstrap a
-///   truncated episode, and the episode's statistics); elsewhere they keep older values.
+/// - `terminal_global_state`, `terminal_obs`, `episode_return`, `episode_length` and
+///   `episode_collisions` are written only where the episode ended (the last global state, e.g.
+///   to bootstrap a truncated episode, every agent's last observation, and the episode's
+///   statistics); elsewhere they keep older values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepOutput {
     /// Envs in the batch.
@@ -43,6 +44,9 @@ pub struct StepOutput {
     pub next_personal: Vec<f32>,
     /// Global state reached by the step where the episode ended, `num_envs × global_dim`.
     pub terminal_global_state: Vec<f32>,
+    /// Every agent's observation reached by the step where the episode ended (before the
+    /// reset), same layout as `obs`.
+    pub terminal_obs: Vec<f32>,
     /// Team reward of the step, per env.
     pub reward: Vec<f32>,
     /// The episode ended by a terminal event (success, lava).
@@ -76,6 +80,7 @@ impl StepOutput {
             personal: vec![0.0; num_envs * n * spec.personal_dim],
             next_personal: vec![0.0; num_envs * n * spec.personal_dim],
             terminal_global_state: vec![0.0; num_envs * spec.global_state_dim],
+            terminal_obs: vec![0.0; num_envs * n * spec.obs_dim],
             reward: vec![0.0; num_envs],
             terminated: vec![false; num_envs],
             truncated: vec![false; num_envs],
@@ -155,6 +160,11 @@ impl StepOutput {
             "terminal_global_state",
             self.terminal_global_state.len(),
             num_envs * spec.global_state_dim,
+        )?;
+        expect(
+            "terminal_obs",
+            self.terminal_obs.len(),
+            num_envs * n * spec.obs_dim,
         )?;
         expect("reward", self.reward.len(), num_envs)?;
         expect("terminated", self.terminated.len(), num_envs)?;
@@ -476,5 +486,42 @@ mod tests {
         // The env was not touched by the rejected calls.
         assert_eq!(out.personal_of(0, 0), &[0.0, 0.0]);
         env.step(&[4; 12], &mut out).unwrap();
+    }
+
+    #[test]
+    fn terminal_obs_is_the_observation_reached_before_the_reset() {
+        for name in ["lava-2", "coopnav-wall"] {
+            let mut env = make_vec_env(name, 3, 5).unwrap();
+            let spec = env.spec().clone();
+            let mut out = env.new_output();
+            env.reset(&mut out).unwrap();
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+            let mut actions = vec![0u8; 3 * spec.num_agents];
+            let mut ended = 0;
+            for _ in 0..120 {
+                for a in actions.iter_mut() {
+                    *a = rng.random_range(0..5);
+                }
+                env.step(&actions, &mut out).unwrap();
+                for e in 0..3 {
+                    if !out.done(e) {
+                        continue;
+                    }
+                    ended += 1;
+                    for agent in 0..spec.num_agents {
+                        let k = (e * spec.num_agents + agent) * spec.obs_dim;
+                        let obs = &out.terminal_obs[k..k + spec.obs_dim];
+                        // The personal state is a projection of the observation.
+                        let range = spec.personal_range(agent);
+                        assert_eq!(&obs[range], out.next_personal_of(e, agent), "{name}");
+                        if name == "lava-2" {
+                            let g = &out.terminal_global_state[e * 4..(e + 1) * 4];
+                            assert_eq!(obs, g);
+                        }
+                    }
+                }
+            }
+            assert!(ended >= 3, "{name}: {ended} episodes ended");
+        }
     }
 }

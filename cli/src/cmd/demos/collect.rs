@@ -1,14 +1,16 @@
 //! `pegmarl demos collect`.
 
+use crate::cmd::eval::load_run_policies;
 use anyhow::{Context, ensure};
 use clap::{Args, ValueEnum};
 use pegmarl_core::config::DemosConfig;
+use pegmarl_core::demo::collect_joint;
 use pegmarl_core::demo::{
     AgentCollection, BfsPolicy, CollectError, CollectPlan, DemoPolicy, DemoSet, NetworkPolicy,
     Quality, collect_set, evaluate_permdp, write_demo_set, write_provenance,
 };
 use pegmarl_core::env::{ScenarioKind, scenario_spec};
-use pegmarl_core::policy::ActionSelection;
+use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_learner::permdp::{SolveReport, train_until_solved};
 use std::path::{Path, PathBuf};
 
@@ -21,6 +23,11 @@ pub enum Source {
     /// (`[solve]` and `[ppo]` in --config), then rolled out; the run of agent i is kept in
     /// OUT/ppo/agent<i>/ (metrics.csv, learner.ckpt).
     Ppo,
+    /// Joint demonstrations: trained policies of `pegmarl train` run directories (--policy)
+    /// acting together in the joint scenario; states are each agent's full observation.
+    /// One directory: its jointly trained policies (co-trained). One directory per agent:
+    /// agent i's policy from the i-th run (non-co-trained).
+    Joint,
 }
 
 /// How good the demonstrations are.
@@ -63,6 +70,13 @@ pub struct CollectArgs {
     /// Collection settings (TOML; every key optional): envs, [suboptimal], [solve], [ppo].
     #[arg(long)]
     config: Option<PathBuf>,
+    /// `--source joint`: run directories of `pegmarl train`, comma-separated (one, or one per
+    /// agent).
+    #[arg(long, value_delimiter = ',')]
+    policy: Vec<PathBuf>,
+    /// `--source joint`: take each policy's most probable action instead of sampling.
+    #[arg(long)]
+    greedy: bool,
     /// Output directory (created).
     #[arg(long)]
     out: PathBuf,
@@ -76,7 +90,19 @@ pub fn run(a: CollectArgs) -> anyhow::Result<()> {
         None => DemosConfig::default(),
     };
     let quality = Quality::from(a.quality);
+    ensure!(
+        a.source == Source::Joint || a.policy.is_empty(),
+        "--policy is only for --source joint"
+    );
     let (set, collections) = match a.source {
+        Source::Joint => {
+            ensure!(
+                quality == Quality::Optimal,
+                "--quality suboptimal applies to personalized sources (bfs, ppo); joint demonstrations are the policies' own rollouts"
+            );
+            let (set, record) = collect_joint_set(&a, &config)?;
+            return write_set(&a.out, &set, &record);
+        }
         Source::Bfs => collect_set::<CollectError>(
             &a.scenario,
             quality,
@@ -101,6 +127,98 @@ pub fn run(a: CollectArgs) -> anyhow::Result<()> {
     };
     let record = provenance(&a, &config, quality, &collections, serde_json::Value::Null);
     write_set(&a.out, &set, &record)
+}
+
+/// `--source joint`: the policies of `--policy` run directories acting together.
+fn collect_joint_set(
+    a: &CollectArgs,
+    config: &DemosConfig,
+) -> anyhow::Result<(DemoSet, serde_json::Value)> {
+    let spec = scenario_spec(&a.scenario)?;
+    ensure!(
+        !spec.is_personalized(),
+        "--source joint needs a joint scenario, got `{}`",
+        a.scenario
+    );
+    let n = spec.num_agents;
+    ensure!(
+        a.policy.len() == 1 || a.policy.len() == n,
+        "--policy takes one run directory (co-trained) or {n} (one per agent, non-co-trained), got {}",
+        a.policy.len()
+    );
+    let mut policies = Vec::with_capacity(n);
+    let mut runs = Vec::new();
+    for (k, dir) in a.policy.iter().enumerate() {
+        let run = load_run_policies(dir)
+            .with_context(|| format!("loading the policies of {}", dir.display()))?;
+        ensure!(
+            run.config.scenario == spec.name,
+            "{} is a run of `{}`, not `{}`",
+            dir.display(),
+            run.config.scenario,
+            spec.name
+        );
+        runs.push(serde_json::json!({
+            "run_dir": dir.display().to_string(),
+            "mode": run.config.mode.as_str(),
+            "seed": run.config.seed,
+            "policy_version": run.version,
+        }));
+        if a.policy.len() == 1 {
+            policies = run.policies;
+        } else {
+            policies.push(run.policies[k].clone());
+        }
+    }
+    ensure!(
+        policies.windows(2).all(|w| w[0].spec() == w[1].spec()),
+        "the runs' policy networks differ in shape ([ppo] hidden/activation); they cannot act as one set"
+    );
+    let kind = if a.policy.len() == 1 {
+        "co-trained"
+    } else {
+        "non-co-trained"
+    };
+    let selection = if a.greedy {
+        ActionSelection::Greedy
+    } else {
+        ActionSelection::Sample
+    };
+    let source = format!(
+        "joint {kind} {} episodes={} seed={}",
+        if a.greedy { "greedy" } else { "sampled" },
+        a.episodes,
+        a.seed
+    );
+    let set = collect_joint(
+        &spec.name,
+        &mut PolicySet::new(policies),
+        selection,
+        a.episodes,
+        a.seed,
+        config.envs as usize,
+        &source,
+    )?;
+    let agents: Vec<serde_json::Value> = set
+        .agents
+        .iter()
+        .map(|d| {
+            let m = d.meta();
+            serde_json::json!({"agent": m.agent, "rows": m.rows, "episodes": m.episodes, "returns": m.returns})
+        })
+        .collect();
+    let record = serde_json::json!({
+        "scenario": spec.name,
+        "source": "joint",
+        "kind": kind,
+        "view": "observation",
+        "greedy": a.greedy,
+        "episodes": a.episodes,
+        "seed": a.seed,
+        "runs": runs,
+        "agents": agents,
+    });
+    Ok((set, record))
 }
 
 /// `--source ppo`: per agent, PPO in its personalized MDP until solved, then its rollouts.
