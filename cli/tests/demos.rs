@@ -205,7 +205,7 @@ fn ppo_source_trains_in_each_personalized_mdp_on_a_small_budget() {
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("collection.json")).unwrap())
             .unwrap();
     assert_eq!(record["training"].as_array().unwrap().len(), 2, "{record}");
-    assert!(out_dir.join("ppo/agent1/learner.ckpt").exists());
+    assert!(out_dir.join("ppo/agent1/attempt0/learner.ckpt").exists());
 }
 
 #[test]

@@ -42,7 +42,7 @@ pub enum PerMdpError {
     Weights(#[from] PolicyWeightsError),
     /// The step cap was reached before the success criterion.
     #[error(
-        "{scenario}: not solved within {env_steps} env steps (solve.max_env_steps); last evaluation: success rate {success_rate:.3}, mean return {mean_return:.3}"
+        "{scenario}: not solved within {env_steps} env steps (solve.max_env_steps, per attempt of solve.attempts); last evaluation: success rate {success_rate:.3}, mean return {mean_return:.3}"
     )]
     NotSolved {
         /// The personalized MDP.
@@ -70,8 +70,10 @@ pub struct SolvedPolicy {
 pub struct SolveReport {
     /// The personalized MDP.
     pub scenario: String,
-    /// Seed of the run.
+    /// Seed of the solved run.
     pub seed: u64,
+    /// Which attempt solved it (0 = the first).
+    pub attempt: u32,
     /// Iterations trained.
     pub iterations: u64,
     /// Env steps trained.
@@ -103,9 +105,42 @@ pub fn run_config(permdp: &str, config: &DemosConfig, seed: u64) -> RunConfig {
     run
 }
 
+/// Seed offset between two attempts.
+const ATTEMPT_SEED_STRIDE: u64 = 1000;
+
 /// Trains PPO in the personalized MDP `permdp` until the criterion of `config.solve` holds.
-/// With `run_dir`, its metrics and the final checkpoint (`learner.ckpt`) are written there.
+/// A run that reaches the step cap unsolved (sparse rewards: PPO can miss the goal entirely) is
+/// started over with seed `seed + 1000·k`, up to `solve.attempts` runs in all. With `run_dir`,
+/// attempt `k`'s metrics go to `run_dir/attempt<k>/` and the solved run's checkpoint
+/// (`learner.ckpt`) next to them.
 pub async fn train_until_solved(
+    permdp: &str,
+    config: &DemosConfig,
+    seed: u64,
+    optimal_return: Option<f64>,
+    run_dir: Option<&Path>,
+) -> Result<SolvedPolicy, PerMdpError> {
+    let mut last_error = None;
+    for k in 0..config.solve.attempts.max(1) {
+        let attempt_seed = seed.wrapping_add(ATTEMPT_SEED_STRIDE * u64::from(k));
+        let dir = run_dir.map(|d| d.join(format!("attempt{k}")));
+        match train_once(permdp, config, attempt_seed, optimal_return, dir.as_deref()).await {
+            Ok(mut solved) => {
+                solved.report.attempt = k;
+                return Ok(solved);
+            }
+            Err(e @ PerMdpError::NotSolved { .. }) => {
+                tracing::warn!(scenario = permdp, attempt = k, seed = attempt_seed, error = %e, "personalized ppo not solved, starting over");
+                last_error = Some(e);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Err(last_error.expect("at least one attempt ran"))
+}
+
+/// One attempt of [`train_until_solved`].
+async fn train_once(
     permdp: &str,
     config: &DemosConfig,
     seed: u64,
@@ -214,6 +249,7 @@ pub async fn train_until_solved(
         report: SolveReport {
             scenario: permdp.to_owned(),
             seed,
+            attempt: 0,
             iterations: trainer.iteration(),
             env_steps: trainer.env_steps(),
             eval,
@@ -251,10 +287,10 @@ mod tests {
     #[test]
     fn criterion_needs_both_success_and_return() {
         let c = DemosConfig::default();
-        assert!(is_solved(&c, &eval(0.95, 8.0), Some(8.38)));
+        assert!(is_solved(&c, &eval(0.95, 7.6), Some(8.38)));
         assert!(!is_solved(&c, &eval(0.94, 8.38), Some(8.38)));
-        // 0.95 × 8.38 = 7.961.
-        assert!(!is_solved(&c, &eval(1.0, 7.9), Some(8.38)));
+        // 0.9 × 8.38 = 7.542.
+        assert!(!is_solved(&c, &eval(1.0, 7.5), Some(8.38)));
         assert!(is_solved(&c, &eval(1.0, 0.1), None));
     }
 
@@ -290,6 +326,7 @@ mod tests {
             max_env_steps: 400_000,
             greedy: true,
             train_envs: 16,
+            attempts: 1,
         };
         let dir = tempfile::tempdir().unwrap();
         let solved = train_until_solved("door-easy:agent1", &c, 1, Some(9.28), Some(dir.path()))
@@ -301,17 +338,21 @@ mod tests {
             solved.report
         );
         assert!(solved.report.env_steps <= 400_000);
-        assert!(dir.path().join("learner.ckpt").exists());
-        assert!(dir.path().join("metrics.csv").exists());
+        assert_eq!(solved.report.attempt, 0);
+        assert!(dir.path().join("attempt0/learner.ckpt").exists());
+        assert!(dir.path().join("attempt0/metrics.csv").exists());
         // The step cap is an error naming the field.
         c.solve.max_env_steps = 1024;
         c.solve.check_every = 1;
         c.solve.success_rate = 1.0;
         c.solve.return_fraction = 1.0;
-        let e = train_until_solved("door-easy:agent1", &c, 1, Some(9.28), None)
+        c.solve.attempts = 2;
+        let e = train_until_solved("door-easy:agent1", &c, 1, Some(9.28), Some(dir.path()))
             .await
             .unwrap_err();
         assert!(matches!(e, PerMdpError::NotSolved { .. }), "{e}");
         assert!(e.to_string().contains("solve.max_env_steps"), "{e}");
+        // Both attempts ran, each in its own directory.
+        assert!(dir.path().join("attempt1/metrics.csv").exists());
     }
 }

@@ -18,7 +18,9 @@ pub struct DemosConfig {
     /// When single-agent PPO in a personalized MDP counts as solved (`--source ppo`).
     pub solve: SolveConfig,
     /// PPO hyperparameters of the single-agent runs (`--source ppo`). Default: the MAPPO
-    /// defaults of `[ppo]` in a run config (DESIGN §3).
+    /// defaults of `[ppo]` in a run config (DESIGN §3) except `lr = 3e-4`: these runs only need
+    /// to solve a single-agent task, and at 1e-4 door-hard's red agent was not solved within
+    /// 5M steps (measured, docs/RESULTS.md).
     pub ppo: PpoConfig,
 }
 
@@ -28,7 +30,10 @@ impl Default for DemosConfig {
             envs: 16,
             suboptimal: SuboptimalConfig::default(),
             solve: SolveConfig::default(),
-            ppo: PpoConfig::default(),
+            ppo: PpoConfig {
+                lr: 3e-4,
+                ..PpoConfig::default()
+            },
         }
     }
 }
@@ -69,20 +74,24 @@ impl Default for SuboptimalConfig {
 /// (actions as `greedy` says); the run is solved when the success rate is at least
 /// `success_rate` and the mean return at least `return_fraction` of the scenario's optimal
 /// return where one is known (gridworld: the BFS expert's return). A run that is not solved
-/// within `max_env_steps` is an error.
+/// within `max_env_steps` starts over with another seed, `attempts` runs in all; then it is an
+/// error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SolveConfig {
     /// Success rate needed. Default `0.95`.
     pub success_rate: f64,
-    /// Fraction of the optimal return needed (ignored where none is known). Default `0.95`.
+    /// Fraction of the optimal return needed (ignored where none is known). Default `0.9`.
     pub return_fraction: f64,
     /// Episodes of each evaluation. Default `100`.
     pub eval_episodes: u32,
     /// Iterations between evaluations. Default `5`.
     pub check_every: u32,
-    /// Step cap of the run. Default `5_000_000`.
+    /// Step cap of one run. Default `5_000_000`.
     pub max_env_steps: u64,
+    /// Runs (seeds `seed + 1000·k`) before giving up: with a sparse reward a run can miss the
+    /// goal for good. Default `3`.
+    pub attempts: u32,
     /// Evaluate and record demonstrations with the most probable action (`true`) or by
     /// sampling from the policy (`false`). Default `false`: a personalized MDP is
     /// deterministic, so a greedy policy repeats one trajectory in every episode; sampled
@@ -98,10 +107,11 @@ impl Default for SolveConfig {
     fn default() -> Self {
         SolveConfig {
             success_rate: 0.95,
-            return_fraction: 0.95,
+            return_fraction: 0.9,
             eval_episodes: 100,
             check_every: 5,
             max_env_steps: 5_000_000,
+            attempts: 3,
             greedy: false,
             train_envs: 16,
         }
@@ -150,6 +160,11 @@ impl DemosConfig {
         v.check(p.eval_episodes >= 1, "solve.eval_episodes", "must be >= 1");
         v.check(p.check_every >= 1, "solve.check_every", "must be >= 1");
         v.check(p.max_env_steps >= 1, "solve.max_env_steps", "must be >= 1");
+        v.check(
+            (1..=100).contains(&p.attempts),
+            "solve.attempts",
+            "must be in [1, 100]",
+        );
         v.check(
             (1..=4096).contains(&p.train_envs),
             "solve.train_envs",

@@ -21,7 +21,7 @@ pub enum Source {
     Bfs,
     /// Single-agent PPO trained in each agent's personalized MDP until it solves it
     /// (`[solve]` and `[ppo]` in --config), then rolled out; the run of agent i is kept in
-    /// OUT/ppo/agent<i>/ (metrics.csv, learner.ckpt).
+    /// OUT/ppo/agent<i>/attempt<k>/ (metrics.csv, learner.ckpt).
     Ppo,
     /// Joint demonstrations: trained policies of `pegmarl train` run directories (--policy)
     /// acting together in the joint scenario; states are each agent's full observation.
