@@ -9,8 +9,9 @@
 //! Modules: [`ppo`] (GAE, losses, the per-agent update), [`mappo`] (all agents, an iteration),
 //! [`shaping`] (the discriminator-service client), [`trainer`] (an iteration with metrics and
 //! checkpoints, independent of where rollouts come from), [`local`] (in-process rollout
-//! workers), [`metrics`] (metrics.csv/jsonl), [`presence`] (which actors an iteration waits
-//! for), [`process`] (the learner process over iceoryx2), [`ingest`] (the gRPC chunk and weight
+//! workers), [`metrics`] (metrics.csv/jsonl), [`permdp`] (single-agent PPO in a personalized
+//! MDP until solved, for demonstrations), [`presence`] (which actors an iteration waits for),
+//! [`process`] (the learner process over iceoryx2), [`ingest`] (the gRPC chunk and weight
 //! streams of actors on other hosts).
 #![deny(missing_docs)]
 
@@ -19,6 +20,7 @@ pub mod ingest;
 pub mod local;
 pub mod mappo;
 pub mod metrics;
+pub mod permdp;
 pub mod ppo;
 pub mod presence;
 pub mod process;

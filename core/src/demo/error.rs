@@ -22,6 +22,9 @@ pub enum DemoError {
         /// The parser's message.
         message: String,
     },
+    /// The scenario or agent is unknown, or the environment refused a replayed step.
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
     /// A file parsed but its content is wrong (bad value, mismatched metadata). `line` is the
     /// 1-based line of a CSV file, where the problem is in one line.
     #[error("demonstrations {}{}: {reason}", file.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
@@ -47,4 +50,22 @@ impl DemoError {
             reason: reason.into(),
         }
     }
+}
+
+/// Why demonstrations could not be recorded.
+#[derive(Debug, thiserror::Error)]
+pub enum CollectError {
+    /// The environment refused (unknown scenario, not a personalized MDP, no BFS expert, ...).
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    /// A suboptimal set is a fraction of the optimal return, which must then be positive.
+    #[error(
+        "{scenario}: the policy's mean return is {mean_return}; a suboptimal set needs a positive optimal return"
+    )]
+    NoPositiveReturn {
+        /// The personalized MDP.
+        scenario: String,
+        /// The optimal policy's mean return.
+        mean_return: f64,
+    },
 }
