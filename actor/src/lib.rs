@@ -16,7 +16,6 @@ pub mod link;
 pub use link::{Link, LinkError};
 use pegmarl_core::config::{ConfigError, RunConfig};
 use pegmarl_core::env::{EnvError, scenario_spec};
-use pegmarl_core::nn::MlpSpec;
 use pegmarl_core::policy::{ActionSelection, PolicySet, PolicyWeightsError};
 use pegmarl_core::rollout::{Rollout, RolloutWorker, chunk as rollout_chunk};
 use pegmarl_core::transport::{
@@ -84,17 +83,6 @@ pub struct ActorReport {
     pub last_policy_version: Option<u64>,
 }
 
-/// The policy network shape every agent uses, from the run config (the learner builds the
-/// same one).
-pub fn policy_spec(config: &RunConfig, obs_dim: usize, num_actions: usize) -> MlpSpec {
-    MlpSpec {
-        input: obs_dim,
-        hidden: config.ppo.hidden.clone(),
-        output: num_actions,
-        activation: config.ppo.activation,
-    }
-}
-
 /// Runs actor `actor_id` until `shutdown` resolves or the transport fails.
 pub async fn run(
     config: RunConfig,
@@ -142,7 +130,7 @@ pub fn run_blocking(
         .wrapping_add(u64::from(actor_id));
     let mut worker = RolloutWorker::new(&config.scenario, envs, seed)?;
     let mut rollout = Rollout::new(&spec, envs, steps);
-    let mlp = policy_spec(config, spec.obs_dim, spec.num_actions);
+    let mlp = config.ppo.policy_spec(spec.obs_dim, spec.num_actions);
     let num_params = spec.num_agents * mlp.num_params();
     let max_dims = rollout_chunk::dims_of(&rollout, spec.num_actions);
     let mut link = Link::open(config, actor_id, max_dims, num_params, runtime)?;

@@ -48,7 +48,7 @@ pub fn load_run_policies(run_dir: &Path) -> anyhow::Result<RunPolicies> {
     let spec = scenario_spec(&config.scenario)?;
     let ckpt_path = pegmarl_learner::process::checkpoint_path(run_dir);
     let ckpt = Checkpoint::read(&ckpt_path)?;
-    let mlp = pegmarl_actor::policy_spec(&config, spec.obs_dim, spec.num_actions);
+    let mlp = config.ppo.policy_spec(spec.obs_dim, spec.num_actions);
     let policies = (0..spec.num_agents)
         .map(|a| ckpt.mlp(&pegmarl_learner::trainer::policy_section(a), &mlp))
         .collect::<Result<Vec<_>, _>>()

@@ -1,7 +1,7 @@
 //! MAPPO hyperparameters (paper Appendix; DESIGN §3).
 
 use super::error::Validator;
-use crate::nn::Activation;
+use crate::nn::{Activation, MlpSpec};
 use serde::{Deserialize, Serialize};
 
 /// Adam settings shared by every optimiser in the system.
@@ -94,6 +94,27 @@ impl Default for PpoConfig {
 }
 
 impl PpoConfig {
+    /// Shape of one agent's policy network: the learner trains it, actors and `eval` rebuild
+    /// it from broadcast weights, so all of them take it from here.
+    pub fn policy_spec(&self, obs_dim: usize, num_actions: usize) -> MlpSpec {
+        MlpSpec {
+            input: obs_dim,
+            hidden: self.hidden.clone(),
+            output: num_actions,
+            activation: self.activation,
+        }
+    }
+
+    /// Shape of one agent's centralised critic (global state in, one value out).
+    pub fn critic_spec(&self, global_dim: usize) -> MlpSpec {
+        MlpSpec {
+            input: global_dim,
+            hidden: self.hidden.clone(),
+            output: 1,
+            activation: self.activation,
+        }
+    }
+
     pub(crate) fn validate(&self, v: &mut Validator) {
         v.layer_sizes(&self.hidden, "ppo.hidden");
         v.positive(self.policy_head_gain, "ppo.policy_head_gain");

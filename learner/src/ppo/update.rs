@@ -4,7 +4,7 @@
 
 use super::loss::{PolicyBatch, PolicyLossParams, normalize_advantages, policy_loss, value_loss};
 use pegmarl_core::config::PpoConfig;
-use pegmarl_core::nn::{Adam, AdamConfig, Mlp, MlpSpec, MlpWorkspace, clip_grad_norm};
+use pegmarl_core::nn::{Adam, AdamConfig, Mlp, MlpWorkspace, clip_grad_norm};
 use rand::Rng;
 use rand::seq::SliceRandom;
 
@@ -34,27 +34,12 @@ impl AgentNets {
     ) -> Self {
         let hidden_gain = std::f32::consts::SQRT_2;
         let policy = Mlp::new(
-            MlpSpec {
-                input: obs_dim,
-                hidden: config.hidden.clone(),
-                output: num_actions,
-                activation: config.activation,
-            },
+            config.policy_spec(obs_dim, num_actions),
             hidden_gain,
             config.policy_head_gain as f32,
             rng,
         );
-        let critic = Mlp::new(
-            MlpSpec {
-                input: global_dim,
-                hidden: config.hidden.clone(),
-                output: 1,
-                activation: config.activation,
-            },
-            hidden_gain,
-            1.0,
-            rng,
-        );
+        let critic = Mlp::new(config.critic_spec(global_dim), hidden_gain, 1.0, rng);
         let adam = AdamConfig::from_settings(config.lr, &config.adam);
         AgentNets {
             policy_opt: Adam::new(policy.num_params(), adam),
