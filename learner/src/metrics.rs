@@ -244,7 +244,9 @@ pub struct MetricsError {
 
 /// Appends rows to `metrics.csv` and `metrics.jsonl` in a run directory, flushing after each row
 /// so a killed run keeps every finished iteration. An existing file (a resumed run) is appended
-/// to; its header is kept.
+/// to; one written by an earlier version with fewer columns is first rewritten to the current
+/// header (its rows keep their values by column name, new columns empty), so every row of the
+/// file lines up with its header.
 #[derive(Debug)]
 pub struct MetricsWriter {
     csv_path: PathBuf,
@@ -268,6 +270,8 @@ impl MetricsWriter {
                     source,
                 })
         };
+        // Before the append handle exists: the upgrade replaces the file.
+        upgrade_columns(&csv_path)?;
         let csv_file = open(&csv_path)?;
         let needs_header = csv_file
             .metadata()
@@ -339,6 +343,70 @@ impl MetricsWriter {
     }
 }
 
+/// Rewrites a `metrics.csv` whose header is not the current one into the current columns,
+/// mapping cells by column name (columns it lacks stay empty). A header with a column this
+/// version does not know (a file from a newer version) is an error: rewriting would drop it.
+/// Whether the file was rewritten.
+fn upgrade_columns(path: &Path) -> Result<bool, MetricsError> {
+    let error = |source| MetricsError {
+        path: path.to_path_buf(),
+        source,
+    };
+    let text = match std::fs::read_to_string(path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+        Err(e) => return Err(error(e)),
+    };
+    let mut lines = text.lines();
+    let Some(header) = lines.next() else {
+        return Ok(false);
+    };
+    let current = IterationMetrics::COLUMNS.join(",");
+    if header == current {
+        return Ok(false);
+    }
+    let invalid = |msg: String| error(std::io::Error::new(std::io::ErrorKind::InvalidData, msg));
+    let old: Vec<&str> = header.split(',').collect();
+    let positions: Vec<usize> = old
+        .iter()
+        .map(|name| {
+            IterationMetrics::COLUMNS
+                .iter()
+                .position(|c| c == name)
+                .ok_or_else(|| {
+                    invalid(format!(
+                        "column `{name}` is not one this version writes; resume it with the version that wrote it"
+                    ))
+                })
+        })
+        .collect::<Result<_, _>>()?;
+    let mut out = String::with_capacity(text.len() + text.len() / 8);
+    out.push_str(&current);
+    out.push('\n');
+    let mut cells = vec![""; IterationMetrics::COLUMNS.len()];
+    for (index, line) in lines.enumerate() {
+        let row: Vec<&str> = line.split(',').collect();
+        if row.len() != old.len() {
+            return Err(invalid(format!(
+                "line {}: {} cells, header has {}",
+                index + 2,
+                row.len(),
+                old.len()
+            )));
+        }
+        cells.iter_mut().for_each(|c| *c = "");
+        for (cell, &to) in row.iter().zip(&positions) {
+            cells[to] = cell;
+        }
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, out).map_err(error)?;
+    std::fs::rename(&tmp, path).map_err(error)?;
+    Ok(true)
+}
+
 /// Rewrites `path` with the lines `keep(line, index)` accepts; returns how many it dropped.
 fn rewrite_keeping(path: &Path, keep: impl Fn(&str, usize) -> bool) -> Result<usize, MetricsError> {
     let error = |source| MetricsError {
@@ -396,6 +464,62 @@ mod tests {
         assert_eq!(cells[col("actor_ids")], "0 2");
         assert_eq!(cells[col("disc_model_version")], "7");
         assert_eq!(cells[col("actors_missing")], "0");
+    }
+
+    #[test]
+    fn a_file_with_fewer_columns_is_rewritten_to_the_current_header_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        // An earlier layout: a subset of the columns, in another order.
+        std::fs::write(
+            &path,
+            "env_steps,iteration,mean_return\n4096,1,0.5\n8192,2,1.5\n",
+        )
+        .unwrap();
+        let mut w = MetricsWriter::open(dir.path()).unwrap();
+        w.append(&IterationMetrics::empty(3)).unwrap();
+        drop(w);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], IterationMetrics::COLUMNS.join(","));
+        let col = |name: &str| {
+            IterationMetrics::COLUMNS
+                .iter()
+                .position(|c| *c == name)
+                .unwrap()
+        };
+        for (line, (it, steps, ret)) in lines[1..3]
+            .iter()
+            .zip([("1", "4096", "0.5"), ("2", "8192", "1.5")])
+        {
+            let cells: Vec<&str> = line.split(',').collect();
+            assert_eq!(cells.len(), IterationMetrics::COLUMNS.len());
+            assert_eq!(cells[col("iteration")], it);
+            assert_eq!(cells[col("env_steps")], steps);
+            assert_eq!(cells[col("mean_return")], ret);
+            assert_eq!(cells[col("success_rate")], "");
+        }
+        assert_eq!(lines.len(), 4);
+        assert_eq!(lines[3].split(',').count(), IterationMetrics::COLUMNS.len());
+        // Opening again changes nothing.
+        drop(MetricsWriter::open(dir.path()).unwrap());
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+    }
+
+    #[test]
+    fn a_file_with_an_unknown_column_or_a_ragged_row_is_refused_untouched() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        let newer = "iteration,from_the_future\n1,2\n";
+        std::fs::write(&path, newer).unwrap();
+        let err = MetricsWriter::open(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("from_the_future"), "{err}");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), newer);
+        let ragged = "iteration,env_steps\n1,2\n3\n";
+        std::fs::write(&path, ragged).unwrap();
+        let err = MetricsWriter::open(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("line 3"), "{err}");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), ragged);
     }
 
     #[test]
