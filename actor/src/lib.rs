@@ -160,8 +160,12 @@ pub fn run_blocking(
             };
             if waiting_since.elapsed() >= patience {
                 if link.resubscribe()? {
+                    // The run id and scenario say which services it listens to: an actor
+                    // started with another run's config waits here forever.
                     tracing::warn!(
                         actor_id,
+                        run_id = %config.transport.run_id,
+                        scenario = %config.scenario,
                         last_policy_version = last_used.map(|s| s.version),
                         "no weights for a while, subscribed again"
                     );

@@ -12,6 +12,7 @@
 //! - [`policy`]: the agents' policies as actors run them and the broadcast weight layout;
 //! - [`rollout`]: on-policy rollout collection into time-major buffers;
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
+//! - [`atomic_file`]: whole-file writes that concurrent readers never see half-done;
 //! - [`config`]: TOML configuration with documented defaults, validated once at load;
 //! - [`demo`]: personalized demonstration sets (per-agent `(s, a, s')` rows) and their file format;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
@@ -20,6 +21,7 @@
 //!   (trajectory chunks, policy weights, wake-ups, counters).
 #![deny(missing_docs)]
 
+pub mod atomic_file;
 pub mod checkpoint;
 pub mod config;
 pub mod demo;

@@ -401,9 +401,7 @@ fn upgrade_columns(path: &Path) -> Result<bool, MetricsError> {
         out.push_str(&cells.join(","));
         out.push('\n');
     }
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, out).map_err(error)?;
-    std::fs::rename(&tmp, path).map_err(error)?;
+    pegmarl_core::atomic_file::write_atomic(path, out.as_bytes()).map_err(error)?;
     Ok(true)
 }
 
@@ -431,9 +429,7 @@ fn rewrite_keeping(path: &Path, keep: impl Fn(&str, usize) -> bool) -> Result<us
     if dropped == 0 {
         return Ok(0);
     }
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, kept).map_err(error)?;
-    std::fs::rename(&tmp, path).map_err(error)?;
+    pegmarl_core::atomic_file::write_atomic(path, kept.as_bytes()).map_err(error)?;
     Ok(dropped)
 }
 

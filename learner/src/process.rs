@@ -243,11 +243,12 @@ fn prepare_run_dir(trainer: &Trainer, run_dir: &Path, resume: bool) -> Result<()
         source,
     };
     std::fs::create_dir_all(run_dir.join("checkpoints")).map_err(io)?;
-    std::fs::write(
-        run_dir.join("config.toml"),
-        trainer.config().to_toml_string(),
-    )
-    .map_err(io)?;
+    // Atomically: actors started with this file may be reading it right now (a truncated read
+    // parsed as another run's config and left the actor listening to the wrong services).
+    trainer
+        .config()
+        .write_toml(&run_dir.join("config.toml"))
+        .map_err(io)?;
     Ok(())
 }
 

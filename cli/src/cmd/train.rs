@@ -236,7 +236,8 @@ pub async fn launch(
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let config_path = run_dir.join("config.toml");
-    std::fs::write(&config_path, config.to_toml_string())
+    config
+        .write_toml(&config_path)
         .with_context(|| format!("writing {}", config_path.display()))?;
     let exe = std::env::current_exe().context("locating the pegmarl executable")?;
     let cfg = config_path.display().to_string();

@@ -88,7 +88,23 @@ impl RunConfig {
     }
 
     /// Parses and validates TOML text; `path` (if any) is only used in error messages.
+    /// A file with no settings at all (empty, or only comments) is an error rather than "all
+    /// defaults": it is almost always a file caught while being written or a wrong path, and
+    /// the defaults would quietly run another scenario (`scenario = "lava-2"`) under another
+    /// run id.
     pub fn from_toml_str(text: &str, path: Option<&Path>) -> Result<Self, ConfigError> {
+        let has_setting = text.lines().any(|l| {
+            let l = l.trim_start();
+            !l.is_empty() && !l.starts_with('#')
+        });
+        if !has_setting {
+            return Err(ConfigError::Parse {
+                file: source_name(path),
+                message: "the file has no settings (empty or only comments); write at least \
+                          `scenario` and `mode`, e.g. with `pegmarl config preset`"
+                    .to_owned(),
+            });
+        }
         let config: RunConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             file: source_name(path),
             message: e.to_string(),
@@ -100,6 +116,12 @@ impl RunConfig {
     /// The config as TOML text (the resolved config written into a run directory).
     pub fn to_toml_string(&self) -> String {
         toml::to_string_pretty(self).expect("a RunConfig always serialises to TOML")
+    }
+
+    /// Writes the config as TOML to `path` atomically ([`crate::atomic_file::write_atomic`]):
+    /// the run's other processes may be reading the file at that moment.
+    pub fn write_toml(&self, path: &Path) -> std::io::Result<()> {
+        crate::atomic_file::write_atomic(path, self.to_toml_string().as_bytes())
     }
 
     /// The preset for a paper scenario and mode: the defaults with the scenario's η and
@@ -165,11 +187,25 @@ mod tests {
     }
 
     #[test]
-    fn empty_file_gives_defaults_and_round_trips() {
-        let c = RunConfig::from_toml_str("", None).unwrap();
+    fn one_key_gives_defaults_for_the_rest_and_round_trips() {
+        let c = RunConfig::from_toml_str("seed = 1 # the default\n", None).unwrap();
         assert_eq!(c, RunConfig::default());
         let text = c.to_toml_string();
         assert_eq!(RunConfig::from_toml_str(&text, None).unwrap(), c);
+    }
+
+    #[test]
+    fn a_file_without_settings_is_an_error_naming_it() {
+        // What an actor read when it opened config.toml while it was being rewritten.
+        for text in ["", "\n  \n", "# only a comment\n"] {
+            let err = RunConfig::from_toml_str(text, Some(Path::new("run/config.toml")))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("run/config.toml") && err.contains("no settings"),
+                "{err}"
+            );
+        }
     }
 
     #[test]
