@@ -274,6 +274,30 @@ fn bench_transport(tag: &str, route: &str) -> TransportConfig {
     }
 }
 
+/// Seconds from each `publish` to the chunk's arrival, validated, at `learner`, after
+/// [`WARM_UP_DELIVERIES`] untimed ones; the same loop for both routes.
+fn time_deliveries(
+    learner: &mut LearnerEndpoint,
+    deliveries: u32,
+    route: &str,
+    mut publish: impl FnMut() -> anyhow::Result<()>,
+) -> anyhow::Result<Vec<f64>> {
+    let mut times = Vec::with_capacity(deliveries as usize);
+    for i in 0..WARM_UP_DELIVERIES + deliveries {
+        let start = Instant::now();
+        publish()?;
+        let chunk = learner
+            .recv_timeout(DELIVERY_PATIENCE)?
+            .with_context(|| format!("{route}: no chunk within the delivery patience"))?;
+        black_box(chunk.view().sections().rewards[0]);
+        drop(chunk);
+        if i >= WARM_UP_DELIVERIES {
+            times.push(start.elapsed().as_secs_f64());
+        }
+    }
+    Ok(times)
+}
+
 /// Seconds per delivery of `payload` through shared memory, actor and learner on this thread.
 fn iceoryx2_deliveries(
     tag: &str,
@@ -285,9 +309,7 @@ fn iceoryx2_deliveries(
     let node = TransportNode::create(&config, 1, "bench")?;
     let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
     let mut actor = TrajectoryPublisher::create(&node, 0, dims)?;
-    let mut times = Vec::with_capacity(deliveries as usize);
-    for i in 0..WARM_UP_DELIVERIES + deliveries {
-        let start = Instant::now();
+    let times = time_deliveries(&mut learner, deliveries, "iceoryx2", || {
         actor.publish_with_summary(
             dims.steps_per_env,
             payload,
@@ -295,15 +317,8 @@ fn iceoryx2_deliveries(
             ChunkFlags::END_OF_SHARE,
             EpisodeSummary::default(),
         )?;
-        let chunk = learner
-            .recv_timeout(DELIVERY_PATIENCE)?
-            .context("iceoryx2: no chunk within the delivery patience")?;
-        black_box(chunk.view().sections().rewards[0]);
-        drop(chunk);
-        if i >= WARM_UP_DELIVERIES {
-            times.push(start.elapsed().as_secs_f64());
-        }
-    }
+        Ok(())
+    })?;
     let c = learner.trajectories().counters();
     ensure!(
         c.accepted == u64::from(WARM_UP_DELIVERIES + deliveries) && c.remote == 0,
@@ -339,9 +354,7 @@ fn grpc_deliveries(
     )?;
     let url = format!("http://{}", server.local_addr());
     let mut link = GrpcLink::connect(runtime.handle(), &config, &url, 0, dims, 1)?;
-    let mut times = Vec::with_capacity(deliveries as usize);
-    for i in 0..WARM_UP_DELIVERIES + deliveries {
-        let start = Instant::now();
+    let times = time_deliveries(&mut learner, deliveries, "grpc", || {
         link.publish(
             dims.steps_per_env,
             payload,
@@ -349,15 +362,8 @@ fn grpc_deliveries(
             ChunkFlags::END_OF_SHARE,
             EpisodeSummary::default(),
         )?;
-        let chunk = learner
-            .recv_timeout(DELIVERY_PATIENCE)?
-            .context("grpc: no chunk within the delivery patience")?;
-        black_box(chunk.view().sections().rewards[0]);
-        drop(chunk);
-        if i >= WARM_UP_DELIVERIES {
-            times.push(start.elapsed().as_secs_f64());
-        }
-    }
+        Ok(())
+    })?;
     let forwarded = link.close();
     server.shutdown_blocking(runtime.handle())?;
     let c = learner.trajectories().counters();
