@@ -14,7 +14,9 @@ seeds=${4:?}
 steps=${5:-5000000}
 actors=${6:-2}
 pegmarl=${PEGMARL:-target/release/pegmarl}
+export PEGMARL="$pegmarl"
 export RUST_BACKTRACE=0
+here=$(dirname "$0")
 mkdir -p "$out/demos"
 for scenario in $scenarios; do
     demos="$out/demos/$scenario-suboptimal"
@@ -26,26 +28,11 @@ done
 for seed in $seeds; do
     for scenario in $scenarios; do
         for mode in $modes; do
-            dir="$out/$scenario/$mode/seed$seed"
-            if grep -qs '"interrupted": false' "$dir/summary.json"; then
-                echo "done already: $dir"
-                continue
-            fi
-            echo "training $scenario $mode seed $seed -> $dir"
-            rm -rf "$dir"
-            mkdir -p "$(dirname "$dir")"
-            "$pegmarl" train --scenario "$scenario" --mode "$mode" --seed "$seed" --steps "$steps" \
-                --actors "$actors" --demos "$out/demos/$scenario-suboptimal" --run-dir "$dir" \
-                --no-progress > "$dir.out" 2> "$dir.err" || {
-                echo "failed: $dir (see $dir.err)" >&2
-                continue
-            }
+            "$here/train_run.sh" "$out" "$scenario" "$mode" "$seed" "$steps" "$actors" \
+                "$out/demos/$scenario-suboptimal"
         done
     done
 done
 for scenario in $scenarios; do
-    "$pegmarl" plot "$out/$scenario"/*/seed*/ --metric mean_return --out "$out/$scenario-return.png" \
-        --title "$scenario, suboptimal demos: mean return"
-    "$pegmarl" plot "$out/$scenario"/*/seed*/ --metric success_rate --out "$out/$scenario-success.png" \
-        --title "$scenario, suboptimal demos: success rate"
+    "$here/plot_scenario.sh" "$out" "$scenario" "$scenario, suboptimal demos"
 done

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# One learning run of the sweeps (learning.sh, suboptimal.sh): skips a run that finished, starts
+# an unfinished or interrupted one over (its metrics would be appended to), trains it through
+# `pegmarl train`, and reports a failure without stopping the sweep (exit 0 either way).
+#
+# Usage: train_run.sh OUT_DIR SCENARIO MODE SEED STEPS ACTORS [DEMOS_DIR]
+set -euo pipefail
+out=${1:?usage: train_run.sh OUT_DIR SCENARIO MODE SEED STEPS ACTORS [DEMOS_DIR]}
+scenario=${2:?}
+mode=${3:?}
+seed=${4:?}
+steps=${5:?}
+actors=${6:?}
+demos=${7:-}
+pegmarl=${PEGMARL:-target/release/pegmarl}
+export RUST_BACKTRACE=0
+dir="$out/$scenario/$mode/seed$seed"
+if grep -qs '"interrupted": false' "$dir/summary.json"; then
+    echo "done already: $dir"
+    exit 0
+fi
+echo "training $scenario $mode seed $seed -> $dir"
+rm -rf "$dir"
+mkdir -p "$(dirname "$dir")"
+extra=()
+[ -n "$demos" ] && extra=(--demos "$demos")
+"$pegmarl" train --scenario "$scenario" --mode "$mode" --seed "$seed" --steps "$steps" \
+    --actors "$actors" "${extra[@]}" --run-dir "$dir" --no-progress > "$dir.out" 2> "$dir.err" ||
+    echo "failed: $dir (see $dir.err)" >&2
