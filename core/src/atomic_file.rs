@@ -12,41 +12,67 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
-/// A temporary name next to `path`, unique per process and call.
-fn temp_path(path: &Path) -> std::io::Result<PathBuf> {
-    let name = path.file_name().ok_or_else(|| {
-        std::io::Error::new(std::io::ErrorKind::InvalidInput, "path has no file name")
-    })?;
-    Ok(path.with_file_name(format!(
-        ".{}.tmp-{}-{}",
-        name.to_string_lossy(),
-        std::process::id(),
-        TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-    )))
+/// A failed atomic write: which step failed, on which file.
+#[derive(Debug, thiserror::Error)]
+#[error("{step} {}: {source}", path.display())]
+pub struct WriteError {
+    /// The step: `choosing temporary file`, `creating temporary file`, `writing temporary
+    /// file`, `syncing temporary file`, `renaming temporary file` or `syncing directory`.
+    pub step: &'static str,
+    /// The file (or directory) the step worked on.
+    pub path: PathBuf,
+    /// The I/O error.
+    pub source: std::io::Error,
+}
+
+impl From<WriteError> for std::io::Error {
+    fn from(e: WriteError) -> Self {
+        std::io::Error::new(e.source.kind(), e.to_string())
+    }
 }
 
 /// Replaces `path` with `contents` atomically: a concurrent reader sees the old file or the new
 /// one, never a mix; after a crash the file is one or the other.
-pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
-    let temp = temp_path(path)?;
-    let written = File::create(&temp)
-        .and_then(|mut f| {
-            f.write_all(contents)?;
-            f.sync_all()
-        })
-        .and_then(|()| std::fs::rename(&temp, path));
+pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
+    let fail = |step: &'static str, p: &Path| {
+        let path = p.to_path_buf();
+        move |source| WriteError { step, path, source }
+    };
+    let name = path.file_name().ok_or_else(|| WriteError {
+        step: "choosing temporary file",
+        path: path.to_path_buf(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "path has no file name"),
+    })?;
+    let temp = path.with_file_name(format!(
+        ".{}.tmp-{}-{}",
+        name.to_string_lossy(),
+        std::process::id(),
+        TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    let written = (|| {
+        let mut file = File::create(&temp).map_err(fail("creating temporary file", &temp))?;
+        file.write_all(contents)
+            .map_err(fail("writing temporary file", &temp))?;
+        file.sync_all()
+            .map_err(fail("syncing temporary file", &temp))?;
+        drop(file);
+        std::fs::rename(&temp, path).map_err(fail("renaming temporary file", path))
+    })();
     if written.is_err() {
         // Best effort: the temporary file is garbage either way, and the first error matters.
         let _ = std::fs::remove_file(&temp);
         return written;
     }
+    // The rename is durable only once the directory entry is on disk.
     #[cfg(unix)]
     {
         let dir = match path.parent() {
             Some(p) if !p.as_os_str().is_empty() => p,
             _ => Path::new("."),
         };
-        File::open(dir).and_then(|d| d.sync_all())?;
+        File::open(dir)
+            .and_then(|d| d.sync_all())
+            .map_err(fail("syncing directory", dir))?;
     }
     Ok(())
 }
@@ -95,6 +121,8 @@ mod tests {
     fn an_unwritable_directory_is_an_error_not_a_panic() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("missing").join("config.toml");
-        assert!(write_atomic(&path, b"x").is_err());
+        let err = write_atomic(&path, b"x").unwrap_err();
+        assert_eq!(err.step, "creating temporary file");
+        assert!(err.to_string().contains("missing"), "{err}");
     }
 }

@@ -25,10 +25,7 @@
 
 use crate::nn::{Adam, AdamConfig, Mlp, MlpSpec, NnError};
 use serde::{Deserialize, Serialize};
-use std::fs::File;
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 /// First bytes of every checkpoint file.
 pub const MAGIC: [u8; 8] = *b"PEGMCKPT";
@@ -197,9 +194,6 @@ struct AdamAttrs {
     t: u64,
     config: AdamConfig,
 }
-
-/// Distinguishes temporary files of concurrent writers in one process.
-static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 impl Checkpoint {
     /// An empty checkpoint.
@@ -565,41 +559,11 @@ impl Checkpoint {
     /// fsync, rename over `path`, fsync the directory.
     pub fn write_atomic(&self, path: &Path) -> Result<(), CheckpointError> {
         let bytes = self.to_bytes()?;
-        let io = |action: &'static str, p: &Path| {
-            let p = p.to_path_buf();
-            move |source| CheckpointError::Io {
-                path: p,
-                action,
-                source,
-            }
-        };
-        let file_name = path.file_name().ok_or_else(|| CheckpointError::Io {
-            path: path.to_path_buf(),
-            action: "choosing temporary file",
-            source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "path has no file name"),
-        })?;
-        let dir = match path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p,
-            _ => Path::new("."),
-        };
-        let temp = dir.join(format!(
-            ".{}.tmp-{}-{}",
-            file_name.to_string_lossy(),
-            std::process::id(),
-            TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-        ));
-        let written = write_then_rename(&temp, path, &bytes);
-        if written.is_err() {
-            // Best effort: the temporary file is garbage either way, and the first error matters.
-            let _ = std::fs::remove_file(&temp);
-            return written;
-        }
-        // The rename is durable only once the directory entry is on disk.
-        #[cfg(unix)]
-        File::open(dir)
-            .and_then(|d| d.sync_all())
-            .map_err(io("syncing directory", dir))?;
-        Ok(())
+        crate::atomic_file::write_atomic(path, &bytes).map_err(|e| CheckpointError::Io {
+            path: e.path,
+            action: e.step,
+            source: e.source,
+        })
     }
 
     /// Reads and verifies the checkpoint at `path`.
@@ -614,24 +578,6 @@ impl Checkpoint {
 }
 
 /// Writes `bytes` to `temp`, fsyncs it and renames it to `path`.
-fn write_then_rename(temp: &Path, path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |action: &'static str, p: &Path| {
-        let p = p.to_path_buf();
-        move |source| CheckpointError::Io {
-            path: p,
-            action,
-            source,
-        }
-    };
-    let mut file = File::create(temp).map_err(io("creating temporary file", temp))?;
-    file.write_all(bytes)
-        .map_err(io("writing temporary file", temp))?;
-    file.sync_all()
-        .map_err(io("syncing temporary file", temp))?;
-    drop(file);
-    std::fs::rename(temp, path).map_err(io("renaming temporary file", path))
-}
-
 fn spec_json(spec: &MlpSpec) -> String {
     serde_json::to_string(spec).expect("mlp spec serialises to JSON")
 }

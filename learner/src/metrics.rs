@@ -401,7 +401,7 @@ fn upgrade_columns(path: &Path) -> Result<bool, MetricsError> {
         out.push_str(&cells.join(","));
         out.push('\n');
     }
-    pegmarl_core::atomic_file::write_atomic(path, out.as_bytes()).map_err(error)?;
+    pegmarl_core::atomic_file::write_atomic(path, out.as_bytes()).map_err(|e| error(e.into()))?;
     Ok(true)
 }
 
@@ -429,7 +429,7 @@ fn rewrite_keeping(path: &Path, keep: impl Fn(&str, usize) -> bool) -> Result<us
     if dropped == 0 {
         return Ok(0);
     }
-    pegmarl_core::atomic_file::write_atomic(path, kept.as_bytes()).map_err(error)?;
+    pegmarl_core::atomic_file::write_atomic(path, kept.as_bytes()).map_err(|e| error(e.into()))?;
     Ok(dropped)
 }
 

@@ -121,7 +121,7 @@ impl RunConfig {
     /// Writes the config as TOML to `path` atomically ([`crate::atomic_file::write_atomic`]):
     /// the run's other processes may be reading the file at that moment.
     pub fn write_toml(&self, path: &Path) -> std::io::Result<()> {
-        crate::atomic_file::write_atomic(path, self.to_toml_string().as_bytes())
+        crate::atomic_file::write_atomic(path, self.to_toml_string().as_bytes()).map_err(Into::into)
     }
 
     /// The preset for a paper scenario and mode: the defaults with the scenario's η and
