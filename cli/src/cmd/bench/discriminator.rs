@@ -7,9 +7,17 @@
 //! - `update_rows_per_s`: policy rows per second of sequential `Update` calls (4096 rows for each
 //!   of the two agents per call, default discriminator config);
 //! - `small_p50_ms_c1`, `small_p99_ms_c{1,16,64}`: latency percentiles of 16-row `ShapedReward`
-//!   calls with 1, 16 and 64 concurrent clients, each on its own HTTP/2 connection.
+//!   calls with 1, 16 and 64 concurrent clients, each on its own HTTP/2 connection. Each
+//!   concurrency runs `--trials` trials on the same connections; the figure is the median of the
+//!   trials' percentiles, and `small_p99_ms_c{c}_worst` and `steal_ms_c{c}` (CPU time the
+//!   hypervisor took from this machine during those trials) show what the median left out.
+//!
+//! The server and the load generator share the machine, so by default each runtime gets half of
+//! the cores: with more busy worker threads than cores, a worker descheduled by the kernel holds
+//! the requests queued on it for a time slice (tokio workers steal only when they run dry, which
+//! a saturated closed loop never does).
 
-use super::{parse_seconds, report};
+use super::{median, parse_seconds, report};
 use anyhow::Context;
 use clap::Args;
 use pb::discriminator_service_client::DiscriminatorServiceClient;
@@ -29,18 +37,26 @@ pub struct DiscriminatorArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
-    /// Seconds per measurement.
+    /// Seconds per throughput measurement (`ShapedReward` 4096-row batches, `Update`).
     #[arg(long, default_value = "2.0", value_parser = parse_seconds)]
     seconds: f64,
+    /// Trials per small-request concurrency (1, 16, 64 clients); the latency figures are the
+    /// median over the trials, so one stall of the machine moves one trial, not the figure.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
+    trials: u32,
+    /// Seconds per small-request trial.
+    #[arg(long, default_value = "1.0", value_parser = parse_seconds)]
+    trial_seconds: f64,
     /// Concurrent connections sending the 4096-row batches.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=256))]
     bulk_clients: u32,
-    /// Worker threads of the server's runtime.
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=256))]
-    server_threads: u32,
-    /// Worker threads of the load generator's runtime.
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=256))]
-    client_threads: u32,
+    /// Worker threads of the server's runtime [default: half of the available cores, at least 1].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
+    server_threads: Option<u32>,
+    /// Worker threads of the load generator's runtime [default: the other half of the cores, at
+    /// least 1].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
+    client_threads: Option<u32>,
     /// Seed of the demonstrations, networks and request contents.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -57,6 +73,17 @@ fn runtime(threads: u32, name: &str) -> anyhow::Result<tokio::runtime::Runtime> 
         .enable_all()
         .build()
         .with_context(|| format!("building the {name} runtime"))
+}
+
+/// Worker threads of the server's and the load generator's runtimes: as given, otherwise half
+/// of the cores each (the server gets the odd one).
+fn threads(args: &DiscriminatorArgs) -> (u32, u32) {
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get()) as u32;
+    let client = args.client_threads.unwrap_or((cores / 2).max(1));
+    let server = args
+        .server_threads
+        .unwrap_or(cores.saturating_sub(client).max(1));
+    (server, client)
 }
 
 /// Random lava-2 personal transitions (cells of the 10×10 grid, normalised).
@@ -87,21 +114,40 @@ async fn connect(addr: SocketAddr) -> anyhow::Result<DiscriminatorServiceClient<
         .max_encoding_message_size(64 << 20))
 }
 
-/// `clients` connections each calling `ShapedReward` with `req` back to back for `seconds`;
-/// returns (rows answered, elapsed seconds, every latency).
-async fn shaped_load(
+/// `clients` connections to `addr`, each warmed with one call of `req` (connection, server
+/// buffers, scorer pool).
+async fn connect_warm(
     addr: SocketAddr,
     clients: usize,
-    req: pb::ShapedRewardRequest,
-    seconds: f64,
-) -> anyhow::Result<(u64, f64, Vec<Duration>)> {
+    req: &pb::ShapedRewardRequest,
+) -> anyhow::Result<Vec<DiscriminatorServiceClient<Channel>>> {
     let mut conns = Vec::with_capacity(clients);
     for _ in 0..clients {
         let mut c = connect(addr).await?;
-        // Warm-up call: connection, server buffers and scorer pool.
         c.shaped_reward(req.clone()).await?;
         conns.push(c);
     }
+    Ok(conns)
+}
+
+/// One closed-loop load: every connection calls `ShapedReward` with `req` back to back for
+/// `seconds`.
+struct Load {
+    /// The connections, handed back for the next load.
+    conns: Vec<DiscriminatorServiceClient<Channel>>,
+    /// Rows answered.
+    rows: u64,
+    /// Wall-clock seconds from the first call to the last answer.
+    secs: f64,
+    /// Latency of every call, sorted.
+    latencies: Vec<Duration>,
+}
+
+async fn shaped_load(
+    conns: Vec<DiscriminatorServiceClient<Channel>>,
+    req: &pb::ShapedRewardRequest,
+    seconds: f64,
+) -> anyhow::Result<Load> {
     let deadline = Instant::now() + Duration::from_secs_f64(seconds);
     let start = Instant::now();
     let tasks: Vec<_> = conns
@@ -109,7 +155,7 @@ async fn shaped_load(
         .map(|mut c| {
             let req = req.clone();
             tokio::spawn(async move {
-                let mut latencies = Vec::new();
+                let mut latencies = Vec::with_capacity(1 << 14);
                 let mut rows = 0u64;
                 while Instant::now() < deadline {
                     let t = Instant::now();
@@ -117,18 +163,64 @@ async fn shaped_load(
                     latencies.push(t.elapsed());
                     rows += r.shaped_rewards.len() as u64;
                 }
-                anyhow::Ok((rows, latencies))
+                anyhow::Ok((c, rows, latencies))
             })
         })
         .collect();
-    let mut rows = 0;
-    let mut latencies = Vec::new();
+    let mut load = Load {
+        conns: Vec::with_capacity(tasks.len()),
+        rows: 0,
+        secs: 0.0,
+        latencies: Vec::new(),
+    };
     for t in tasks {
-        let (r, l) = t.await??;
-        rows += r;
-        latencies.extend(l);
+        let (c, r, l) = t.await??;
+        load.conns.push(c);
+        load.rows += r;
+        load.latencies.extend(l);
     }
-    Ok((rows, start.elapsed().as_secs_f64(), latencies))
+    load.secs = start.elapsed().as_secs_f64();
+    load.latencies.sort_unstable();
+    Ok(load)
+}
+
+/// Milliseconds of CPU time the hypervisor gave to other guests (`steal` in `/proc/stat`,
+/// summed over all CPUs); `None` where that is unavailable.
+fn steal_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let ticks: u64 = stat
+        .lines()
+        .next()?
+        .strip_prefix("cpu ")?
+        .split_whitespace()
+        .nth(7)?
+        .parse()
+        .ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| ticks as f64 * 1e3 / hz as f64)
+}
+
+/// Latency figures of one concurrency over several trials.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TrialFigures {
+    /// Median over the trials of each trial's median latency (ms).
+    p50_ms: f64,
+    /// Median over the trials of each trial's 99th percentile (ms).
+    p99_ms: f64,
+    /// Largest 99th percentile of any trial (ms).
+    p99_worst_ms: f64,
+}
+
+/// Summarises trials given as the sorted latencies of each.
+fn trial_figures(trials: &[Vec<Duration>]) -> TrialFigures {
+    let mut p50: Vec<f64> = trials.iter().map(|l| percentile_ms(l, 0.50)).collect();
+    let mut p99: Vec<f64> = trials.iter().map(|l| percentile_ms(l, 0.99)).collect();
+    TrialFigures {
+        p50_ms: median(&mut p50),
+        p99_ms: median(&mut p99),
+        p99_worst_ms: p99.iter().copied().fold(f64::NAN, f64::max),
+    }
 }
 
 fn percentile_ms(sorted: &[Duration], q: f64) -> f64 {
@@ -149,7 +241,8 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
     let demos = bfs_demo_set(&config.scenario, 20, args.seed)?;
     let discriminator = Discriminator::new(settings, demos)?;
 
-    let server_rt = runtime(args.server_threads, "disc-server")?;
+    let (server_threads, client_threads) = threads(args);
+    let server_rt = runtime(server_threads, "disc-server")?;
     let listener = server_rt.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
     let addr = listener.local_addr()?;
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
@@ -157,14 +250,20 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
         let _ = stopped.await;
     }));
 
-    let client_rt = runtime(args.client_threads, "disc-load")?;
+    let client_rt = runtime(client_threads, "disc-load")?;
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(args.seed ^ 0xbe9c);
     let figures = client_rt.block_on(async {
-        let mut figures = Vec::new();
+        let mut figures = vec![
+            ("server_threads".to_owned(), f64::from(server_threads)),
+            ("client_threads".to_owned(), f64::from(client_threads)),
+        ];
         let bulk = request(0, BULK_ROWS, &mut rng);
-        let (rows, secs, _) =
-            shaped_load(addr, args.bulk_clients as usize, bulk, args.seconds).await?;
-        figures.push(("shaped_reward_rows_per_s".to_owned(), rows as f64 / secs));
+        let conns = connect_warm(addr, args.bulk_clients as usize, &bulk).await?;
+        let load = shaped_load(conns, &bulk, args.seconds).await?;
+        figures.push((
+            "shaped_reward_rows_per_s".to_owned(),
+            load.rows as f64 / load.secs,
+        ));
         figures.push((
             "shaped_reward_clients".to_owned(),
             f64::from(args.bulk_clients),
@@ -194,17 +293,24 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
 
         let small = request(1, SMALL_ROWS, &mut rng);
         for c in SMALL_CONCURRENCY {
-            let (_, _, mut latencies) = shaped_load(addr, c, small.clone(), args.seconds).await?;
-            latencies.sort_unstable();
-            figures.push((
-                format!("small_p50_ms_c{c}"),
-                percentile_ms(&latencies, 0.50),
-            ));
-            figures.push((
-                format!("small_p99_ms_c{c}"),
-                percentile_ms(&latencies, 0.99),
-            ));
+            let mut conns = connect_warm(addr, c, &small).await?;
+            let mut trials = Vec::with_capacity(args.trials as usize);
+            let steal_start = steal_ms();
+            for _ in 0..args.trials {
+                let load = shaped_load(conns, &small, args.trial_seconds).await?;
+                conns = load.conns;
+                trials.push(load.latencies);
+            }
+            let steal = steal_start.zip(steal_ms()).map(|(a, b)| b - a);
+            let t = trial_figures(&trials);
+            figures.push((format!("small_p50_ms_c{c}"), t.p50_ms));
+            figures.push((format!("small_p99_ms_c{c}"), t.p99_ms));
+            figures.push((format!("small_p99_ms_c{c}_worst"), t.p99_worst_ms));
+            if let Some(steal) = steal {
+                figures.push((format!("steal_ms_c{c}"), steal));
+            }
         }
+        figures.push(("trials".to_owned(), f64::from(args.trials)));
         anyhow::Ok(figures)
     })?;
     let _ = stop.send(());
@@ -226,5 +332,27 @@ mod tests {
         assert_eq!(percentile_ms(&d, 0.99), 99.0);
         assert_eq!(percentile_ms(&d[..1], 0.99), 1.0);
         assert!(percentile_ms(&[], 0.5).is_nan());
+    }
+
+    #[test]
+    fn trial_figures_take_the_median_trial_and_keep_the_worst() {
+        // Five trials of 100 calls at 1..=100 µs times a per-trial scale; one stalled trial.
+        let trial = |scale: u64| -> Vec<Duration> {
+            (1..=100).map(|i| Duration::from_micros(i * scale)).collect()
+        };
+        let trials = [trial(10), trial(20), trial(1000), trial(30), trial(40)];
+        let t = trial_figures(&trials);
+        // p99 of each trial: 0.99, 1.98, 99, 2.97, 3.96 ms; p50: 0.5, 1, 50, 1.5, 2 ms.
+        assert!((t.p99_ms - 2.97).abs() < 1e-9, "{t:?}");
+        assert!((t.p50_ms - 1.5).abs() < 1e-9, "{t:?}");
+        assert!((t.p99_worst_ms - 99.0).abs() < 1e-9, "{t:?}");
+    }
+
+    #[test]
+    fn steal_time_reads_and_grows_monotonically() {
+        if let Some(a) = steal_ms() {
+            let b = steal_ms().expect("readable once, readable twice");
+            assert!(a >= 0.0 && b >= a, "{a} then {b}");
+        }
     }
 }

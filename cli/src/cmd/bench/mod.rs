@@ -52,6 +52,22 @@ pub fn parse_seconds(raw: &str) -> Result<f64, String> {
     Ok(seconds)
 }
 
+/// A figure for the table: whole numbers from 1000 up, three decimals below (latencies in ms,
+/// seconds per iteration).
+fn table_number(value: f64) -> String {
+    if value.abs() >= 1000.0 {
+        format!("{value:.0}")
+    } else {
+        format!("{value:.3}")
+    }
+}
+
+/// The middle of `values` (the upper middle of an even count); NaN when empty. Sorts `values`.
+pub fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values.get(values.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
 /// One timed measurement.
 #[derive(Debug, Clone, Copy)]
 pub struct Measurement {
@@ -110,7 +126,7 @@ pub fn report(figures: &[(String, f64)], json: bool) -> anyhow::Result<()> {
     } else {
         let width = figures.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
         for (name, value) in figures {
-            println!("{name:<width$}  {value:>16.0}");
+            println!("{name:<width$}  {:>16}", table_number(*value));
         }
     }
     Ok(())
@@ -119,6 +135,22 @@ pub fn report(figures: &[(String, f64)], json: bool) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn table_keeps_small_figures_readable() {
+        assert_eq!(table_number(2_345_678.4), "2345678");
+        assert_eq!(table_number(1.23456), "1.235");
+        assert_eq!(table_number(0.000_4), "0.000");
+        assert_eq!(table_number(f64::NAN), "NaN");
+    }
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        // The upper middle of an even count.
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 3.0);
+        assert!(median(&mut []).is_nan());
+    }
 
     #[test]
     fn seconds_must_be_positive_finite_and_bounded() {

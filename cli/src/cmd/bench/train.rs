@@ -23,6 +23,7 @@
 //! - `grpc_chunk_us`: publish on a gRPC link (encode, HTTP/2 on loopback), decode on the
 //!   learner's ingest service, hand-over to the same receiver, validation there.
 
+use crate::cmd::bench::median;
 use crate::cmd::bench::transport::chunk_payload;
 use anyhow::{Context, bail, ensure};
 use clap::Args;
@@ -262,8 +263,7 @@ fn read_metrics(path: &Path) -> anyhow::Result<Vec<IterationMetrics>> {
 }
 
 fn median_us(mut seconds: Vec<f64>) -> f64 {
-    seconds.sort_by(f64::total_cmp);
-    seconds[seconds.len() / 2] * 1e6
+    median(&mut seconds) * 1e6
 }
 
 fn bench_transport(tag: &str, route: &str) -> TransportConfig {
@@ -404,10 +404,4 @@ mod tests {
         assert!(rows[0].transport_s.is_nan() && rows[0].discriminator_s.is_nan());
     }
 
-    #[test]
-    fn median_of_odd_and_even_counts() {
-        assert_eq!(median_us(vec![3e-6, 1e-6, 2e-6]), 2.0);
-        // The upper middle of an even count.
-        assert_eq!(median_us(vec![4e-6, 1e-6, 3e-6, 2e-6]), 3.0);
-    }
 }
