@@ -8,8 +8,8 @@
 //!   of the two agents per call, default discriminator config);
 //! - `small_p50_ms_c1`, `small_p99_ms_c{1,16,64}`: latency percentiles of 16-row `ShapedReward`
 //!   calls with 1, 16 and 64 concurrent clients, each on its own HTTP/2 connection. Each
-//!   concurrency runs `--trials` trials on the same connections; the figure is the median of the
-//!   trials' percentiles, and `small_p99_ms_c{c}_worst` and `steal_ms_c{c}` (CPU time the
+//!   concurrency runs `--trials` trials on the same connections, round-robin with the other
+//!   concurrencies; the figure is the median of the trials' percentiles, and `small_p99_ms_c{c}_worst` and `steal_ms_c{c}` (CPU time the
 //!   hypervisor took from this machine during those trials) show what the median left out.
 //!
 //! The server and the load generator share the machine, so by default each runtime gets half of
@@ -201,6 +201,16 @@ fn steal_ms() -> Option<f64> {
     (hz > 0).then(|| ticks as f64 * 1e3 / hz as f64)
 }
 
+/// The small-request measurements of one concurrency.
+struct SmallPhase {
+    clients: usize,
+    conns: Vec<DiscriminatorServiceClient<Channel>>,
+    /// Sorted latencies of each trial so far.
+    trials: Vec<Vec<Duration>>,
+    /// Steal time summed over its trials (`None` where unavailable).
+    steal_ms: Option<f64>,
+}
+
 /// Latency figures of one concurrency over several trials.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct TrialFigures {
@@ -292,21 +302,44 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
         ));
 
         let small = request(1, SMALL_ROWS, &mut rng);
+        let mut phases = Vec::with_capacity(SMALL_CONCURRENCY.len());
         for c in SMALL_CONCURRENCY {
-            let mut conns = connect_warm(addr, c, &small).await?;
-            let mut trials = Vec::with_capacity(args.trials as usize);
-            let steal_start = steal_ms();
-            for _ in 0..args.trials {
-                let load = shaped_load(conns, &small, args.trial_seconds).await?;
-                conns = load.conns;
-                trials.push(load.latencies);
+            phases.push(SmallPhase {
+                clients: c,
+                conns: connect_warm(addr, c, &small).await?,
+                trials: Vec::with_capacity(args.trials as usize),
+                steal_ms: Some(0.0),
+            });
+        }
+        // Round-robin over the concurrencies, so that a slow spell of the machine lands on one
+        // trial of each rather than on every trial of one.
+        for trial in 0..args.trials {
+            for phase in &mut phases {
+                let before = steal_ms();
+                let load =
+                    shaped_load(std::mem::take(&mut phase.conns), &small, args.trial_seconds)
+                        .await?;
+                let steal = before.zip(steal_ms()).map(|(a, b)| b - a);
+                tracing::debug!(
+                    clients = phase.clients,
+                    trial,
+                    calls = load.latencies.len(),
+                    p50_ms = percentile_ms(&load.latencies, 0.50),
+                    p99_ms = percentile_ms(&load.latencies, 0.99),
+                    steal_ms = steal,
+                    "small-request trial"
+                );
+                phase.conns = load.conns;
+                phase.trials.push(load.latencies);
+                phase.steal_ms = phase.steal_ms.zip(steal).map(|(a, b)| a + b);
             }
-            let steal = steal_start.zip(steal_ms()).map(|(a, b)| b - a);
-            let t = trial_figures(&trials);
+        }
+        for phase in &phases {
+            let (c, t) = (phase.clients, trial_figures(&phase.trials));
             figures.push((format!("small_p50_ms_c{c}"), t.p50_ms));
             figures.push((format!("small_p99_ms_c{c}"), t.p99_ms));
             figures.push((format!("small_p99_ms_c{c}_worst"), t.p99_worst_ms));
-            if let Some(steal) = steal {
+            if let Some(steal) = phase.steal_ms {
                 figures.push((format!("steal_ms_c{c}"), steal));
             }
         }
@@ -338,7 +371,9 @@ mod tests {
     fn trial_figures_take_the_median_trial_and_keep_the_worst() {
         // Five trials of 100 calls at 1..=100 µs times a per-trial scale; one stalled trial.
         let trial = |scale: u64| -> Vec<Duration> {
-            (1..=100).map(|i| Duration::from_micros(i * scale)).collect()
+            (1..=100)
+                .map(|i| Duration::from_micros(i * scale))
+                .collect()
         };
         let trials = [trial(10), trial(20), trial(1000), trial(30), trial(40)];
         let t = trial_figures(&trials);

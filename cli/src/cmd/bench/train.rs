@@ -403,5 +403,4 @@ mod tests {
         );
         assert!(rows[0].transport_s.is_nan() && rows[0].discriminator_s.is_nan());
     }
-
 }
