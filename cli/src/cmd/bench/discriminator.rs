@@ -6,6 +6,8 @@
 //!   `--bulk-clients` connections, each sending its next request when the previous one returns;
 //! - `update_rows_per_s`: policy rows per second of sequential `Update` calls (4096 rows for each
 //!   of the two agents per call, default discriminator config);
+//! - `small_handler_us`: microseconds per 16-row `ShapedReward` through the service's handler
+//!   in-process (validation, scoring, reward), i.e. the part of a small request that is not gRPC;
 //! - `small_p50_ms_c1`, `small_p99_ms_c{1,16,64}`: latency percentiles of 16-row `ShapedReward`
 //!   calls with 1, 16 and 64 concurrent clients, each on its own HTTP/2 connection. Each
 //!   concurrency runs `--trials` trials on the same connections, round-robin with the other
@@ -184,6 +186,31 @@ async fn shaped_load(
     Ok(load)
 }
 
+/// Microseconds per call of the service's `ShapedReward` handler called in-process with `req`
+/// (validation, scoring, reward; no transport), over `seconds` after 100 warm-up calls.
+async fn handler_us(
+    discriminator: &Discriminator,
+    req: &pb::ShapedRewardRequest,
+    seconds: f64,
+) -> anyhow::Result<f64> {
+    use pb::discriminator_service_server::DiscriminatorService;
+    for _ in 0..100 {
+        discriminator
+            .shaped_reward(tonic::Request::new(req.clone()))
+            .await?;
+    }
+    let (mut calls, start) = (0u64, Instant::now());
+    while start.elapsed().as_secs_f64() < seconds {
+        std::hint::black_box(
+            discriminator
+                .shaped_reward(tonic::Request::new(req.clone()))
+                .await?,
+        );
+        calls += 1;
+    }
+    Ok(start.elapsed().as_secs_f64() * 1e6 / calls as f64)
+}
+
 /// Milliseconds of CPU time the hypervisor gave to other guests (`steal` in `/proc/stat`,
 /// summed over all CPUs); `None` where that is unavailable.
 fn steal_ms() -> Option<f64> {
@@ -250,6 +277,7 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
     let settings = ServiceSettings::from_run_config(&config);
     let demos = bfs_demo_set(&config.scenario, 20, args.seed)?;
     let discriminator = Discriminator::new(settings, demos)?;
+    let in_process = discriminator.clone();
 
     let (server_threads, client_threads) = threads(args);
     let server_rt = runtime(server_threads, "disc-server")?;
@@ -302,6 +330,10 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
         ));
 
         let small = request(1, SMALL_ROWS, &mut rng);
+        figures.push((
+            "small_handler_us".to_owned(),
+            handler_us(&in_process, &small, args.trial_seconds).await?,
+        ));
         let mut phases = Vec::with_capacity(SMALL_CONCURRENCY.len());
         for c in SMALL_CONCURRENCY {
             phases.push(SmallPhase {

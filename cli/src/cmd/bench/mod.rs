@@ -52,10 +52,10 @@ pub fn parse_seconds(raw: &str) -> Result<f64, String> {
     Ok(seconds)
 }
 
-/// A figure for the table: whole numbers from 1000 up, three decimals below (latencies in ms,
-/// seconds per iteration).
+/// A figure for the table: whole numbers from 1000 up and counts without decimals, three
+/// decimals otherwise (latencies in ms, seconds per iteration).
 fn table_number(value: f64) -> String {
-    if value.abs() >= 1000.0 {
+    if value.abs() >= 1000.0 || value.fract() == 0.0 {
         format!("{value:.0}")
     } else {
         format!("{value:.3}")
@@ -140,6 +140,7 @@ mod tests {
     fn table_keeps_small_figures_readable() {
         assert_eq!(table_number(2_345_678.4), "2345678");
         assert_eq!(table_number(1.23456), "1.235");
+        assert_eq!(table_number(5.0), "5");
         assert_eq!(table_number(0.000_4), "0.000");
         assert_eq!(table_number(f64::NAN), "NaN");
     }

@@ -1,0 +1,59 @@
+//! `pegmarl bench discriminator` end to end on short measurements: a real server on loopback, a
+//! real load generator, one JSON object with every documented figure.
+
+use std::process::Command;
+
+#[test]
+fn bench_discriminator_prints_one_json_object_with_every_figure() {
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args([
+            "bench",
+            "discriminator",
+            "--json",
+            "--seconds",
+            "0.2",
+            "--trials",
+            "3",
+            "--trial-seconds",
+            "0.1",
+            "--server-threads",
+            "1",
+            "--client-threads",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "bench discriminator failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(stdout.lines().count(), 1, "exactly one line: {stdout}");
+    let figures: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let get = |key: &str| {
+        figures[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key} missing or not a number: {figures}"))
+    };
+    assert_eq!(get("server_threads"), 1.0);
+    assert_eq!(get("client_threads"), 1.0);
+    assert_eq!(get("trials"), 3.0);
+    for key in [
+        "shaped_reward_rows_per_s",
+        "update_rows_per_s",
+        "small_handler_us",
+    ] {
+        let v = get(key);
+        assert!(v.is_finite() && v > 0.0, "{key} = {v}: {figures}");
+    }
+    for c in [1, 16, 64] {
+        let p50 = get(&format!("small_p50_ms_c{c}"));
+        let p99 = get(&format!("small_p99_ms_c{c}"));
+        let worst = get(&format!("small_p99_ms_c{c}_worst"));
+        assert!(p50 > 0.0 && p50 <= p99 && p99 <= worst, "c{c}: {figures}");
+        if let Some(steal) = figures[format!("steal_ms_c{c}")].as_f64() {
+            assert!(steal >= 0.0, "c{c}: {figures}");
+        }
+    }
+}
