@@ -11,8 +11,9 @@
 //! - `small_p50_ms_c1`, `small_p99_ms_c{1,16,64}`: latency percentiles of 16-row `ShapedReward`
 //!   calls with 1, 16 and 64 concurrent clients, each on its own HTTP/2 connection. Each
 //!   concurrency runs `--trials` trials on the same connections, round-robin with the other
-//!   concurrencies; the figure is the median of the trials' percentiles, and `small_p99_ms_c{c}_worst` and `steal_ms_c{c}` (CPU time the
-//!   hypervisor took from this machine during those trials) show what the median left out.
+//!   concurrencies; the figure is the median of the trials' percentiles, and
+//!   `small_p99_ms_c{c}_worst` and `steal_ms_c{c}` (CPU time the hypervisor took from this
+//!   machine during those trials) show what the median left out.
 //!
 //! The server and the load generator share the machine, so by default each runtime gets half of
 //! the cores: with more busy worker threads than cores, a worker descheduled by the kernel holds
@@ -211,8 +212,9 @@ async fn handler_us(
     Ok(start.elapsed().as_secs_f64() * 1e6 / calls as f64)
 }
 
-/// Milliseconds of CPU time the hypervisor gave to other guests (`steal` in `/proc/stat`,
-/// summed over all CPUs); `None` where that is unavailable.
+/// Milliseconds of CPU time the hypervisor has given to other guests since boot (`steal` in
+/// `/proc/stat`, summed over all CPUs); `None` where that is unavailable. Differences of two
+/// readings give the steal time in between.
 fn steal_ms() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/stat").ok()?;
     let ticks: u64 = stat
@@ -417,8 +419,9 @@ mod tests {
 
     #[test]
     fn steal_time_reads_and_grows_monotonically() {
-        if let Some(a) = steal_ms() {
-            let b = steal_ms().expect("readable once, readable twice");
+        let (a, b) = (steal_ms(), steal_ms());
+        if cfg!(target_os = "linux") {
+            let (a, b) = (a.expect("/proc/stat steal"), b.expect("/proc/stat steal"));
             assert!(a >= 0.0 && b >= a, "{a} then {b}");
         }
     }
