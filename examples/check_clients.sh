@@ -15,9 +15,17 @@ PY_PACKAGES=(grpcio grpcio-tools grpcio-health-checking)
 log() { printf 'check_clients: %s\n' "$*" >&2; }
 fail() { log "FAIL: $*"; exit 1; }
 
-log "building pegmarl-discriminator (release)"
-cargo build --release --quiet -p pegmarl-discriminator
-BIN="$ROOT/target/release/pegmarl-discriminator"
+# PEGMARL_DISCRIMINATOR_BIN: a service binary to use as it is (scripts/test.sh passes the one
+# `cargo test --workspace` has just built). Otherwise a dev-profile build (optimised, see
+# Cargo.toml), fast enough for a handful of calls; a release build here cost CI ~5 minutes.
+if [[ -n "${PEGMARL_DISCRIMINATOR_BIN:-}" ]]; then
+    BIN="$PEGMARL_DISCRIMINATOR_BIN"
+    [[ -x "$BIN" ]] || fail "PEGMARL_DISCRIMINATOR_BIN=$BIN is not an executable"
+else
+    log "building pegmarl-discriminator (dev profile)"
+    cargo build --quiet -p pegmarl-discriminator
+    BIN="$ROOT/target/debug/pegmarl-discriminator"
+fi
 
 if ! .venv/bin/python -c 'import grpc, grpc_tools, grpc_health' 2>/dev/null; then
     log "creating .venv with ${PY_PACKAGES[*]}"

@@ -11,5 +11,8 @@ cd "$(dirname "$0")/.."
 cargo test --workspace --locked
 
 if [[ -x examples/check_clients.sh ]]; then
-    examples/check_clients.sh
+    # The service binary the test run above built (discriminator-svc's binary tests need it).
+    PEGMARL_DISCRIMINATOR_BIN="$(cargo metadata --format-version 1 --no-deps |
+        python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')/debug/pegmarl-discriminator" \
+        examples/check_clients.sh
 fi
