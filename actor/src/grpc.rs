@@ -17,6 +17,7 @@ use pegmarl_core::transport::{
     PolicyHeader, PolicyRejected, PolicyStamp, check_policy, payload_from_le_bytes,
     payload_to_le_bytes,
 };
+use pegmarl_proto::auth::AttachBearer;
 use pegmarl_proto::learner::v1 as pb;
 use pegmarl_proto::learner::v1::trajectory_ingest_client::TrajectoryIngestClient;
 use pegmarl_proto::prost::bytes::Bytes;
@@ -26,7 +27,11 @@ use tokio::runtime::Handle;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 use tokio_stream::wrappers::ReceiverStream;
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
+
+/// The ingest client: every call carries `transport.grpc_token` when one is set.
+type IngestClient = TrajectoryIngestClient<InterceptedService<Channel, AttachBearer>>;
 
 /// HTTP/2 windows, as on the learner's side (see `pegmarl_learner::ingest`): a chunk is
 /// about a megabyte.
@@ -94,6 +99,20 @@ pub enum GrpcLinkError {
         /// Why the stream ended.
         reason: String,
     },
+    /// `transport.grpc_token` cannot travel in a header.
+    #[error("invalid transport.grpc_token: {0}")]
+    Token(#[from] pegmarl_proto::auth::InvalidToken),
+    /// The learner refused this actor's credentials (no or a different `transport.grpc_token`);
+    /// retrying cannot help.
+    #[error(
+        "the learner refused the actor: url = {url}, reason = {reason} (check transport.grpc_token)"
+    )]
+    Refused {
+        /// The learner URL.
+        url: String,
+        /// The learner's message.
+        reason: String,
+    },
     /// The push stream took no chunk for `transport.send_timeout_ms` (learner stuck or
     /// overloaded); publish it again.
     #[error(
@@ -153,7 +172,7 @@ pub struct GrpcLinkCounters {
 pub struct GrpcLink {
     handle: Handle,
     url: String,
-    client: TrajectoryIngestClient<Channel>,
+    client: IngestClient,
     run_id_hash: u64,
     actor_id: u32,
     max_dims: ChunkDims,
@@ -163,6 +182,8 @@ pub struct GrpcLink {
     policy: watch::Receiver<Option<Arc<Weights>>>,
     policy_task: JoinHandle<()>,
     policy_counters: Arc<Mutex<PolicyCounters>>,
+    /// Set by the policy follower when the learner refused the credentials.
+    refused: Arc<Mutex<Option<String>>>,
     current: Option<Arc<Weights>>,
     counters: GrpcLinkCounters,
 }
@@ -200,12 +221,14 @@ impl GrpcLink {
             endpoint.connect_lazy()
         };
         let max_message_bytes = transport.grpc_max_message_bytes;
-        let client = TrajectoryIngestClient::new(channel)
+        let auth = AttachBearer::new(transport.grpc_token.as_deref())?;
+        let client = TrajectoryIngestClient::with_interceptor(channel, auth)
             .max_decoding_message_size(max_message_bytes)
             .max_encoding_message_size(max_message_bytes);
         let run_id_hash = pegmarl_core::transport::run_id_hash(&transport.run_id);
         let (policy_tx, policy) = watch::channel(None);
         let policy_counters = Arc::new(Mutex::new(PolicyCounters::default()));
+        let refused = Arc::new(Mutex::new(None));
         let policy_task = handle.spawn(follow_policy(
             client.clone(),
             actor_id,
@@ -213,6 +236,7 @@ impl GrpcLink {
             num_params,
             policy_tx,
             policy_counters.clone(),
+            refused.clone(),
         ));
         Ok(GrpcLink {
             handle: handle.clone(),
@@ -227,6 +251,7 @@ impl GrpcLink {
             policy,
             policy_task,
             policy_counters,
+            refused,
             current: None,
             counters: GrpcLinkCounters::default(),
         })
@@ -249,11 +274,15 @@ impl GrpcLink {
     /// version, or any from a new policy stream, i.e. a learner that may have restarted) or
     /// `timeout` passed; their stamp and values, `None` on timeout. Call from outside the
     /// runtime.
+    ///
+    /// # Errors
+    /// [`GrpcLinkError::Refused`] once the learner has refused the credentials.
     pub fn wait_for_newer(
         &mut self,
         last: Option<&PolicyStamp>,
         timeout: Duration,
-    ) -> Option<(PolicyStamp, &[f32])> {
+    ) -> Result<Option<(PolicyStamp, &[f32])>, GrpcLinkError> {
+        self.check_refused()?;
         let mut policy = self.policy.clone();
         let last = last.copied();
         let ready = self.handle.block_on(async move {
@@ -267,8 +296,28 @@ impl GrpcLink {
                 _ => None,
             }
         });
-        self.current = Some(ready?);
-        self.current.as_ref().map(|w| (w.stamp(), &w.values[..]))
+        let Some(ready) = ready else {
+            self.check_refused()?;
+            return Ok(None);
+        };
+        self.current = Some(ready);
+        Ok(self.current.as_ref().map(|w| (w.stamp(), &w.values[..])))
+    }
+
+    /// [`GrpcLinkError::Refused`] if the learner has refused this actor's credentials.
+    fn check_refused(&self) -> Result<(), GrpcLinkError> {
+        let refused = self
+            .refused
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone();
+        match refused {
+            Some(reason) => Err(GrpcLinkError::Refused {
+                url: self.url.clone(),
+                reason,
+            }),
+            None => Ok(()),
+        }
     }
 
     /// Sends one chunk (laid out for `steps_per_env` steps) on the push stream, opening one if
@@ -318,6 +367,7 @@ impl GrpcLink {
                 limit: self.max_message_bytes,
             });
         }
+        self.check_refused()?;
         let tx = self.push_stream();
         let send_timeout = self.send_timeout;
         let sent = self
@@ -330,7 +380,13 @@ impl GrpcLink {
             }
             Ok(Err(_)) => {
                 self.counters.not_delivered += 1;
-                let reason = self.close_push_stream();
+                let (reason, refused) = self.close_push_stream();
+                if refused {
+                    return Err(GrpcLinkError::Refused {
+                        url: self.url.clone(),
+                        reason,
+                    });
+                }
                 std::thread::sleep(REOPEN_PAUSE);
                 Err(GrpcLinkError::NotDelivered {
                     url: self.url.clone(),
@@ -372,19 +428,23 @@ impl GrpcLink {
         tx
     }
 
-    /// Drops the push stream and says why it ended.
-    fn close_push_stream(&mut self) -> String {
+    /// Drops the push stream and says why it ended, and whether the learner refused the
+    /// credentials.
+    fn close_push_stream(&mut self) -> (String, bool) {
         let Some(push) = self.push.take() else {
-            return "no stream".to_owned();
+            return ("no stream".to_owned(), false);
         };
         drop(push.tx);
         match self.handle.block_on(push.call) {
-            Ok(Ok(response)) => format!(
-                "the learner closed the stream after {} chunks",
-                response.chunks_forwarded
+            Ok(Ok(response)) => (
+                format!(
+                    "the learner closed the stream after {} chunks",
+                    response.chunks_forwarded
+                ),
+                false,
             ),
-            Ok(Err(status)) => status.to_string(),
-            Err(e) => e.to_string(),
+            Ok(Err(status)) => (status.to_string(), is_refusal(&status)),
+            Err(e) => (e.to_string(), false),
         }
     }
 
@@ -410,12 +470,13 @@ impl Drop for GrpcLink {
 /// Follows `SubscribePolicy` for as long as anyone holds the link: validates every message
 /// and publishes accepted weights to `tx`; subscribes again when the stream ends or fails.
 async fn follow_policy(
-    mut client: TrajectoryIngestClient<Channel>,
+    mut client: IngestClient,
     actor_id: u32,
     run_id_hash: u64,
     num_params: usize,
     tx: watch::Sender<Option<Arc<Weights>>>,
     counters: Arc<Mutex<PolicyCounters>>,
+    refused: Arc<Mutex<Option<String>>>,
 ) {
     let count = |f: &dyn Fn(&mut PolicyCounters)| {
         if let Ok(mut c) = counters.lock() {
@@ -456,6 +517,14 @@ async fn follow_policy(
                     }
                 }
             }
+            Err(status) if is_refusal(&status) => {
+                tracing::error!(actor_id, %status, "the learner refused the actor's credentials (transport.grpc_token)");
+                *refused
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(status.to_string());
+                // Dropping `tx` wakes every waiter; retrying cannot help.
+                return;
+            }
             Err(status) => {
                 tracing::warn!(actor_id, %status, retry_in_ms = pause.as_millis() as u64, "cannot subscribe to the learner's policy");
                 // A pause, not a synchronisation: the learner may be restarting.
@@ -466,6 +535,14 @@ async fn follow_policy(
         }
         tokio::time::sleep(pause).await;
     }
+}
+
+/// Whether the learner refused the credentials (as opposed to a transient failure).
+fn is_refusal(status: &tonic::Status) -> bool {
+    matches!(
+        status.code(),
+        tonic::Code::Unauthenticated | tonic::Code::PermissionDenied
+    )
 }
 
 /// Why a weights message was ignored.

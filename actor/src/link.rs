@@ -104,13 +104,13 @@ impl Link {
         &mut self,
         last: Option<&PolicyStamp>,
         timeout: Duration,
-    ) -> Result<Option<(PolicyStamp, &[f32])>, TransportError> {
+    ) -> Result<Option<(PolicyStamp, &[f32])>, LinkError> {
         match self {
             Link::SharedMemory(shm) => Ok(shm
                 .subscriber
                 .wait_for_newer(last, timeout)?
                 .map(|view| (view.stamp(), view.weights()))),
-            Link::Grpc(link) => Ok(link.wait_for_newer(last, timeout)),
+            Link::Grpc(link) => Ok(link.wait_for_newer(last, timeout)?),
         }
     }
 

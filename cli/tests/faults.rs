@@ -943,3 +943,51 @@ fn an_actor_id_outside_the_configured_range_is_refused_at_start() {
         "{stderr}"
     );
 }
+
+#[test]
+fn an_actor_with_the_wrong_ingest_token_is_refused_and_exits_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let right = write_config(d, "token", &Settings::new("mappo", 1));
+    let text = std::fs::read_to_string(&right).unwrap();
+    std::fs::write(&right, format!("{text}grpc_token = \"right-token\"\n")).unwrap();
+    let wrong = d.join("wrong.toml");
+    std::fs::write(&wrong, format!("{text}grpc_token = \"wrong-token\"\n")).unwrap();
+
+    let mut learner = LearnerRun::start(
+        d,
+        "learner",
+        &right,
+        &d.join("run"),
+        &["--grpc-bind", "127.0.0.1:0"],
+    );
+    let addr = learner.row_where("the grpc address", |v| v.get("grpc_addr").is_some());
+    let url = format!("http://{}", addr["grpc_addr"].as_str().unwrap());
+    let mut actor = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(["actor", "--config"])
+        .arg(&wrong)
+        .args(["--actor-id", "1", "--learner-grpc", &url])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The refusal ends the actor at once: its stderr reaches end of file when it exits. The
+    // bound only turns a hang into a failure.
+    let mut pipe = actor.stderr.take().unwrap();
+    let (tx, rx) = channel();
+    std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = std::io::Read::read_to_string(&mut pipe, &mut text);
+        let _ = tx.send(text);
+    });
+    let Ok(stderr) = rx.recv_timeout(Duration::from_secs(60)) else {
+        let _ = actor.kill();
+        panic!("the actor with the wrong token kept running");
+    };
+    let status = actor.wait().unwrap();
+    assert!(!status.success(), "{stderr}");
+    assert!(
+        stderr.contains("the learner refused the actor") && stderr.contains("transport.grpc_token"),
+        "{stderr}"
+    );
+}

@@ -142,6 +142,11 @@ fn demonstrations_of_other_dimensions_fail_at_start_with_a_clear_message() {
 fn an_actor_over_grpc_and_one_over_shared_memory_in_one_run() {
     let dir = tempfile::tempdir().unwrap();
     let config = write_config(dir.path(), "mixed", "mappo", 3 * 4096);
+    // With an ingest token: the learner requires it and the gRPC actor, reading the same run
+    // config, sends it (`[transport]` is the file's last section).
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text.push_str("grpc_token = \"mixed-run-token\"\n");
+    std::fs::write(&config, text).unwrap();
     let run_dir = dir.path().join("run");
     let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
         .args(["train", "--config"])

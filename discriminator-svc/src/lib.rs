@@ -13,14 +13,14 @@
 //! - [`service`]: the tonic service;
 //! - [`persist`]: checkpoint files;
 //! - [`metrics`]: per-RPC counters and their periodic log line;
-//! - [`auth`]: the optional bearer-token check;
 //! - [`error`]: the error type and its mapping to `tonic::Status`.
 //!
 //! [`serve`] runs the gRPC server (with health and reflection) on a bound listener until the
 //! shutdown future resolves, then writes a checkpoint if a checkpoint directory is configured.
+//! The optional bearer-token check is [`pegmarl_proto::auth::BearerAuth`], shared with the
+//! learner's ingest.
 #![deny(missing_docs)]
 
-pub mod auth;
 pub mod cli;
 pub mod error;
 pub mod metrics;
@@ -72,7 +72,7 @@ pub async fn serve(
         .map_err(reflection)?;
     let api = InterceptedService::new(
         discriminator.clone().into_server(),
-        auth::BearerAuth::new(settings.service.token.as_deref()),
+        pegmarl_proto::auth::BearerAuth::new(settings.service.token.as_deref()),
     );
     let reporter = {
         let d = discriminator.clone();

@@ -11,10 +11,12 @@
 //! The service binds loopback unless `transport.grpc_allow_insecure_bind` is set, and both
 //! directions are limited to `transport.grpc_max_message_bytes`.
 
+use pegmarl_core::config::TransportConfig;
 use pegmarl_core::transport::{
     CHUNK_HEADER_BYTES, ChunkHeader, PolicyHeader, RemoteChunk, RemoteChunkSender,
     payload_from_le_bytes, payload_to_le_bytes,
 };
+use pegmarl_proto::auth::BearerAuth;
 use pegmarl_proto::learner::v1 as pb;
 use pegmarl_proto::prost::bytes::Bytes;
 use std::pin::Pin;
@@ -24,6 +26,7 @@ use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::server::TcpIncoming;
 use tonic::{Request, Response, Status, Streaming};
 
@@ -193,11 +196,30 @@ pub struct IngestError {
     pub reason: String,
 }
 
+/// How the ingest server accepts calls.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct IngestOptions {
+    /// Largest message in either direction (`transport.grpc_max_message_bytes`).
+    pub max_message_bytes: usize,
+    /// Bearer token every call must carry (`transport.grpc_token`), or `None`.
+    pub token: Option<String>,
+}
+
+impl IngestOptions {
+    /// The options of `transport`.
+    pub fn from_transport(transport: &TransportConfig) -> Self {
+        IngestOptions {
+            max_message_bytes: transport.grpc_max_message_bytes,
+            token: transport.grpc_token.clone(),
+        }
+    }
+}
+
 /// Serves `service` on `listener` until [`IngestStop::stop`] is called.
 pub async fn serve(
     service: IngestService,
     listener: TcpListener,
-    max_message_bytes: usize,
+    options: IngestOptions,
 ) -> Result<(), IngestError> {
     let addr = listener
         .local_addr()
@@ -208,7 +230,10 @@ pub async fn serve(
     tonic::transport::Server::builder()
         .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
         .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
-        .add_service(service.into_server(max_message_bytes))
+        .add_service(InterceptedService::new(
+            service.into_server(options.max_message_bytes),
+            BearerAuth::new(options.token.as_deref()),
+        ))
         .serve_with_incoming_shutdown(incoming, async move {
             // An error means the switch was dropped: stop as well.
             let _ = stop.wait_for(|stopped| *stopped).await;
@@ -327,8 +352,8 @@ pub struct MessageLimitTooSmall {
 
 impl IngestServer {
     /// Checks that the largest chunk (`max_payload_len` values) and the weights
-    /// (`num_params` values) fit `max_message_bytes`, then serves on `listener` on the
-    /// runtime of `handle`, feeding `chunks`.
+    /// (`num_params` values) fit `options.max_message_bytes`, then serves on `listener` on the
+    /// runtime of `handle`, feeding `chunks`; with `options.token`, only calls carrying it.
     pub fn start(
         handle: &tokio::runtime::Handle,
         listener: TcpListener,
@@ -336,8 +361,9 @@ impl IngestServer {
         run_id_hash: u64,
         max_payload_len: usize,
         num_params: usize,
-        max_message_bytes: usize,
+        options: IngestOptions,
     ) -> Result<IngestServer, MessageLimitTooSmall> {
+        let max_message_bytes = options.max_message_bytes;
         for (what, needed) in [
             ("chunk", chunk_message_bytes(max_payload_len)),
             ("policy weights", policy_message_bytes(num_params)),
@@ -354,8 +380,9 @@ impl IngestServer {
             .local_addr()
             .unwrap_or_else(|_| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
         let (service, broadcast, stop) = ingest_service(chunks, run_id_hash);
-        let task = handle.spawn(serve(service.clone(), listener, max_message_bytes));
-        tracing::info!(%addr, max_message_bytes, "learner grpc ingest listening");
+        let auth = options.token.is_some();
+        let task = handle.spawn(serve(service.clone(), listener, options));
+        tracing::info!(%addr, max_message_bytes, auth, "learner grpc ingest listening");
         Ok(IngestServer {
             broadcast,
             stop,
@@ -459,6 +486,10 @@ mod tests {
 
     impl Fixture {
         fn new(test: &str) -> Fixture {
+            Fixture::with_token(test, None)
+        }
+
+        fn with_token(test: &str, token: Option<&str>) -> Fixture {
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(2)
                 .enable_all()
@@ -476,7 +507,10 @@ mod tests {
                 node.run_id_hash(),
                 ChunkLayout::new(dims()).unwrap().total_len(),
                 NUM_PARAMS,
-                1 << 20,
+                IngestOptions {
+                    max_message_bytes: 1 << 20,
+                    token: token.map(str::to_owned),
+                },
             )
             .unwrap();
             Fixture {
@@ -492,6 +526,18 @@ mod tests {
             let url = format!("http://{}", self.server().local_addr());
             self.runtime
                 .block_on(TrajectoryIngestClient::connect(url))
+                .unwrap()
+        }
+
+        /// A channel to the server, for clients with an interceptor.
+        fn channel(&self) -> tonic::transport::Channel {
+            let url = format!("http://{}", self.server().local_addr());
+            self.runtime
+                .block_on(
+                    tonic::transport::Endpoint::from_shared(url)
+                        .unwrap()
+                        .connect(),
+                )
                 .unwrap()
         }
 
@@ -557,6 +603,50 @@ mod tests {
         let c = f.endpoint.trajectories().counters();
         assert_eq!((c.received, c.remote, c.accepted), (2, 1, 2));
         assert_eq!(c.per_actor[&0].restarts, 1, "a new stream for actor 0");
+    }
+
+    #[test]
+    fn with_a_token_only_calls_that_carry_it_are_served() {
+        use pegmarl_proto::auth::AttachBearer;
+        let f = Fixture::with_token("token", Some("s3cret"));
+        // Without the token, and with a wrong one: UNAUTHENTICATED on both RPCs.
+        for token in [None, Some("wrong")] {
+            let mut client = TrajectoryIngestClient::with_interceptor(
+                f.channel(),
+                AttachBearer::new(token).unwrap(),
+            );
+            let push = f
+                .runtime
+                .block_on(client.push_chunks(tokio_stream::iter(Vec::new())))
+                .unwrap_err();
+            assert_eq!(
+                push.code(),
+                tonic::Code::Unauthenticated,
+                "{token:?}: {push}"
+            );
+            let sub = f
+                .runtime
+                .block_on(client.subscribe_policy(pb::SubscribePolicyRequest { actor_id: 0 }))
+                .unwrap_err();
+            assert_eq!(sub.code(), tonic::Code::Unauthenticated, "{token:?}: {sub}");
+        }
+        assert_eq!(f.server().counters().streams.load(Ordering::Relaxed), 0);
+        // With it, the calls go through.
+        let mut client = TrajectoryIngestClient::with_interceptor(
+            f.channel(),
+            AttachBearer::new(Some("s3cret")).unwrap(),
+        );
+        let forwarded = f
+            .runtime
+            .block_on(client.push_chunks(tokio_stream::iter(Vec::new())))
+            .unwrap()
+            .into_inner()
+            .chunks_forwarded;
+        assert_eq!(forwarded, 0);
+        assert_eq!(f.server().counters().streams.load(Ordering::Relaxed), 1);
+        f.runtime
+            .block_on(client.subscribe_policy(pb::SubscribePolicyRequest { actor_id: 0 }))
+            .unwrap();
     }
 
     #[test]
@@ -707,7 +797,10 @@ mod tests {
                 node.run_id_hash(),
                 payload_len,
                 NUM_PARAMS,
-                limit,
+                IngestOptions {
+                    max_message_bytes: limit,
+                    token: None,
+                },
             )
         };
         let err = start(needed - 1, &mut endpoint).unwrap_err();

@@ -1,6 +1,6 @@
 //! The learner process: iterations assembled from actor chunks received over iceoryx2.
 
-use crate::ingest::{IngestError, IngestServer, MessageLimitTooSmall};
+use crate::ingest::{IngestError, IngestOptions, IngestServer, MessageLimitTooSmall};
 use crate::metrics::{IterationMetrics, MetricsError, MetricsWriter};
 use crate::presence::ActorPresence;
 use crate::shaping::{DiscriminatorClient, ShapingError};
@@ -308,7 +308,7 @@ fn run_blocking(
                 .map_err(TransportError::from)?
                 .total_len(),
             trainer.policy_weights().len(),
-            config.transport.grpc_max_message_bytes,
+            IngestOptions::from_transport(&config.transport),
         )?),
         None => None,
     };

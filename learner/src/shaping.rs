@@ -13,6 +13,7 @@ use pegmarl_proto::tonic;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use tonic::metadata::{Ascii, MetadataValue};
 use tonic::transport::{Channel, Endpoint};
 
 /// Why the learner could not use the discriminator service.
@@ -80,7 +81,8 @@ pub struct DiscriminatorStats {
 #[derive(Debug, Clone)]
 pub struct DiscriminatorClient {
     client: DiscriminatorServiceClient<Channel>,
-    token: Option<String>,
+    /// `authorization` value of `service.token`, if one is set.
+    bearer: Option<MetadataValue<Ascii>>,
     max_rows: usize,
     info: pb::InfoResponse,
     reconnect: Reconnect,
@@ -123,6 +125,16 @@ impl DiscriminatorClient {
             endpoint: endpoint.to_owned(),
             message,
         };
+        let bearer = token
+            .map(|t| {
+                pegmarl_proto::auth::bearer_value(&t).ok_or_else(|| {
+                    connect_error(format!(
+                        "service.token: {}",
+                        pegmarl_proto::auth::InvalidToken
+                    ))
+                })
+            })
+            .transpose()?;
         let channel = Endpoint::from_shared(endpoint.to_owned())
             .map_err(|e| connect_error(e.to_string()))?
             .tcp_nodelay(true)
@@ -134,7 +146,7 @@ impl DiscriminatorClient {
             .max_encoding_message_size(max_message_bytes);
         let mut this = DiscriminatorClient {
             client,
-            token,
+            bearer,
             max_rows: 1,
             info: pb::InfoResponse::default(),
             reconnect: Reconnect::default(),
@@ -169,10 +181,10 @@ impl DiscriminatorClient {
 
     fn request<T>(&self, message: T) -> tonic::Request<T> {
         let mut request = tonic::Request::new(message);
-        if let Some(token) = &self.token {
-            if let Ok(value) = format!("Bearer {token}").parse() {
-                request.metadata_mut().insert("authorization", value);
-            }
+        if let Some(value) = &self.bearer {
+            request
+                .metadata_mut()
+                .insert(pegmarl_proto::auth::AUTHORIZATION, value.clone());
         }
         request
     }
@@ -443,5 +455,58 @@ fn slice_batch(batch: &pb::TransitionBatch, start: usize, end: usize) -> pb::Tra
         states: batch.states[start * p..end * p].to_vec(),
         actions: batch.actions[start..end].to_vec(),
         next_states: batch.next_states[start * p..end * p].to_vec(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pegmarl_core::config::RunConfig;
+    use pegmarl_core::demo::bfs_demo_set;
+    use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
+
+    #[tokio::test]
+    async fn the_client_sends_the_configured_token_and_a_wrong_one_is_refused_at_connect() {
+        let mut config = RunConfig::default();
+        config.service.token = Some("s3cret".into());
+        let demos = bfs_demo_set(&config.scenario, 2, 1).unwrap();
+        let discriminator =
+            Discriminator::new(ServiceSettings::from_run_config(&config), demos).unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let endpoint = format!("http://{}", listener.local_addr().unwrap());
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(serve(discriminator, listener, async {
+            let _ = stopped.await;
+        }));
+        let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
+        let connect = |token: Option<&str>| {
+            DiscriminatorClient::connect(
+                &endpoint,
+                token.map(str::to_owned),
+                1 << 20,
+                &spec,
+                config.mode,
+            )
+        };
+        for token in [None, Some("wrong")] {
+            match connect(token).await {
+                Err(ShapingError::Rpc { rpc, status }) => {
+                    assert_eq!(rpc, "Info");
+                    assert_eq!(status.code(), tonic::Code::Unauthenticated, "{token:?}");
+                }
+                other => panic!("{token:?}: expected UNAUTHENTICATED, got {other:?}"),
+            }
+        }
+        let client = connect(Some("s3cret")).await.unwrap();
+        assert_eq!(client.info().scenario, config.scenario);
+        // A token that cannot be a header fails before any call, naming the field.
+        match connect(Some("two words")).await {
+            Err(ShapingError::Connect { message, .. }) => {
+                assert!(message.contains("service.token"), "{message}");
+            }
+            other => panic!("expected a connect error, got {other:?}"),
+        }
+        let _ = stop.send(());
+        server.await.unwrap().unwrap();
     }
 }

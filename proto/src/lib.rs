@@ -10,6 +10,8 @@
 pub use prost;
 pub use tonic;
 
+pub mod auth;
+
 /// `pegmarl.discriminator.v1`: behavior/transition discriminators and shaped rewards.
 #[allow(missing_docs, clippy::all, clippy::pedantic)]
 pub mod discriminator {

@@ -25,6 +25,15 @@ use crate::mode::Mode;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// What a bearer token (`service.token`, `transport.grpc_token`) must be to travel in an HTTP/2
+/// header; `pegmarl_proto::auth::is_valid_token` applies the same rule.
+const TOKEN_RULE: &str = "must be non-empty visible ASCII (no spaces or control characters)";
+
+/// Whether `token` satisfies [`TOKEN_RULE`].
+fn is_valid_token(token: &str) -> bool {
+    !token.is_empty() && token.bytes().all(|b| b.is_ascii_graphic())
+}
+
 /// Everything a training run needs. Defaults follow DESIGN §3 (the paper's Appendix).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -265,6 +274,24 @@ mod tests {
             text.contains("bad.toml") && text.contains("ppo.clip"),
             "{text}"
         );
+    }
+
+    #[test]
+    fn tokens_must_be_able_to_travel_in_a_header() {
+        for (section, field) in [("service", "token"), ("transport", "grpc_token")] {
+            for bad in ["", "two words", "tab\there", "caf\u{e9}"] {
+                let text = format!("[{section}]\n{field} = {bad:?}\n");
+                let err = RunConfig::from_toml_str(&text, Some(Path::new("t.toml"))).unwrap_err();
+                match &err {
+                    ConfigError::Invalid { field: f, .. } => {
+                        assert_eq!(f, &format!("{section}.{field}"), "{text}");
+                    }
+                    other => panic!("{text}: expected Invalid, got {other:?}"),
+                }
+            }
+            let ok = format!("[{section}]\n{field} = \"A-z_0.9~+/=\"\n");
+            RunConfig::from_toml_str(&ok, None).unwrap();
+        }
     }
 
     #[test]

@@ -74,9 +74,9 @@ impl ServiceConfig {
             "must be >= 1",
         );
         v.check(
-            self.token.as_ref().is_none_or(|t| !t.is_empty()),
+            self.token.as_deref().is_none_or(super::is_valid_token),
             "service.token",
-            "must not be empty when set",
+            super::TOKEN_RULE,
         );
         v.check(
             self.metrics_interval_s >= 1,

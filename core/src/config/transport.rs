@@ -45,6 +45,11 @@ pub struct TransportConfig {
     /// exchanges chunks and weights over gRPC instead of shared memory
     /// (`pegmarl actor --learner-grpc` sets it for one actor). Default `None`.
     pub learner_grpc: Option<String>,
+    /// Bearer token of the learner's gRPC ingest: when set, the learner refuses `PushChunks` and
+    /// `SubscribePolicy` calls without `authorization: Bearer <token>` and gRPC actors send it.
+    /// Travels in clear text (no TLS): it keeps other programs on a trusted network out.
+    /// Default `None`.
+    pub grpc_token: Option<String>,
 }
 
 impl Default for TransportConfig {
@@ -62,6 +67,7 @@ impl Default for TransportConfig {
             grpc_allow_insecure_bind: false,
             grpc_max_message_bytes: 64 << 20,
             learner_grpc: None,
+            grpc_token: None,
         }
     }
 }
@@ -141,6 +147,11 @@ impl TransportConfig {
                 "must be in [1024, 2^30], got {}",
                 self.grpc_max_message_bytes
             ),
+        );
+        v.check(
+            self.grpc_token.as_deref().is_none_or(super::is_valid_token),
+            "transport.grpc_token",
+            super::TOKEN_RULE,
         );
         if let Some(url) = &self.learner_grpc {
             let rest = url.strip_prefix("http://").unwrap_or("");

@@ -35,7 +35,7 @@ use pegmarl_core::transport::{
     CHUNK_HEADER_BYTES, ChunkDims, ChunkFlags, ChunkLayout, EpisodeSummary, LearnerEndpoint,
     TrajectoryPublisher, TransportNode,
 };
-use pegmarl_learner::ingest::IngestServer;
+use pegmarl_learner::ingest::{IngestOptions, IngestServer};
 use pegmarl_learner::metrics::IterationMetrics;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -350,7 +350,7 @@ fn grpc_deliveries(
         node.run_id_hash(),
         payload.len(),
         1,
-        config.grpc_max_message_bytes,
+        IngestOptions::from_transport(&config),
     )?;
     let url = format!("http://{}", server.local_addr());
     let mut link = GrpcLink::connect(runtime.handle(), &config, &url, 0, dims, 1)?;
