@@ -34,6 +34,38 @@ impl From<WriteError> for std::io::Error {
 /// Replaces `path` with `contents` atomically: a concurrent reader sees the old file or the new
 /// one, never a mix; after a crash the file is one or the other.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
+    write_atomic_as(path, contents, false)
+}
+
+/// [`write_atomic`] for a file that holds a secret: on Unix it is created readable and
+/// writable by its owner only (mode 0600), whatever the umask, and keeps that mode after the
+/// rename.
+pub fn write_atomic_private(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
+    write_atomic_as(path, contents, true)
+}
+
+fn create_temp(temp: &Path, private: bool) -> std::io::Result<File> {
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    if private {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.mode(0o600);
+    }
+    #[cfg(not(unix))]
+    let _ = private;
+    let file = options.open(temp)?;
+    // The mode above applies only to a file the call creates; a leftover temporary of the same
+    // name keeps its own, so set it on the open file as well.
+    #[cfg(unix)]
+    if private {
+        use std::os::unix::fs::PermissionsExt;
+        file.set_permissions(std::fs::Permissions::from_mode(0o600))?;
+    }
+    Ok(file)
+}
+
+fn write_atomic_as(path: &Path, contents: &[u8], private: bool) -> Result<(), WriteError> {
     let fail = |step: &'static str, p: &Path| {
         let path = p.to_path_buf();
         move |source| WriteError { step, path, source }
@@ -50,7 +82,8 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
         TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
     ));
     let written = (|| {
-        let mut file = File::create(&temp).map_err(fail("creating temporary file", &temp))?;
+        let mut file =
+            create_temp(&temp, private).map_err(fail("creating temporary file", &temp))?;
         file.write_all(contents)
             .map_err(fail("writing temporary file", &temp))?;
         file.sync_all()
@@ -93,6 +126,21 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("config.toml")]);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_private_file_is_readable_by_its_owner_only() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("config.toml");
+        // Over a world-readable file of the same name, too.
+        write_atomic(&path, b"public").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        write_atomic_private(&path, b"secret").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"secret");
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "{mode:o}");
     }
 
     #[test]

@@ -128,9 +128,22 @@ impl RunConfig {
     }
 
     /// Writes the config as TOML to `path` atomically ([`crate::atomic_file::write_atomic`]):
-    /// the run's other processes may be reading the file at that moment.
+    /// the run's other processes may be reading the file at that moment. A config with a token
+    /// ([`RunConfig::has_secrets`]) is written readable by its owner only.
     pub fn write_toml(&self, path: &Path) -> std::io::Result<()> {
-        crate::atomic_file::write_atomic(path, self.to_toml_string().as_bytes()).map_err(Into::into)
+        let text = self.to_toml_string();
+        let written = if self.has_secrets() {
+            crate::atomic_file::write_atomic_private(path, text.as_bytes())
+        } else {
+            crate::atomic_file::write_atomic(path, text.as_bytes())
+        };
+        written.map_err(Into::into)
+    }
+
+    /// Whether the config holds a bearer token (`service.token`, `transport.grpc_token`); then
+    /// [`RunConfig::write_toml`] writes a file only its owner can read.
+    pub fn has_secrets(&self) -> bool {
+        self.service.token.is_some() || self.transport.grpc_token.is_some()
     }
 
     /// The preset for a paper scenario and mode: the defaults with the scenario's η and
@@ -274,6 +287,22 @@ mod tests {
             text.contains("bad.toml") && text.contains("ppo.clip"),
             "{text}"
         );
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_config_with_a_token_is_written_for_its_owner_only() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("config.toml");
+        let mut c = RunConfig::default();
+        assert!(!c.has_secrets());
+        c.transport.grpc_token = Some("s3cret".into());
+        assert!(c.has_secrets());
+        c.write_toml(&path).unwrap();
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "{mode:o}");
+        assert_eq!(RunConfig::load(&path).unwrap(), c);
     }
 
     #[test]
