@@ -523,10 +523,7 @@ mod tests {
         }
 
         fn client(&self) -> TrajectoryIngestClient<tonic::transport::Channel> {
-            let url = format!("http://{}", self.server().local_addr());
-            self.runtime
-                .block_on(TrajectoryIngestClient::connect(url))
-                .unwrap()
+            TrajectoryIngestClient::new(self.channel())
         }
 
         /// A channel to the server, for clients with an interceptor.
