@@ -85,6 +85,9 @@ pub struct DiscriminatorClient {
     bearer: Option<MetadataValue<Ascii>>,
     max_rows: usize,
     info: pb::InfoResponse,
+    /// The run's agents and mode, checked against `Info` at connect and after every reconnect.
+    spec: ScenarioSpec,
+    mode: Mode,
     reconnect: Reconnect,
 }
 
@@ -149,13 +152,22 @@ impl DiscriminatorClient {
             bearer,
             max_rows: 1,
             info: pb::InfoResponse::default(),
+            spec: spec.clone(),
+            mode,
             reconnect: Reconnect::default(),
         };
-        let info = this.call_info().await?;
-        check_info(&info, spec, mode)?;
-        this.max_rows = info.max_rows_per_request.max(1) as usize;
-        this.info = info;
+        this.verify().await?;
         Ok(this)
+    }
+
+    /// Asks `Info` and checks that the service serves the run's mode for its agents (agent
+    /// count, personal dims, action counts); takes its row limit.
+    async fn verify(&mut self) -> Result<(), ShapingError> {
+        let info = self.call_info().await?;
+        check_info(&info, &self.spec, self.mode)?;
+        self.max_rows = info.max_rows_per_request.max(1) as usize;
+        self.info = info;
+        Ok(())
     }
 
     /// Keeps retrying an unreachable service for up to `timeout` per iteration (a service
@@ -208,6 +220,9 @@ impl DiscriminatorClient {
     /// to the reconnect timeout ([`Self::with_reconnect`]); the whole exchange is repeated, so
     /// a service restarted from its checkpoint trains on the iteration's rows. (One that died
     /// after applying the `Update` and checkpointed it on the way down trains on them twice.)
+    /// Before a repeat the service that answers is checked again like at connect, so a
+    /// different service that came up on the address ends the run with
+    /// [`ShapingError::Mismatch`] instead of being trained.
     pub async fn update_and_shape(
         &mut self,
         rollouts: &[&Rollout],
@@ -239,6 +254,11 @@ impl DiscriminatorClient {
                 return Err(ShapingError::Stopped);
             }
             pause = (pause * 2).min(RETRY_PAUSE_MAX);
+            match self.verify().await {
+                Err(ShapingError::Rpc { status, .. }) if is_transient(&status) => {}
+                Err(final_error) => return Err(final_error),
+                Ok(()) => {}
+            }
         }
     }
 
@@ -465,19 +485,73 @@ mod tests {
     use pegmarl_core::demo::bfs_demo_set;
     use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
 
+    /// A discriminator service for `config` (BFS demonstrations) on `addr`.
+    struct Service {
+        endpoint: String,
+        stop: tokio::sync::oneshot::Sender<()>,
+        task: tokio::task::JoinHandle<Result<(), pegmarl_discriminator::ServiceError>>,
+    }
+
+    impl Service {
+        async fn start(config: &RunConfig, addr: &str) -> Service {
+            let demos = bfs_demo_set(&config.scenario, 2, 1).unwrap();
+            let discriminator =
+                Discriminator::new(ServiceSettings::from_run_config(config), demos).unwrap();
+            let listener = tokio::net::TcpListener::bind(addr).await.unwrap();
+            let endpoint = format!("http://{}", listener.local_addr().unwrap());
+            let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+            let task = tokio::spawn(serve(discriminator, listener, async {
+                let _ = stopped.await;
+            }));
+            Service {
+                endpoint,
+                stop,
+                task,
+            }
+        }
+
+        async fn stop(self) {
+            let _ = self.stop.send(());
+            self.task.await.unwrap().unwrap();
+        }
+    }
+
+    #[tokio::test]
+    async fn after_a_reconnect_a_different_service_on_the_address_is_a_mismatch() {
+        let config = RunConfig::default();
+        let first = Service::start(&config, "127.0.0.1:0").await;
+        let endpoint = first.endpoint.clone();
+        let addr = endpoint.trim_start_matches("http://").to_owned();
+        let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
+        let mut client = DiscriminatorClient::connect(&endpoint, None, 1 << 20, &spec, config.mode)
+            .await
+            .unwrap();
+        first.stop().await;
+
+        // The same run's service restarted on the address: accepted again.
+        let same = Service::start(&config, &addr).await;
+        client.verify().await.unwrap();
+        same.stop().await;
+
+        // Another scenario's service on the address: refused, naming what differs.
+        let other_config = RunConfig {
+            scenario: "lava-3".into(),
+            ..RunConfig::default()
+        };
+        let other = Service::start(&other_config, &addr).await;
+        match client.verify().await {
+            Err(ShapingError::Mismatch(what)) => assert!(what.contains("agent"), "{what}"),
+            other => panic!("expected a mismatch, got {other:?}"),
+        }
+        other.stop().await;
+    }
+
     #[tokio::test]
     async fn the_client_sends_the_configured_token_and_a_wrong_one_is_refused_at_connect() {
         let mut config = RunConfig::default();
         config.service.token = Some("s3cret".into());
-        let demos = bfs_demo_set(&config.scenario, 2, 1).unwrap();
-        let discriminator =
-            Discriminator::new(ServiceSettings::from_run_config(&config), demos).unwrap();
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let endpoint = format!("http://{}", listener.local_addr().unwrap());
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let server = tokio::spawn(serve(discriminator, listener, async {
-            let _ = stopped.await;
-        }));
+        let service = Service::start(&config, "127.0.0.1:0").await;
+        let endpoint = service.endpoint.clone();
         let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
         let connect = |token: Option<&str>| {
             DiscriminatorClient::connect(
@@ -506,7 +580,6 @@ mod tests {
             }
             other => panic!("expected a connect error, got {other:?}"),
         }
-        let _ = stop.send(());
-        server.await.unwrap().unwrap();
+        service.stop().await;
     }
 }
