@@ -6,7 +6,7 @@
 //! and a reader in that window reads an empty or partial file.
 
 use std::fs::File;
-use std::io::Write;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -34,14 +34,28 @@ impl From<WriteError> for std::io::Error {
 /// Replaces `path` with `contents` atomically: a concurrent reader sees the old file or the new
 /// one, never a mix; after a crash the file is one or the other.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
-    write_atomic_as(path, contents, false)
+    replace(path, false, |file| file.write_all(contents))
+}
+
+/// [`write_atomic`] for contents produced piece by piece (a large CSV): `write` writes them
+/// through a buffered writer on the temporary file; an error it returns fails the write at
+/// the `writing temporary file` step and leaves `path` as it was.
+pub fn write_atomic_streamed(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<&mut File>) -> std::io::Result<()>,
+) -> Result<(), WriteError> {
+    replace(path, false, |file| {
+        let mut w = BufWriter::new(file);
+        write(&mut w)?;
+        w.flush()
+    })
 }
 
 /// [`write_atomic`] for a file that holds a secret: on Unix it is created readable and
 /// writable by its owner only (mode 0600), whatever the umask, and keeps that mode after the
 /// rename.
 pub fn write_atomic_private(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
-    write_atomic_as(path, contents, true)
+    replace(path, true, |file| file.write_all(contents))
 }
 
 fn create_temp(temp: &Path, private: bool) -> std::io::Result<File> {
@@ -65,7 +79,12 @@ fn create_temp(temp: &Path, private: bool) -> std::io::Result<File> {
     Ok(file)
 }
 
-fn write_atomic_as(path: &Path, contents: &[u8], private: bool) -> Result<(), WriteError> {
+/// The one implementation: temporary file, `write`, fsync, rename, directory fsync.
+fn replace(
+    path: &Path,
+    private: bool,
+    write: impl FnOnce(&mut File) -> std::io::Result<()>,
+) -> Result<(), WriteError> {
     let fail = |step: &'static str, p: &Path| {
         let path = p.to_path_buf();
         move |source| WriteError { step, path, source }
@@ -84,8 +103,7 @@ fn write_atomic_as(path: &Path, contents: &[u8], private: bool) -> Result<(), Wr
     let written = (|| {
         let mut file =
             create_temp(&temp, private).map_err(fail("creating temporary file", &temp))?;
-        file.write_all(contents)
-            .map_err(fail("writing temporary file", &temp))?;
+        write(&mut file).map_err(fail("writing temporary file", &temp))?;
         file.sync_all()
             .map_err(fail("syncing temporary file", &temp))?;
         drop(file);
@@ -163,6 +181,35 @@ mod tests {
                 assert!(read == a || read == b, "read {} bytes of a mix", read.len());
             }
         });
+    }
+
+    #[test]
+    fn a_streamed_write_lands_whole_and_a_failed_one_leaves_the_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("agent0.csv");
+        write_atomic_streamed(&path, |w| {
+            for i in 0..10_000 {
+                writeln!(w, "{i}")?;
+            }
+            Ok(())
+        })
+        .unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().count(), 10_000);
+        assert_eq!(text.lines().last(), Some("9999"));
+        let err = write_atomic_streamed(&path, |w| {
+            writeln!(w, "partial")?;
+            Err(std::io::Error::other("row 3 out of range"))
+        })
+        .unwrap_err();
+        assert_eq!(err.step, "writing temporary file");
+        assert!(err.to_string().contains("row 3 out of range"), "{err}");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("agent0.csv")]);
     }
 
     #[test]

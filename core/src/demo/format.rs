@@ -58,22 +58,16 @@ pub fn csv_header(p: usize) -> String {
     h
 }
 
-/// Writes `contents` through `write` into `path` via a temporary file and a rename, so a reader
-/// never sees a half-written file.
+/// Replaces `path` atomically ([`crate::atomic_file`]): a reader (a service loading the
+/// directory) sees the old file or the new one, never a partial CSV.
 fn write_atomically(
     path: &Path,
-    write: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
+    write: impl FnOnce(&mut BufWriter<&mut File>) -> std::io::Result<()>,
 ) -> Result<(), DemoError> {
-    let tmp = path.with_extension("tmp");
-    let file = File::create(&tmp).map_err(io_err(&tmp))?;
-    let mut w = BufWriter::new(file);
-    write(&mut w).map_err(io_err(&tmp))?;
-    let file = w.into_inner().map_err(|e| DemoError::Io {
-        file: tmp.clone(),
-        source: e.into_error(),
-    })?;
-    file.sync_all().map_err(io_err(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io_err(path))
+    crate::atomic_file::write_atomic_streamed(path, write).map_err(|e| DemoError::Io {
+        file: path.to_path_buf(),
+        source: std::io::Error::new(e.source.kind(), format!("{}: {}", e.step, e.source)),
+    })
 }
 
 fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), DemoError> {
