@@ -1,36 +1,27 @@
 //! `pegmarl bench discriminator` end to end on short measurements: a real server on loopback, a
 //! real load generator, one JSON object with every documented figure.
 
-use std::process::Command;
+mod common;
+
+use common::{ok_json_line, pegmarl};
 
 #[test]
 fn bench_discriminator_prints_one_json_object_with_every_figure() {
-    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
-        .args([
-            "bench",
-            "discriminator",
-            "--json",
-            "--seconds",
-            "0.2",
-            "--trials",
-            "3",
-            "--trial-seconds",
-            "0.1",
-            "--server-threads",
-            "1",
-            "--client-threads",
-            "1",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "bench discriminator failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(stdout.lines().count(), 1, "exactly one line: {stdout}");
-    let figures: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let figures = ok_json_line(pegmarl([
+        "bench",
+        "discriminator",
+        "--json",
+        "--seconds",
+        "0.2",
+        "--trials",
+        "3",
+        "--trial-seconds",
+        "0.1",
+        "--server-threads",
+        "1",
+        "--client-threads",
+        "1",
+    ]));
     let get = |key: &str| {
         figures[key]
             .as_f64()

@@ -1,36 +1,27 @@
 //! `pegmarl bench train` end to end on a tiny run: the real launcher, learner and actor
 //! processes (mappo, so no discriminator service), then the chunk over both routes.
 
-use std::process::Command;
+mod common;
+
+use common::{ok_json_line, pegmarl};
 
 #[test]
 fn bench_train_prints_one_json_object_with_every_figure() {
-    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
-        .args([
-            "bench",
-            "train",
-            "--scenario",
-            "lava-2",
-            "--mode",
-            "mappo",
-            "--actors",
-            "2",
-            "--steps",
-            "16384",
-            "--deliveries",
-            "10",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "bench train failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(stdout.lines().count(), 1, "exactly one line: {stdout}");
-    let figures: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let figures = ok_json_line(pegmarl([
+        "bench",
+        "train",
+        "--scenario",
+        "lava-2",
+        "--mode",
+        "mappo",
+        "--actors",
+        "2",
+        "--steps",
+        "16384",
+        "--deliveries",
+        "10",
+        "--json",
+    ]));
     assert_eq!(figures["scenario"], "lava-2");
     assert_eq!(figures["mode"], "mappo");
     assert_eq!(figures["actors"], 2);

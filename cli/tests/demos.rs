@@ -1,25 +1,10 @@
 //! `pegmarl demos collect | import | inspect` end to end with the real executable, and a short
 //! `pegmarl train --demos` on a collected suboptimal set.
 
+mod common;
+
+use common::{ok_json, pegmarl};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn pegmarl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pegmarl"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok_json(out: Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"))
-}
 
 fn p(path: &Path) -> &str {
     path.to_str().unwrap()
@@ -29,7 +14,7 @@ fn p(path: &Path) -> &str {
 fn suboptimal_bfs_set_is_inspected_and_trained_on() {
     let dir = tempfile::tempdir().unwrap();
     let demos = dir.path().join("sub");
-    let collected = ok_json(pegmarl(&[
+    let collected = ok_json(pegmarl([
         "demos",
         "collect",
         "--scenario",
@@ -53,7 +38,7 @@ fn suboptimal_bfs_set_is_inspected_and_trained_on() {
     let eps = record["agents"][0]["epsilon"].as_f64().unwrap();
     assert!(eps > 0.0 && eps < 1.0, "{record}");
 
-    let report = ok_json(pegmarl(&["demos", "inspect", p(&demos), "--json"]));
+    let report = ok_json(pegmarl(["demos", "inspect", p(&demos), "--json"]));
     let agents = report["agents"].as_array().unwrap();
     assert_eq!(agents.len(), 2);
     for (i, a) in agents.iter().enumerate() {
@@ -81,7 +66,7 @@ fn suboptimal_bfs_set_is_inspected_and_trained_on() {
     )
     .unwrap();
     let run_dir = dir.path().join("run");
-    let out = pegmarl(&[
+    let out = pegmarl([
         "train",
         "--config",
         p(&config),
@@ -112,7 +97,7 @@ fn plain_files_import_agent_by_agent() {
     let a1 = write("a1.txt", "1\n3\n3\n1\n1\n2\n2\n1\n");
     let out = dir.path().join("imported");
     let import = |agent: &str, s: &Path, a: &Path| {
-        ok_json(pegmarl(&[
+        ok_json(pegmarl([
             "demos",
             "import",
             "--scenario",
@@ -136,7 +121,7 @@ fn plain_files_import_agent_by_agent() {
     assert_eq!(second["missing_agents"], serde_json::json!([]));
     assert!(out.join("manifest.json").exists());
 
-    let report = ok_json(pegmarl(&["demos", "inspect", p(&out), "--json"]));
+    let report = ok_json(pegmarl(["demos", "inspect", p(&out), "--json"]));
     let a = &report["agents"];
     // Red: one success in 6 steps (10 − 0.54) and one episode cut after 2 steps (0).
     assert_eq!(a[0]["samples"], 8);
@@ -152,7 +137,7 @@ fn plain_files_import_agent_by_agent() {
 
     // A corrupt file names itself and the line.
     let bad = write("bad.txt", "2 0\n2 1\n2 x\n");
-    let out = pegmarl(&[
+    let out = pegmarl([
         "demos",
         "import",
         "--scenario",
@@ -183,7 +168,7 @@ fn ppo_source_trains_in_each_personalized_mdp_on_a_small_budget() {
     )
     .unwrap();
     let out_dir = dir.path().join("ppo");
-    let collected = ok_json(pegmarl(&[
+    let collected = ok_json(pegmarl([
         "demos",
         "collect",
         "--scenario",
@@ -226,7 +211,7 @@ fn joint_demos_come_from_one_run_or_one_run_per_agent() {
         )
         .unwrap();
         let run_dir = dir.path().join(format!("run{seed}"));
-        ok_json(pegmarl(&[
+        ok_json(pegmarl([
             "train",
             "--config",
             p(&config),
@@ -237,7 +222,7 @@ fn joint_demos_come_from_one_run_or_one_run_per_agent() {
         runs.push(run_dir);
     }
     let co = dir.path().join("co");
-    let collected = ok_json(pegmarl(&[
+    let collected = ok_json(pegmarl([
         "demos",
         "collect",
         "--scenario",
@@ -258,7 +243,7 @@ fn joint_demos_come_from_one_run_or_one_run_per_agent() {
             .contains("co-trained"),
         "{collected}"
     );
-    let report = ok_json(pegmarl(&["demos", "inspect", p(&co), "--json"]));
+    let report = ok_json(pegmarl(["demos", "inspect", p(&co), "--json"]));
     for a in report["agents"].as_array().unwrap() {
         // The full observation of lava-2: both agents' positions.
         assert_eq!(a["state_dims"], 4, "{report}");
@@ -268,7 +253,7 @@ fn joint_demos_come_from_one_run_or_one_run_per_agent() {
     }
     let nonco = dir.path().join("nonco");
     let both = format!("{},{}", p(&runs[0]), p(&runs[1]));
-    let collected = ok_json(pegmarl(&[
+    let collected = ok_json(pegmarl([
         "demos",
         "collect",
         "--scenario",
@@ -290,7 +275,7 @@ fn joint_demos_come_from_one_run_or_one_run_per_agent() {
         "{collected}"
     );
     // A run of another scenario is refused, naming it.
-    let out = pegmarl(&[
+    let out = pegmarl([
         "demos",
         "collect",
         "--scenario",

@@ -2,6 +2,9 @@
 //! learner and two actors as processes (unique iceoryx2 prefix), trains a short lava-2 pegmarl
 //! run and leaves a complete run directory.
 
+mod common;
+
+use common::ok;
 use std::path::Path;
 use std::process::Command;
 
@@ -42,11 +45,7 @@ fn short_pegmarl_run_with_two_actors_loses_no_chunk() {
         .arg("--no-progress")
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "train failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
@@ -156,11 +155,7 @@ fn an_actor_over_grpc_and_one_over_shared_memory_in_one_run() {
         .args(["--no-progress", "--grpc-actors", "1"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "train failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
             .unwrap();
