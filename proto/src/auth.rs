@@ -3,9 +3,9 @@
 //! header, so both ends of every API agree on the metadata.
 //!
 //! A request carries `authorization: Bearer <token>`. Health and reflection stay open so that
-//! orchestration probes and `buf curl` discovery work without the secret. The token is sent in
-//! clear text over plain HTTP/2: it keeps other programs on a trusted network out, it does not
-//! replace TLS.
+//! orchestration probes and `buf curl` discovery work without the secret. Without TLS
+//! ([`crate::tls`]) the token is sent in clear text: it keeps other programs on a trusted
+//! network out, not an eavesdropper.
 
 use std::sync::Arc;
 use tonic::metadata::{Ascii, MetadataValue};

@@ -11,6 +11,7 @@ mod discriminator;
 mod error;
 mod ppo;
 mod service;
+mod tls;
 mod transport;
 
 pub use actor::ActorConfig;
@@ -19,6 +20,7 @@ pub use discriminator::{DiscriminatorConfig, EtaSchedule};
 pub use error::ConfigError;
 pub use ppo::{AdamSettings, PpoConfig};
 pub use service::ServiceConfig;
+pub use tls::TlsConfig;
 pub use transport::TransportConfig;
 
 use crate::mode::Mode;

@@ -1,6 +1,7 @@
 //! Network settings of the discriminator service (DESIGN §5, §8).
 
 use super::error::Validator;
+use super::tls::TlsConfig;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -12,6 +13,9 @@ pub struct ServiceConfig {
     pub bind: String,
     /// Allow a non-loopback bind address without TLS. Default `false`.
     pub allow_insecure_bind: bool,
+    /// TLS of the service (`[service.tls]`): with `cert` and `key` the service speaks TLS
+    /// only, and the learner verifies it with `ca` (or `cert`). Default: none.
+    pub tls: TlsConfig,
     /// Optional bearer token every request must carry (`authorization: Bearer <token>`).
     /// Default `None`.
     pub token: Option<String>,
@@ -38,6 +42,7 @@ impl Default for ServiceConfig {
         ServiceConfig {
             bind: "127.0.0.1:50051".to_owned(),
             allow_insecure_bind: false,
+            tls: TlsConfig::default(),
             token: None,
             max_message_bytes: 64 << 20,
             max_rows_per_request: 65_536,
@@ -53,16 +58,20 @@ impl ServiceConfig {
     pub(crate) fn validate(&self, v: &mut Validator) {
         match self.bind.parse::<std::net::SocketAddr>() {
             Ok(addr) => v.check(
-                addr.ip().is_loopback() || self.allow_insecure_bind,
+                addr.ip().is_loopback()
+                    || self.tls.server_files().is_some()
+                    || self.allow_insecure_bind,
                 "service.bind",
                 format!(
-                    "`{}` is not a loopback address; set service.allow_insecure_bind = true to \
-                     expose the service without TLS",
+                    "`{}` is not a loopback address; give the service a certificate \
+                     (service.tls.cert and service.tls.key), or set \
+                     service.allow_insecure_bind = true to expose it without TLS",
                     self.bind
                 ),
             ),
             Err(e) => v.check(false, "service.bind", format!("`{}`: {e}", self.bind)),
         }
+        self.tls.validate(v, "service.tls");
         v.check(
             (1024..=(1 << 30)).contains(&self.max_message_bytes),
             "service.max_message_bytes",

@@ -2,6 +2,7 @@
 //! replaces it for actors on other hosts (DESIGN §9).
 
 use super::error::Validator;
+use super::tls::TlsConfig;
 use serde::{Deserialize, Serialize};
 
 /// Shared-memory service names, sizes and timeouts.
@@ -35,9 +36,12 @@ pub struct TransportConfig {
     /// other hosts (e.g. `"127.0.0.1:50052"`; port 0 picks a free one). `None` serves no gRPC.
     /// Default `None`.
     pub grpc_bind: Option<String>,
-    /// Allow a non-loopback `grpc_bind` (the stream has no TLS: use it on trusted networks
-    /// only). Default `false`.
+    /// Allow a non-loopback `grpc_bind` without TLS (trusted networks only). Default `false`.
     pub grpc_allow_insecure_bind: bool,
+    /// TLS of the ingest (`[transport.grpc_tls]`): with `cert` and `key` the learner serves
+    /// it with TLS only; gRPC actors verify it with `ca` (or `cert`), and an actor config with
+    /// only `ca` connects with TLS. Default: none.
+    pub grpc_tls: TlsConfig,
     /// Largest gRPC message (one chunk or one weight vector, encoded) the learner and a
     /// gRPC actor accept or send, in bytes. Default `64 MiB`.
     pub grpc_max_message_bytes: usize,
@@ -47,8 +51,7 @@ pub struct TransportConfig {
     pub learner_grpc: Option<String>,
     /// Bearer token of the learner's gRPC ingest: when set, the learner refuses `PushChunks` and
     /// `SubscribePolicy` calls without `authorization: Bearer <token>` and gRPC actors send it.
-    /// Travels in clear text (no TLS): it keeps other programs on a trusted network out.
-    /// Default `None`.
+    /// Without `grpc_tls` it travels in clear text. Default `None`.
     pub grpc_token: Option<String>,
 }
 
@@ -65,6 +68,7 @@ impl Default for TransportConfig {
             send_timeout_ms: 30_000,
             grpc_bind: None,
             grpc_allow_insecure_bind: false,
+            grpc_tls: TlsConfig::default(),
             grpc_max_message_bytes: 64 << 20,
             learner_grpc: None,
             grpc_token: None,
@@ -129,17 +133,20 @@ impl TransportConfig {
         if let Some(bind) = &self.grpc_bind {
             match bind.parse::<std::net::SocketAddr>() {
                 Ok(addr) => v.check(
-                    addr.ip().is_loopback() || self.grpc_allow_insecure_bind,
+                    addr.ip().is_loopback()
+                        || self.grpc_tls.server_files().is_some()
+                        || self.grpc_allow_insecure_bind,
                     "transport.grpc_bind",
                     format!(
-                        "`{bind}` is not a loopback address; set \
-                         transport.grpc_allow_insecure_bind = true to expose the learner \
-                         without TLS"
+                        "`{bind}` is not a loopback address; give the ingest a certificate \
+                         (transport.grpc_tls.cert and transport.grpc_tls.key), or set \
+                         transport.grpc_allow_insecure_bind = true to expose it without TLS"
                     ),
                 ),
                 Err(e) => v.check(false, "transport.grpc_bind", format!("`{bind}`: {e}")),
             }
         }
+        self.grpc_tls.validate(v, "transport.grpc_tls");
         v.check(
             (1024..=(1 << 30)).contains(&self.grpc_max_message_bytes),
             "transport.grpc_max_message_bytes",
@@ -154,11 +161,14 @@ impl TransportConfig {
             super::TOKEN_RULE,
         );
         if let Some(url) = &self.learner_grpc {
-            let rest = url.strip_prefix("http://").unwrap_or("");
+            let rest = url
+                .strip_prefix("http://")
+                .or_else(|| url.strip_prefix("https://"))
+                .unwrap_or("");
             v.check(
                 !rest.is_empty() && !rest.contains(char::is_whitespace),
                 "transport.learner_grpc",
-                format!("must be `http://HOST:PORT`, got `{url}`"),
+                format!("must be `http://HOST:PORT` or `https://HOST:PORT`, got `{url}`"),
             );
         }
         v.check(
