@@ -28,7 +28,7 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 
 /// The ingest client: every call carries `transport.grpc_token` when one is set.
 type IngestClient = TrajectoryIngestClient<InterceptedService<Channel, AttachBearer>>;
@@ -57,6 +57,10 @@ pub enum GrpcLinkError {
         /// Why.
         reason: String,
     },
+    /// The TLS settings of `transport.grpc_tls` cannot be used (the error names field and
+    /// file).
+    #[error("learner grpc TLS: {0}")]
+    Tls(pegmarl_proto::tls::TlsError),
     /// The chunk dims do not give a layout.
     #[error(transparent)]
     Layout(#[from] LayoutError),
@@ -211,11 +215,19 @@ impl GrpcLink {
             url: url.to_owned(),
             reason,
         };
-        let endpoint = Endpoint::from_shared(url.to_owned())
-            .map_err(|e| url_error(e.to_string()))?
-            .tcp_nodelay(true)
-            .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
-            .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES));
+        let endpoint = pegmarl_proto::tls::client_endpoint(
+            url,
+            "transport.grpc_tls",
+            transport.grpc_tls.client_ca(),
+            transport.grpc_tls.server_name.as_deref(),
+        )
+        .map_err(|e| match e {
+            pegmarl_proto::tls::TlsError::Url { reason, .. } => url_error(reason),
+            other => GrpcLinkError::Tls(other),
+        })?
+        .tcp_nodelay(true)
+        .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
+        .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES));
         let channel = {
             let _runtime = handle.enter();
             endpoint.connect_lazy()

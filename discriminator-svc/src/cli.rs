@@ -30,6 +30,12 @@ pub struct DiscriminatorArgs {
     /// Listen address, overriding `service.bind` (use port 0 for a free port).
     #[arg(long)]
     pub bind: Option<String>,
+    /// TLS certificate chain (PEM), overriding `service.tls.cert`; needs --tls-key.
+    #[arg(long, requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM), overriding `service.tls.key`; needs --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
     /// Checkpoint directory, overriding `service.checkpoint_dir`.
     #[arg(long)]
     pub checkpoint_dir: Option<PathBuf>,
@@ -52,6 +58,10 @@ fn load(args: &DiscriminatorArgs) -> anyhow::Result<(ServiceSettings, DemoSet)> 
     }
     if let Some(dir) = &args.checkpoint_dir {
         config.service.checkpoint_dir = Some(dir.clone());
+    }
+    if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
+        config.service.tls.cert = Some(cert.clone());
+        config.service.tls.key = Some(key.clone());
     }
     if let Some(scenario) = &args.bfs_demos {
         config.scenario.clone_from(scenario);
@@ -88,6 +98,8 @@ pub async fn run_cli(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let (settings, demos) = load(&args)?;
+    // Bad TLS files fail the start before the address is announced.
+    crate::tls_server(&settings.service)?;
     let bind = settings.service.bind.clone();
     let discriminator = Discriminator::new(settings, demos)?;
     let listener = tokio::net::TcpListener::bind(&bind)

@@ -39,6 +39,9 @@ pub enum ServiceError {
     /// Listening or serving failed.
     #[error("transport: {0}")]
     Transport(String),
+    /// The TLS files of `[service.tls]` cannot be used (the error names field and file).
+    #[error("TLS: {0}")]
+    Tls(#[from] pegmarl_proto::tls::TlsError),
     /// A background task failed (panicked or was cancelled).
     #[error("internal: {0}")]
     Internal(String),
@@ -72,6 +75,7 @@ impl From<ServiceError> for Status {
             ServiceError::Checkpoint { .. }
             | ServiceError::CheckpointFile(_)
             | ServiceError::Transport(_)
+            | ServiceError::Tls(_)
             | ServiceError::Internal(_) => Status::internal(message),
         }
     }

@@ -34,6 +34,7 @@ pub mod validate;
 pub use error::ServiceError;
 pub use service::{Discriminator, ServiceSettings};
 
+use pegmarl_core::config::ServiceConfig;
 use pegmarl_core::demo::DemoSet;
 use pegmarl_proto::discriminator::v1::discriminator_service_server::DiscriminatorServiceServer;
 use std::time::Duration;
@@ -43,7 +44,7 @@ use tonic::transport::server::TcpIncoming;
 
 /// Serves `discriminator` on `listener` until `shutdown` resolves: the discriminator RPCs
 /// (behind the bearer token if one is configured), `grpc.health.v1` and server reflection v1 and
-/// v1alpha. On shutdown it stops accepting, lets in-flight requests finish, marks itself not
+/// v1alpha, over TLS when `[service.tls]` has a certificate and key. On shutdown it stops accepting, lets in-flight requests finish, marks itself not
 /// serving and writes a checkpoint when `service.checkpoint_dir` is set.
 pub async fn serve(
     discriminator: Discriminator,
@@ -54,6 +55,8 @@ pub async fn serve(
         .local_addr()
         .map_err(|e| ServiceError::Transport(format!("listener address: {e}")))?;
     let settings = discriminator.settings().clone();
+    // TLS files are read before anything else starts, so a bad one fails the start.
+    let mut server = tls_server(&settings.service)?;
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<DiscriminatorServiceServer<Discriminator>>()
@@ -90,10 +93,11 @@ pub async fn serve(
         agents = discriminator.layouts().len(),
         model_version = discriminator.model_version(),
         auth = settings.service.token.is_some(),
+        tls = settings.service.tls.server_files().is_some(),
         "discriminator service listening"
     );
     let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
-    let result = tonic::transport::Server::builder()
+    let result = server
         .add_service(health)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
@@ -111,6 +115,22 @@ pub async fn serve(
     }
     tracing::info!(%addr, "discriminator service stopped");
     result
+}
+
+/// A server builder with the TLS of `[service.tls]` when it has a certificate and key; reads
+/// and checks the files.
+///
+/// # Errors
+/// [`ServiceError::Tls`] naming the field and file that cannot be used.
+pub fn tls_server(service: &ServiceConfig) -> Result<tonic::transport::Server, ServiceError> {
+    let server = tonic::transport::Server::builder();
+    Ok(match service.tls.server_files() {
+        Some((cert, key)) => {
+            let tls = pegmarl_proto::tls::server_config("service.tls", cert, key)?;
+            pegmarl_proto::tls::apply_to_server(server, "service.tls", tls)?
+        }
+        None => server,
+    })
 }
 
 /// Builds the service from `settings` and `demos`, binds `settings.service.bind` and serves

@@ -88,3 +88,34 @@ async fn sigterm_checkpoints_and_the_next_start_restores_it() {
     assert_eq!(bits(&after), bits(&before));
     terminate(p).await;
 }
+
+#[tokio::test]
+async fn unusable_tls_files_fail_the_start_naming_field_and_file_before_any_address() {
+    let dir = tempfile::tempdir().unwrap();
+    let pair = pegmarl_proto::tls::self_signed(&["127.0.0.1".to_owned()]).unwrap();
+    let cert = dir.path().join("cert.pem");
+    std::fs::write(&cert, &pair.cert_pem).unwrap();
+    let missing_key = dir.path().join("missing.key");
+    let out = tokio::process::Command::new(env!("CARGO_BIN_EXE_pegmarl-discriminator"))
+        .args([
+            "--bfs-demos",
+            "lava-2",
+            "--bind",
+            "127.0.0.1:0",
+            "--print-addr",
+        ])
+        .arg("--tls-cert")
+        .arg(&cert)
+        .arg("--tls-key")
+        .arg(&missing_key)
+        .output()
+        .await
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(out.stdout.is_empty(), "no address was announced");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("service.tls.key") && stderr.contains("missing.key"),
+        "{stderr}"
+    );
+}

@@ -27,7 +27,7 @@ async fn main() -> anyhow::Result<()> {
         tokio::spawn(serve(d, listener, std::future::pending()));
         let spec = pegmarl_core::env::scenario_spec(&scenario)?;
         Some(
-            DiscriminatorClient::connect(&format!("http://{addr}"), None, 64 << 20, &spec, mode)
+            DiscriminatorClient::connect(&format!("http://{addr}"), &config.service, &spec, mode)
                 .await?,
         )
     } else {

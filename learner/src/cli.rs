@@ -29,10 +29,11 @@ pub struct LearnerArgs {
     #[arg(long)]
     pub report_json: bool,
     /// Also serve actors on other hosts over gRPC on this address (overrides
-    /// transport.grpc_bind; loopback only unless --grpc-allow-insecure-bind).
+    /// transport.grpc_bind; loopback only unless [transport.grpc_tls] has a certificate or
+    /// --grpc-allow-insecure-bind is given).
     #[arg(long)]
     pub grpc_bind: Option<String>,
-    /// Allow a non-loopback --grpc-bind (no TLS: trusted networks only).
+    /// Allow a non-loopback --grpc-bind without TLS (trusted networks only).
     #[arg(long)]
     pub grpc_allow_insecure_bind: bool,
 }

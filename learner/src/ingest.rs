@@ -11,7 +11,7 @@
 //! The service binds loopback unless `transport.grpc_allow_insecure_bind` is set, and both
 //! directions are limited to `transport.grpc_max_message_bytes`.
 
-use pegmarl_core::config::TransportConfig;
+use pegmarl_core::config::{TlsConfig, TransportConfig};
 use pegmarl_core::transport::{
     CHUNK_HEADER_BYTES, ChunkHeader, PolicyHeader, RemoteChunk, RemoteChunkSender,
     payload_from_le_bytes, payload_to_le_bytes,
@@ -19,6 +19,7 @@ use pegmarl_core::transport::{
 use pegmarl_proto::auth::BearerAuth;
 use pegmarl_proto::learner::v1 as pb;
 use pegmarl_proto::prost::bytes::Bytes;
+use pegmarl_proto::tls::TlsError;
 use std::pin::Pin;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -203,6 +204,9 @@ pub struct IngestOptions {
     pub max_message_bytes: usize,
     /// Bearer token every call must carry (`transport.grpc_token`), or `None`.
     pub token: Option<String>,
+    /// TLS of the ingest (`transport.grpc_tls`): served with TLS only when it has a
+    /// certificate and key.
+    pub tls: TlsConfig,
 }
 
 impl IngestOptions {
@@ -211,6 +215,7 @@ impl IngestOptions {
         IngestOptions {
             max_message_bytes: transport.grpc_max_message_bytes,
             token: transport.grpc_token.clone(),
+            tls: transport.grpc_tls.clone(),
         }
     }
 }
@@ -225,9 +230,13 @@ pub async fn serve(
         .local_addr()
         .map(|a| a.to_string())
         .unwrap_or_default();
+    let server = server_builder(&options.tls).map_err(|e| IngestError {
+        addr: addr.clone(),
+        reason: e.to_string(),
+    })?;
     let mut stop = service.inner.stop.clone();
     let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
-    tonic::transport::Server::builder()
+    server
         .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
         .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
         .add_service(InterceptedService::new(
@@ -350,10 +359,38 @@ pub struct MessageLimitTooSmall {
     pub limit: usize,
 }
 
+/// A server builder with the TLS of `tls` when it has a certificate and key: the files are
+/// read and checked here, so [`IngestServer::start`] fails on a bad one.
+fn server_builder(tls: &TlsConfig) -> Result<tonic::transport::Server, TlsError> {
+    let server = tonic::transport::Server::builder();
+    match tls.server_files() {
+        Some((cert, key)) => {
+            let config = pegmarl_proto::tls::server_config(TLS_SECTION, cert, key)?;
+            pegmarl_proto::tls::apply_to_server(server, TLS_SECTION, config)
+        }
+        None => Ok(server),
+    }
+}
+
+/// The config section of the ingest's TLS, for errors.
+const TLS_SECTION: &str = "transport.grpc_tls";
+
+/// Why [`IngestServer::start`] refused to start.
+#[derive(Debug, thiserror::Error)]
+pub enum IngestStartError {
+    /// The message limit cannot carry this run's chunks or weights.
+    #[error(transparent)]
+    MessageLimit(#[from] MessageLimitTooSmall),
+    /// The TLS files cannot be used (the error names field and file).
+    #[error("learner grpc ingest TLS: {0}")]
+    Tls(#[from] TlsError),
+}
+
 impl IngestServer {
     /// Checks that the largest chunk (`max_payload_len` values) and the weights
-    /// (`num_params` values) fit `options.max_message_bytes`, then serves on `listener` on the
-    /// runtime of `handle`, feeding `chunks`; with `options.token`, only calls carrying it.
+    /// (`num_params` values) fit `options.max_message_bytes` and that the TLS files (if any)
+    /// can be used, then serves on `listener` on the runtime of `handle`, feeding `chunks`;
+    /// with `options.token`, only calls carrying it.
     pub fn start(
         handle: &tokio::runtime::Handle,
         listener: TcpListener,
@@ -362,7 +399,7 @@ impl IngestServer {
         max_payload_len: usize,
         num_params: usize,
         options: IngestOptions,
-    ) -> Result<IngestServer, MessageLimitTooSmall> {
+    ) -> Result<IngestServer, IngestStartError> {
         let max_message_bytes = options.max_message_bytes;
         for (what, needed) in [
             ("chunk", chunk_message_bytes(max_payload_len)),
@@ -373,16 +410,19 @@ impl IngestServer {
                     what,
                     needed,
                     limit: max_message_bytes,
-                });
+                }
+                .into());
             }
         }
+        server_builder(&options.tls)?;
         let addr = listener
             .local_addr()
             .unwrap_or_else(|_| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
         let (service, broadcast, stop) = ingest_service(chunks, run_id_hash);
         let auth = options.token.is_some();
+        let tls = options.tls.server_files().is_some();
         let task = handle.spawn(serve(service.clone(), listener, options));
-        tracing::info!(%addr, max_message_bytes, auth, "learner grpc ingest listening");
+        tracing::info!(%addr, max_message_bytes, auth, tls, "learner grpc ingest listening");
         Ok(IngestServer {
             broadcast,
             stop,
@@ -423,7 +463,7 @@ impl IngestServer {
 mod tests {
     use super::*;
     use pb::trajectory_ingest_client::TrajectoryIngestClient;
-    use pegmarl_core::config::TransportConfig;
+    use pegmarl_core::config::{TlsConfig, TransportConfig};
     use pegmarl_core::transport::{
         ChunkDims, ChunkFlags, ChunkLayout, ChunkRoute, Done, EpisodeSummary, LearnerEndpoint,
         RejectKind, Section, TrajectoryPublisher, TransportNode, check_policy,
@@ -510,6 +550,7 @@ mod tests {
                 IngestOptions {
                     max_message_bytes: 1 << 20,
                     token: token.map(str::to_owned),
+                    tls: TlsConfig::default(),
                 },
             )
             .unwrap();
@@ -797,10 +838,14 @@ mod tests {
                 IngestOptions {
                     max_message_bytes: limit,
                     token: None,
+                    tls: TlsConfig::default(),
                 },
             )
         };
-        let err = start(needed - 1, &mut endpoint).unwrap_err();
+        let err = match start(needed - 1, &mut endpoint) {
+            Err(IngestStartError::MessageLimit(err)) => err,
+            other => panic!("expected a message limit error, got {:?}", other.err()),
+        };
         assert_eq!(
             (err.what, err.needed, err.limit),
             ("chunk", needed, needed - 1)

@@ -1,6 +1,6 @@
 //! The learner process: iterations assembled from actor chunks received over iceoryx2.
 
-use crate::ingest::{IngestError, IngestOptions, IngestServer, MessageLimitTooSmall};
+use crate::ingest::{IngestError, IngestOptions, IngestServer, IngestStartError};
 use crate::metrics::{IterationMetrics, MetricsError, MetricsWriter};
 use crate::presence::ActorPresence;
 use crate::shaping::{DiscriminatorClient, ShapingError};
@@ -69,9 +69,10 @@ pub enum LearnerError {
         /// The I/O error.
         source: std::io::Error,
     },
-    /// The gRPC message limit cannot carry this run's chunks or weights.
+    /// The gRPC ingest cannot start: its message limit cannot carry this run's chunks or
+    /// weights, or its TLS files cannot be used.
     #[error(transparent)]
-    GrpcMessageLimit(#[from] MessageLimitTooSmall),
+    IngestStart(#[from] IngestStartError),
     /// The gRPC ingest server failed.
     #[error(transparent)]
     Ingest(#[from] IngestError),
@@ -201,18 +202,12 @@ pub async fn run_with_listener(
     let stop = Arc::new(AtomicBool::new(false));
     let client = match (&options.discriminator, config.mode.uses_discriminator()) {
         (Some(endpoint), true) => Some(
-            DiscriminatorClient::connect(
-                endpoint,
-                config.service.token.clone(),
-                config.service.max_message_bytes,
-                &spec,
-                config.mode,
-            )
-            .await?
-            .with_reconnect(
-                Duration::from_millis(config.service.reconnect_timeout_ms),
-                stop.clone(),
-            ),
+            DiscriminatorClient::connect(endpoint, &config.service, &spec, config.mode)
+                .await?
+                .with_reconnect(
+                    Duration::from_millis(config.service.reconnect_timeout_ms),
+                    stop.clone(),
+                ),
         ),
         _ => None,
     };

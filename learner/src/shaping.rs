@@ -4,6 +4,7 @@
 //! the service's row limit).
 
 use crate::mappo::TrainRewards;
+use pegmarl_core::config::ServiceConfig;
 use pegmarl_core::env::ScenarioSpec;
 use pegmarl_core::mode::Mode;
 use pegmarl_core::rollout::Rollout;
@@ -14,7 +15,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tonic::metadata::{Ascii, MetadataValue};
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 
 /// Why the learner could not use the discriminator service.
 #[derive(Debug, thiserror::Error)]
@@ -119,8 +120,7 @@ impl DiscriminatorClient {
     /// (agent count, personal dims, action counts), so a mismatch fails at start.
     pub async fn connect(
         endpoint: &str,
-        token: Option<String>,
-        max_message_bytes: usize,
+        service: &ServiceConfig,
         spec: &ScenarioSpec,
         mode: Mode,
     ) -> Result<Self, ShapingError> {
@@ -128,9 +128,11 @@ impl DiscriminatorClient {
             endpoint: endpoint.to_owned(),
             message,
         };
-        let bearer = token
+        let bearer = service
+            .token
+            .as_deref()
             .map(|t| {
-                pegmarl_proto::auth::bearer_value(&t).ok_or_else(|| {
+                pegmarl_proto::auth::bearer_value(t).ok_or_else(|| {
                     connect_error(format!(
                         "service.token: {}",
                         pegmarl_proto::auth::InvalidToken
@@ -138,12 +140,18 @@ impl DiscriminatorClient {
                 })
             })
             .transpose()?;
-        let channel = Endpoint::from_shared(endpoint.to_owned())
-            .map_err(|e| connect_error(e.to_string()))?
-            .tcp_nodelay(true)
-            .connect()
-            .await
-            .map_err(|e| connect_error(e.to_string()))?;
+        let max_message_bytes = service.max_message_bytes;
+        let channel = pegmarl_proto::tls::client_endpoint(
+            endpoint,
+            "service.tls",
+            service.tls.client_ca(),
+            service.tls.server_name.as_deref(),
+        )
+        .map_err(|e| connect_error(e.to_string()))?
+        .tcp_nodelay(true)
+        .connect()
+        .await
+        .map_err(|e| connect_error(pegmarl_proto::tls::error_chain(&e)))?;
         let client = DiscriminatorServiceClient::new(channel)
             .max_decoding_message_size(max_message_bytes)
             .max_encoding_message_size(max_message_bytes);
@@ -481,7 +489,7 @@ fn slice_batch(batch: &pb::TransitionBatch, start: usize, end: usize) -> pb::Tra
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pegmarl_core::config::RunConfig;
+    use pegmarl_core::config::{RunConfig, TlsConfig};
     use pegmarl_core::demo::bfs_demo_set;
     use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
 
@@ -523,9 +531,10 @@ mod tests {
         let endpoint = first.endpoint.clone();
         let addr = endpoint.trim_start_matches("http://").to_owned();
         let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
-        let mut client = DiscriminatorClient::connect(&endpoint, None, 1 << 20, &spec, config.mode)
-            .await
-            .unwrap();
+        let mut client =
+            DiscriminatorClient::connect(&endpoint, &config.service, &spec, config.mode)
+                .await
+                .unwrap();
         first.stop().await;
 
         // The same run's service restarted on the address: accepted again.
@@ -553,14 +562,12 @@ mod tests {
         let service = Service::start(&config, "127.0.0.1:0").await;
         let endpoint = service.endpoint.clone();
         let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
-        let connect = |token: Option<&str>| {
-            DiscriminatorClient::connect(
-                &endpoint,
-                token.map(str::to_owned),
-                1 << 20,
-                &spec,
-                config.mode,
-            )
+        let connect = async |token: Option<&str>| {
+            let service = ServiceConfig {
+                token: token.map(str::to_owned),
+                ..ServiceConfig::default()
+            };
+            DiscriminatorClient::connect(&endpoint, &service, &spec, config.mode).await
         };
         for token in [None, Some("wrong")] {
             match connect(token).await {
@@ -577,6 +584,76 @@ mod tests {
         match connect(Some("two words")).await {
             Err(ShapingError::Connect { message, .. }) => {
                 assert!(message.contains("service.token"), "{message}");
+            }
+            other => panic!("expected a connect error, got {other:?}"),
+        }
+        service.stop().await;
+    }
+
+    #[tokio::test]
+    async fn over_tls_the_client_verifies_the_service_and_anything_else_fails_at_connect() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, text: &str| {
+            let path = dir.path().join(name);
+            std::fs::write(&path, text).unwrap();
+            path
+        };
+        let pair = pegmarl_proto::tls::self_signed(&["127.0.0.1".to_owned()]).unwrap();
+        let mut config = RunConfig::default();
+        config.service.tls.cert = Some(write("service.pem", &pair.cert_pem));
+        config.service.tls.key = Some(write("service.key", &pair.key_pem));
+        let service = Service::start(&config, "127.0.0.1:0").await;
+        // The launcher's `http://` URL: the TLS settings decide how it is dialled.
+        let endpoint = service.endpoint.clone();
+        let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
+        let connect = async |service: &ServiceConfig| {
+            DiscriminatorClient::connect(&endpoint, service, &spec, config.mode).await
+        };
+
+        // The run's own config: the self-signed certificate is what the learner trusts.
+        let client = connect(&config.service).await.unwrap();
+        assert_eq!(client.info().scenario, config.scenario);
+
+        // Plain text to the TLS service: no answer.
+        assert!(connect(&ServiceConfig::default()).await.is_err());
+
+        // Another certificate as the CA, or the right one for another name: the handshake
+        // fails at connect and says why.
+        let stranger = pegmarl_proto::tls::self_signed(&["127.0.0.1".to_owned()]).unwrap();
+        let wrong_ca = ServiceConfig {
+            tls: TlsConfig {
+                ca: Some(write("stranger.pem", &stranger.cert_pem)),
+                ..TlsConfig::default()
+            },
+            ..ServiceConfig::default()
+        };
+        let wrong_name = ServiceConfig {
+            tls: TlsConfig {
+                server_name: Some("discriminator.example".to_owned()),
+                ..config.service.tls.clone()
+            },
+            ..ServiceConfig::default()
+        };
+        for bad in [wrong_ca, wrong_name] {
+            match connect(&bad).await {
+                Err(ShapingError::Connect { message, .. }) => {
+                    assert!(message.contains("certificate"), "{message}");
+                }
+                other => panic!("expected a connect error, got {other:?}"),
+            }
+        }
+
+        // A missing CA file fails before any connection, naming the field.
+        let missing = ServiceConfig {
+            tls: TlsConfig {
+                ca: Some(dir.path().join("missing.pem")),
+                ..TlsConfig::default()
+            },
+            ..ServiceConfig::default()
+        };
+        match connect(&missing).await {
+            Err(ShapingError::Connect { message, .. }) => {
+                assert!(message.contains("service.tls.ca"), "{message}");
             }
             other => panic!("expected a connect error, got {other:?}"),
         }

@@ -1,8 +1,9 @@
 //! A training run whose two actors reach the learner by different routes: actor 0 over iceoryx2
 //! shared memory, actor 1 over the learner's gRPC ingest stream on 127.0.0.1:0. Both shares
-//! go into every iteration, through the same validation.
+//! go into every iteration, through the same validation. Once in plain text, once over TLS
+//! with the actor holding only the CA certificate, as an actor on another host would.
 
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{RunConfig, TlsConfig};
 use pegmarl_core::mode::Mode;
 use pegmarl_learner::{LearnerOptions, run_with_listener};
 use tokio::net::TcpListener;
@@ -13,20 +14,65 @@ const ITERATIONS: u64 = 3;
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn one_actor_over_grpc_and_one_over_shared_memory_train_together() {
     let dir = tempfile::tempdir().unwrap();
+    train_over_both_routes(dir.path(), "mixed", |_| {}, |_| {}).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_grpc_actor_reaches_a_tls_learner_with_the_ca_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let pair = pegmarl_proto::tls::self_signed(&["127.0.0.1".to_owned()]).unwrap();
+    let cert = dir.path().join("learner.pem");
+    let key = dir.path().join("learner.key");
+    std::fs::write(&cert, &pair.cert_pem).unwrap();
+    std::fs::write(&key, &pair.key_pem).unwrap();
+    train_over_both_routes(
+        dir.path(),
+        "mixedtls",
+        |learner| {
+            learner.transport.grpc_tls = TlsConfig {
+                cert: Some(cert.clone()),
+                key: Some(key.clone()),
+                ..TlsConfig::default()
+            };
+        },
+        |actor| {
+            // The actor's host has the CA certificate, not the learner's key; the URL stays
+            // `http://`, the TLS settings decide.
+            actor.transport.grpc_tls = TlsConfig {
+                ca: Some(cert.clone()),
+                ..TlsConfig::default()
+            };
+        },
+    )
+    .await;
+}
+
+/// Trains `ITERATIONS` iterations of lava-2 mappo with actor 0 on iceoryx2 and actor 1 on the
+/// gRPC ingest, `learner` and `grpc_actor` adjusting their configs, and checks that every
+/// iteration had both shares.
+async fn train_over_both_routes(
+    dir: &std::path::Path,
+    tag: &str,
+    learner: impl FnOnce(&mut RunConfig),
+    grpc_actor: impl FnOnce(&mut RunConfig),
+) {
     let mut config = RunConfig::preset("lava-2", Mode::Mappo);
     config.actors.count = 2;
     config.actors.envs_per_actor = 4;
     config.ppo.buffer_steps = 1024;
     config.total_env_steps = ITERATIONS * 1024;
-    config.transport.prefix = format!("pg{}_mixed_", std::process::id());
-    config.transport.run_id = "mixed-routes".to_owned();
+    config.transport.prefix = format!("pg{}_{tag}_", std::process::id());
+    config.transport.run_id = format!("{tag}-routes");
     // Generous: no actor may be dropped from an iteration on a loaded machine.
     config.transport.actor_timeout_ms = 60_000;
+    learner(&mut config);
+    let mut grpc_actor_config = config.clone();
+    grpc_actor(&mut grpc_actor_config);
 
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
     let options = LearnerOptions {
-        run_dir: dir.path().join("run"),
+        run_dir: dir.join("run"),
         discriminator: None,
         resume: false,
         progress_json: false,
@@ -40,9 +86,10 @@ async fn one_actor_over_grpc_and_one_over_shared_memory_train_together() {
 
     let mut stops = Vec::new();
     let mut actors = Vec::new();
-    for (id, learner_grpc) in [(0, None), (1, Some(url))] {
-        let mut actor_config = config.clone();
-        actor_config.transport.learner_grpc = learner_grpc;
+    for (id, mut actor_config) in [(0, config.clone()), (1, grpc_actor_config)] {
+        if id == 1 {
+            actor_config.transport.learner_grpc = Some(url.clone());
+        }
         let (stop, stopped) = oneshot::channel::<()>();
         stops.push(stop);
         actors.push(tokio::spawn(pegmarl_actor::run(actor_config, id, async {

@@ -1,6 +1,6 @@
 //! The learner's discriminator client against a real in-process service on 127.0.0.1:0.
 
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{RunConfig, ServiceConfig};
 use pegmarl_core::demo::expert::bfs_demo_set;
 use pegmarl_core::env::scenario_spec;
 use pegmarl_core::mode::Mode;
@@ -63,9 +63,10 @@ fn rollout(scenario: &str, num_envs: usize, steps: usize) -> Rollout {
 async fn update_and_shape_returns_a_reward_per_agent_and_row() {
     let (endpoint, stop, handle) = start_service("lava-2", Mode::Pegmarl).await;
     let spec = scenario_spec("lava-2").unwrap();
-    let mut client = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &spec, Mode::Pegmarl)
-        .await
-        .unwrap();
+    let mut client =
+        DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &spec, Mode::Pegmarl)
+            .await
+            .unwrap();
     let (a, b) = (rollout("lava-2", 4, 50), rollout("lava-2", 2, 30));
     let (rewards, stats) = client.update_and_shape(&[&a, &b]).await.unwrap();
     assert_eq!(rewards.per_rollout.len(), 2);
@@ -103,23 +104,25 @@ async fn update_and_shape_returns_a_reward_per_agent_and_row() {
 async fn a_service_for_other_dimensions_or_mode_is_refused_at_connect() {
     let (endpoint, stop, handle) = start_service("lava-2", Mode::Pegmarl).await;
     let lava3 = scenario_spec("lava-3").unwrap();
-    let err = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &lava3, Mode::Pegmarl)
-        .await
-        .unwrap_err();
+    let err =
+        DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &lava3, Mode::Pegmarl)
+            .await
+            .unwrap_err();
     assert!(
         matches!(&err, ShapingError::Mismatch(m) if m.contains("2 agents") && m.contains("lava-3")),
         "{err}"
     );
     let coop = scenario_spec("coopnav-wall").unwrap();
-    let err = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &coop, Mode::Pegmarl)
-        .await
-        .unwrap_err();
+    let err =
+        DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &coop, Mode::Pegmarl)
+            .await
+            .unwrap_err();
     assert!(
         matches!(&err, ShapingError::Mismatch(m) if m.contains("personal_dim")),
         "{err}"
     );
     let lava2 = scenario_spec("lava-2").unwrap();
-    let err = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &lava2, Mode::Dm2)
+    let err = DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &lava2, Mode::Dm2)
         .await
         .unwrap_err();
     assert!(
@@ -138,9 +141,10 @@ async fn an_unreachable_service_is_retried_until_the_timeout_or_a_stop() {
     let (endpoint, stop_service, handle) = start_service("lava-2", Mode::Pegmarl).await;
     let spec = scenario_spec("lava-2").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
-    let client = DiscriminatorClient::connect(&endpoint, None, 64 << 20, &spec, Mode::Pegmarl)
-        .await
-        .unwrap();
+    let client =
+        DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &spec, Mode::Pegmarl)
+            .await
+            .unwrap();
     stop_service.send(()).unwrap();
     handle.await.unwrap();
     let r = rollout("lava-2", 2, 10);
