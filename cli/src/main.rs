@@ -36,6 +36,9 @@ enum Command {
     /// Run every agent's personalized BFS expert together, uncoordinated; report collision and
     /// failure rates.
     EvalExperts(cmd::eval_experts::EvalExpertsArgs),
+    /// Certificates for TLS on the gRPC endpoints (`[service.tls]`, `[transport.grpc_tls]`).
+    #[command(subcommand)]
+    Tls(cmd::tls::TlsCommand),
     /// Render an episode (GIF, PNG, ASCII) or a state-visitation heatmap (PNG).
     Render(cmd::render::RenderArgs),
     /// Train: launch the discriminator service, the learner and N actors as local processes.
@@ -71,5 +74,6 @@ fn main() -> anyhow::Result<()> {
         Command::Demos(c) => cmd::demos::run(c),
         Command::EvalExperts(a) => cmd::eval_experts::run(a),
         Command::Render(a) => cmd::render::run(a),
+        Command::Tls(c) => cmd::tls::run(c),
     }
 }

@@ -1,5 +1,6 @@
 //! `pegmarl bench discriminator` end to end on short measurements: a real server on loopback, a
-//! real load generator, one JSON object with every documented figure.
+//! real load generator, one JSON object with every documented figure; in plain text and over
+//! TLS.
 
 mod common;
 
@@ -7,7 +8,17 @@ use common::{ok_json_line, pegmarl};
 
 #[test]
 fn bench_discriminator_prints_one_json_object_with_every_figure() {
-    let figures = ok_json_line(pegmarl([
+    check_figures(&[], 0.0);
+}
+
+#[test]
+fn bench_discriminator_over_tls_measures_the_same_figures() {
+    check_figures(&["--tls"], 1.0);
+}
+
+/// Runs the benchmark briefly with `extra` arguments and checks every figure.
+fn check_figures(extra: &[&str], tls: f64) {
+    let mut args = vec![
         "bench",
         "discriminator",
         "--json",
@@ -21,7 +32,9 @@ fn bench_discriminator_prints_one_json_object_with_every_figure() {
         "1",
         "--client-threads",
         "1",
-    ]));
+    ];
+    args.extend_from_slice(extra);
+    let figures = ok_json_line(pegmarl(args));
     let get = |key: &str| {
         figures[key]
             .as_f64()
@@ -29,6 +42,7 @@ fn bench_discriminator_prints_one_json_object_with_every_figure() {
     };
     assert_eq!(get("server_threads"), 1.0);
     assert_eq!(get("client_threads"), 1.0);
+    assert_eq!(get("tls"), tls);
     assert_eq!(get("trials"), 3.0);
     for key in [
         "shaped_reward_rows_per_s",

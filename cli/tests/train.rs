@@ -179,3 +179,101 @@ fn an_actor_over_grpc_and_one_over_shared_memory_in_one_run() {
         "{log}"
     );
 }
+
+#[test]
+fn a_run_with_tls_on_the_discriminator_service_and_the_ingest() {
+    let dir = tempfile::tempdir().unwrap();
+    let certs = dir.path().join("certs");
+    let made = common::ok_json(common::pegmarl([
+        "tls".as_ref(),
+        "self-signed".as_ref(),
+        "--name".as_ref(),
+        "127.0.0.1".as_ref(),
+        "--out".as_ref(),
+        certs.as_os_str(),
+    ]));
+    assert_eq!(made["names"], serde_json::json!(["127.0.0.1"]));
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(certs.join("key.pem"))
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o777, 0o600, "the key is private: {mode:o}");
+    }
+    // A second run does not overwrite the pair without --force.
+    let again = common::pegmarl([
+        "tls".as_ref(),
+        "self-signed".as_ref(),
+        "--out".as_ref(),
+        certs.as_os_str(),
+    ]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+
+    let config = write_config(dir.path(), "tls", "pegmarl", 2 * 4096);
+    let (cert, key) = (certs.join("cert.pem"), certs.join("key.pem"));
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    for section in ["transport.grpc_tls", "service.tls"] {
+        text.push_str(&format!(
+            "[{section}]\ncert = {:?}\nkey = {:?}\n",
+            cert.display().to_string(),
+            key.display().to_string()
+        ));
+    }
+    std::fs::write(&config, text).unwrap();
+    let run_dir = dir.path().join("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .args(["--no-progress", "--grpc-actors", "1"])
+        .output()
+        .unwrap();
+    ok(&out);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let learner = &summary["learner"];
+    assert_eq!(learner["iterations"], 2, "{summary}");
+    assert_eq!(
+        learner["accepted_per_actor"],
+        serde_json::json!([[0, 2], [1, 2]]),
+        "both shares in every iteration: {summary}"
+    );
+    assert_eq!(learner["chunks_remote"], 2, "{summary}");
+    // Both services said they serve TLS (`tls=true` in their start lines).
+    for (log, line) in [
+        ("discriminator", "discriminator service listening"),
+        ("learner", "learner grpc ingest listening"),
+    ] {
+        let text = without_colour(
+            &std::fs::read_to_string(run_dir.join(format!("logs/{log}.log"))).unwrap(),
+        );
+        assert!(
+            text.lines()
+                .any(|l| l.contains(line) && l.contains(" tls=true")),
+            "{log}: {text}"
+        );
+    }
+}
+
+/// `text` without the ANSI colour sequences (`ESC [ ... m`) of the human-readable log format.
+fn without_colour(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for c in chars.by_ref() {
+                if c == 'm' {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}

@@ -7,4 +7,5 @@ pub mod eval;
 pub mod eval_experts;
 pub mod plot;
 pub mod render;
+pub mod tls;
 pub mod train;

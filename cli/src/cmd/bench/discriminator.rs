@@ -32,7 +32,7 @@ use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 
 /// Options of `pegmarl bench discriminator`.
 #[derive(Debug, Args)]
@@ -60,9 +60,21 @@ pub struct DiscriminatorArgs {
     /// least 1].
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
     client_threads: Option<u32>,
+    /// Serve and connect over TLS (a self-signed certificate for 127.0.0.1, made for the run),
+    /// to measure what TLS costs against a run without it.
+    #[arg(long)]
+    tls: bool,
     /// Seed of the demonstrations, networks and request contents.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+}
+
+/// Where the load generator connects: the server's address and, over TLS, the certificate it
+/// trusts.
+#[derive(Debug, Clone)]
+struct Target {
+    addr: SocketAddr,
+    ca: Option<std::path::PathBuf>,
 }
 
 const BULK_ROWS: usize = 4096;
@@ -106,27 +118,33 @@ fn request(agent: u32, rows: usize, rng: &mut impl Rng) -> pb::ShapedRewardReque
     }
 }
 
-async fn connect(addr: SocketAddr) -> anyhow::Result<DiscriminatorServiceClient<Channel>> {
-    let channel = Endpoint::from_shared(format!("http://{addr}"))?
-        .tcp_nodelay(true)
-        .connect()
-        .await
-        .with_context(|| format!("connecting to {addr}"))?;
+async fn connect(target: &Target) -> anyhow::Result<DiscriminatorServiceClient<Channel>> {
+    let addr = target.addr;
+    let channel = pegmarl_proto::tls::client_endpoint(
+        &format!("http://{addr}"),
+        "service.tls",
+        target.ca.as_deref().map(|ca| ("cert", ca)),
+        None,
+    )?
+    .tcp_nodelay(true)
+    .connect()
+    .await
+    .with_context(|| format!("connecting to {addr}"))?;
     Ok(DiscriminatorServiceClient::new(channel)
         .max_decoding_message_size(64 << 20)
         .max_encoding_message_size(64 << 20))
 }
 
-/// `clients` connections to `addr`, each warmed with one call of `req` (connection, server
+/// `clients` connections to `target`, each warmed with one call of `req` (connection, server
 /// buffers, scorer pool).
 async fn connect_warm(
-    addr: SocketAddr,
+    target: &Target,
     clients: usize,
     req: &pb::ShapedRewardRequest,
 ) -> anyhow::Result<Vec<DiscriminatorServiceClient<Channel>>> {
     let mut conns = Vec::with_capacity(clients);
     for _ in 0..clients {
-        let mut c = connect(addr).await?;
+        let mut c = connect(target).await?;
         c.shaped_reward(req.clone()).await?;
         conns.push(c);
     }
@@ -276,6 +294,22 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
     config.service.bind = "127.0.0.1:0".into();
     config.service.metrics_interval_s = 3600;
     config.seed = args.seed;
+    // Over TLS: a certificate made for this run, in a directory removed at the end.
+    let tls_dir = tempfile::tempdir()?;
+    let ca = if args.tls {
+        let pair = pegmarl_proto::tls::self_signed(&["127.0.0.1".to_owned()])?;
+        let (cert, key) = (
+            tls_dir.path().join("cert.pem"),
+            tls_dir.path().join("key.pem"),
+        );
+        std::fs::write(&cert, &pair.cert_pem)?;
+        pegmarl_core::atomic_file::write_atomic_private(&key, pair.key_pem.as_bytes())?;
+        config.service.tls.cert = Some(cert.clone());
+        config.service.tls.key = Some(key);
+        Some(cert)
+    } else {
+        None
+    };
     let settings = ServiceSettings::from_run_config(&config);
     let demos = bfs_demo_set(&config.scenario, 20, args.seed)?;
     let discriminator = Discriminator::new(settings, demos)?;
@@ -284,7 +318,10 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
     let (server_threads, client_threads) = threads(args);
     let server_rt = runtime(server_threads, "disc-server")?;
     let listener = server_rt.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
-    let addr = listener.local_addr()?;
+    let target = Target {
+        addr: listener.local_addr()?,
+        ca,
+    };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let server = server_rt.spawn(serve(discriminator, listener, async {
         let _ = stopped.await;
@@ -296,9 +333,10 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
         let mut figures = vec![
             ("server_threads".to_owned(), f64::from(server_threads)),
             ("client_threads".to_owned(), f64::from(client_threads)),
+            ("tls".to_owned(), f64::from(u8::from(args.tls))),
         ];
         let bulk = request(0, BULK_ROWS, &mut rng);
-        let conns = connect_warm(addr, args.bulk_clients as usize, &bulk).await?;
+        let conns = connect_warm(&target, args.bulk_clients as usize, &bulk).await?;
         let load = shaped_load(conns, &bulk, args.seconds).await?;
         figures.push((
             "shaped_reward_rows_per_s".to_owned(),
@@ -309,7 +347,7 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
             f64::from(args.bulk_clients),
         ));
 
-        let mut client = connect(addr).await?;
+        let mut client = connect(&target).await?;
         let update = pb::UpdateRequest {
             batches: (0..2)
                 .map(|agent| {
@@ -340,7 +378,7 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
         for c in SMALL_CONCURRENCY {
             phases.push(SmallPhase {
                 clients: c,
-                conns: connect_warm(addr, c, &small).await?,
+                conns: connect_warm(&target, c, &small).await?,
                 trials: Vec::with_capacity(args.trials as usize),
                 steal_ms: Some(0.0),
             });
