@@ -11,8 +11,10 @@ cd "$(dirname "$0")/.."
 cargo test --workspace --locked
 
 if [[ -x examples/check_clients.sh ]]; then
-    # The service binary the test run above built (discriminator-svc's binary tests need it).
-    PEGMARL_DISCRIMINATOR_BIN="$(cargo metadata --format-version 1 --no-deps |
-        python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')/debug/pegmarl-discriminator" \
+    # The binaries the test run above built (the discriminator's and the CLI's tests need them).
+    TARGET_DIR="$(cargo metadata --format-version 1 --no-deps |
+        python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"
+    PEGMARL_DISCRIMINATOR_BIN="$TARGET_DIR/debug/pegmarl-discriminator" \
+        PEGMARL_BIN="$TARGET_DIR/debug/pegmarl" \
         examples/check_clients.sh
 fi

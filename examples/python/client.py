@@ -5,7 +5,10 @@ Generates the Python stubs from proto/ at run time (grpcio-tools, into a tempora
 waits for the service to report SERVING (bounded), then calls Info and ShapedReward and prints
 the answers as JSON.
 
-    python examples/python/client.py --addr 127.0.0.1:50051 [--token SECRET]
+    python examples/python/client.py --addr 127.0.0.1:50051 [--token SECRET] [--ca cert.pem]
+
+With --ca the channel is TLS, verified against that certificate (the service's own for a
+self-signed one, `pegmarl tls self-signed`; service.tls in the run config).
 """
 import argparse
 import importlib
@@ -69,12 +72,19 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--addr", required=True, help="host:port of the service")
     parser.add_argument("--token", help="bearer token, if the service requires one")
+    parser.add_argument("--ca", help="PEM certificate(s) to verify a TLS service with")
     parser.add_argument("--wait-s", type=float, default=30.0, help="how long to wait for SERVING")
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as out:
         pb2, pb2_grpc = load_stubs(pathlib.Path(out))
-        with grpc.insecure_channel(args.addr) as channel:
+        if args.ca:
+            credentials = grpc.ssl_channel_credentials(
+                root_certificates=pathlib.Path(args.ca).read_bytes())
+            channel = grpc.secure_channel(args.addr, credentials)
+        else:
+            channel = grpc.insecure_channel(args.addr)
+        with channel:
             wait_serving(channel, args.wait_s)
             stub = pb2_grpc.DiscriminatorServiceStub(channel)
             metadata = [("authorization", f"Bearer {args.token}")] if args.token else None
