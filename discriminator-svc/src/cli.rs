@@ -13,7 +13,7 @@ use std::path::PathBuf;
 /// Serve per-agent behavior and transition discriminators and shaped rewards over gRPC.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DiscriminatorArgs {
-    /// Run config (TOML); its scenario, mode, seed, [discriminator] and [service] sections apply.
+    /// Run config (TOML); its `scenario`, `mode`, `seed`, `[discriminator]` and `[service]` apply.
     /// Defaults apply without one.
     #[arg(long)]
     pub config: Option<PathBuf>,

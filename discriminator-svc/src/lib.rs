@@ -44,8 +44,9 @@ use tonic::transport::server::TcpIncoming;
 
 /// Serves `discriminator` on `listener` until `shutdown` resolves: the discriminator RPCs
 /// (behind the bearer token if one is configured), `grpc.health.v1` and server reflection v1 and
-/// v1alpha, over TLS when `[service.tls]` has a certificate and key. On shutdown it stops accepting, lets in-flight requests finish, marks itself not
-/// serving and writes a checkpoint when `service.checkpoint_dir` is set.
+/// v1alpha, over TLS when `[service.tls]` has a certificate and key. On shutdown it stops
+/// accepting, lets in-flight requests finish, marks itself not serving and writes a checkpoint
+/// when `service.checkpoint_dir` is set.
 pub async fn serve(
     discriminator: Discriminator,
     listener: TcpListener,
@@ -123,14 +124,10 @@ pub async fn serve(
 /// # Errors
 /// [`ServiceError::Tls`] naming the field and file that cannot be used.
 pub fn tls_server(service: &ServiceConfig) -> Result<tonic::transport::Server, ServiceError> {
-    let server = tonic::transport::Server::builder();
-    Ok(match service.tls.server_files() {
-        Some((cert, key)) => {
-            let tls = pegmarl_proto::tls::server_config("service.tls", cert, key)?;
-            pegmarl_proto::tls::apply_to_server(server, "service.tls", tls)?
-        }
-        None => server,
-    })
+    Ok(pegmarl_proto::tls::server_builder(
+        "service.tls",
+        service.tls.server_files(),
+    )?)
 }
 
 /// Builds the service from `settings` and `demos`, binds `settings.service.bind` and serves

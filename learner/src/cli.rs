@@ -19,7 +19,7 @@ pub struct LearnerArgs {
     /// Discriminator service endpoint, e.g. http://127.0.0.1:50051 (required unless mode = mappo).
     #[arg(long)]
     pub discriminator: Option<String>,
-    /// Continue from <run-dir>/checkpoints/learner.ckpt.
+    /// Continue from `<run-dir>/checkpoints/learner.ckpt`.
     #[arg(long)]
     pub resume: bool,
     /// Print every metrics row as one JSON line on stdout.

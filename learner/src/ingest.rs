@@ -8,7 +8,8 @@
 //! `SubscribePolicy` streams the latest weights, then every new version, from a
 //! [`PolicyBroadcast`] that the learner publishes to next to its iceoryx2 policy service.
 //!
-//! The service binds loopback unless `transport.grpc_allow_insecure_bind` is set, and both
+//! The service binds loopback unless it has TLS (`transport.grpc_tls`) or
+//! `transport.grpc_allow_insecure_bind` is set, and both
 //! directions are limited to `transport.grpc_max_message_bytes`.
 
 use pegmarl_core::config::{TlsConfig, TransportConfig};
@@ -362,18 +363,8 @@ pub struct MessageLimitTooSmall {
 /// A server builder with the TLS of `tls` when it has a certificate and key: the files are
 /// read and checked here, so [`IngestServer::start`] fails on a bad one.
 fn server_builder(tls: &TlsConfig) -> Result<tonic::transport::Server, TlsError> {
-    let server = tonic::transport::Server::builder();
-    match tls.server_files() {
-        Some((cert, key)) => {
-            let config = pegmarl_proto::tls::server_config(TLS_SECTION, cert, key)?;
-            pegmarl_proto::tls::apply_to_server(server, TLS_SECTION, config)
-        }
-        None => Ok(server),
-    }
+    pegmarl_proto::tls::server_builder("transport.grpc_tls", tls.server_files())
 }
-
-/// The config section of the ingest's TLS, for errors.
-const TLS_SECTION: &str = "transport.grpc_tls";
 
 /// Why [`IngestServer::start`] refused to start.
 #[derive(Debug, thiserror::Error)]

@@ -107,7 +107,7 @@ fn read_key(field: &str, file: &Path) -> Result<Vec<u8>, TlsError> {
 ///
 /// # Errors
 /// [`TlsError`] naming the field and file that cannot be read or parsed.
-pub fn server_config(section: &str, cert: &Path, key: &Path) -> Result<ServerTlsConfig, TlsError> {
+fn server_config(section: &str, cert: &Path, key: &Path) -> Result<ServerTlsConfig, TlsError> {
     let cert_pem = read_certificates(&format!("{section}.cert"), cert)?;
     let key_pem = read_key(&format!("{section}.key"), key)?;
     Ok(ServerTlsConfig::new().identity(Identity::from_pem(cert_pem, key_pem)))
@@ -117,7 +117,7 @@ pub fn server_config(section: &str, cert: &Path, key: &Path) -> Result<ServerTls
 ///
 /// # Errors
 /// [`TlsError::Config`] for a key that does not belong to the certificate and the like.
-pub fn apply_to_server(
+fn apply_to_server(
     server: tonic::transport::Server,
     section: &str,
     tls: ServerTlsConfig,
@@ -128,12 +128,33 @@ pub fn apply_to_server(
     })
 }
 
+/// A server builder for `section` (`service.tls`): with `files` (certificate chain, key) it
+/// serves TLS only, the files read and checked here so a bad one fails the start; without,
+/// plain HTTP/2.
+///
+/// # Errors
+/// [`TlsError`] naming the field and file that cannot be read or parsed, or both fields for a
+/// key that is not the certificate's.
+pub fn server_builder(
+    section: &str,
+    files: Option<(&Path, &Path)>,
+) -> Result<tonic::transport::Server, TlsError> {
+    let server = tonic::transport::Server::builder();
+    match files {
+        Some((cert, key)) => {
+            let tls = server_config(section, cert, key)?;
+            apply_to_server(server, section, tls)
+        }
+        None => Ok(server),
+    }
+}
+
 /// The client side: verify the server with the certificates in `ca` (named by config field
 /// `ca_field`), against `server_name` when given (else the host of the URL).
 ///
 /// # Errors
 /// [`TlsError`] naming the field and file that cannot be read or parsed.
-pub fn client_config(
+fn client_config(
     ca_field: &str,
     ca: &Path,
     server_name: Option<&str>,
@@ -152,11 +173,7 @@ pub fn client_config(
 /// # Errors
 /// [`TlsError::Url`] for an unusable URL, [`TlsError::HttpsWithoutCa`] for `https://` without
 /// TLS settings, [`TlsError::Config`] when the TLS settings cannot be built.
-pub fn endpoint(
-    url: &str,
-    section: &str,
-    tls: Option<ClientTlsConfig>,
-) -> Result<Endpoint, TlsError> {
+fn endpoint(url: &str, section: &str, tls: Option<ClientTlsConfig>) -> Result<Endpoint, TlsError> {
     let url_error = |reason: String| TlsError::Url {
         url: url.to_owned(),
         reason,
@@ -188,10 +205,13 @@ pub fn endpoint(
 
 /// A client endpoint for `url` under the TLS settings of `section` (`service.tls`): with `ca`
 /// (the field it came from, `ca` or `cert`, and the file) a TLS connection verified by it,
-/// without plain HTTP/2. See [`endpoint`].
+/// without plain HTTP/2. With a CA the URL's `http://` is dialled as `https://`; without one an
+/// `https://` URL is an error.
 ///
 /// # Errors
-/// As [`client_config`] and [`endpoint`].
+/// [`TlsError`] for a CA file that cannot be read or parsed ([`TlsError::Read`],
+/// [`TlsError::Pem`]), an unusable URL ([`TlsError::Url`]) or `https://` without a CA
+/// ([`TlsError::HttpsWithoutCa`]).
 pub fn client_endpoint(
     url: &str,
     section: &str,

@@ -14,7 +14,7 @@
 //!
 //! [`AgentDemos`] holds one agent's rows in packed, row-major buffers (the layout the
 //! discriminator service trains on); [`DemoSet`] holds every agent of one scenario.
-//! [`write_demo_set`] and [`read_demo_set`] are in [`format`]; the reader streams each CSV and
+//! [`write_demo_set`] and [`read_demo_set`] are in [`format`](mod@format); the reader streams each CSV and
 //! rejects corrupt input with an error naming the file and line.
 
 pub mod collect;

@@ -416,7 +416,7 @@ impl TrajectoryReceiver {
         })
     }
 
-    /// Opens the inbox for chunks of remote actors (see [`super::remote`]): what is sent
+    /// Opens the inbox for chunks of remote actors (see [`RemoteChunkSender`](super::RemoteChunkSender)): what is sent
     /// through the returned sender is validated, counted and handed out by this receiver like
     /// a chunk from shared memory. `capacity` chunks wait at most; further sends wait for
     /// room. Opening it again replaces the previous inbox (its senders then fail).

@@ -21,7 +21,7 @@ pub enum Source {
     Bfs,
     /// Single-agent PPO trained in each agent's personalized MDP until it solves it
     /// (`[solve]` and `[ppo]` in --config), then rolled out; the run of agent i is kept in
-    /// OUT/ppo/agent<i>/attempt<k>/ (metrics.csv, learner.ckpt).
+    /// `OUT/ppo/agent<i>/attempt<k>/` (`metrics.csv`, `learner.ckpt`).
     Ppo,
     /// Joint demonstrations: trained policies of `pegmarl train` run directories (--policy)
     /// acting together in the joint scenario; states are each agent's full observation.
@@ -67,7 +67,7 @@ pub struct CollectArgs {
     /// Seed (agent i uses seed + i).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Collection settings (TOML; every key optional): envs, [suboptimal], [solve], [ppo].
+    /// Collection settings (TOML; every key optional): `envs`, `[suboptimal]`, `[solve]`, `[ppo]`.
     #[arg(long)]
     config: Option<PathBuf>,
     /// `--source joint`: run directories of `pegmarl train`, comma-separated (one, or one per
