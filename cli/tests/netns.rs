@@ -9,6 +9,17 @@ use std::process::Command;
 #[test]
 #[ignore = "needs root and ip netns; run with PEGMARL_NETNS_TEST=1 and --ignored"]
 fn learner_and_actor_on_two_network_namespaces() {
+    check("0");
+}
+
+#[test]
+#[ignore = "needs root and ip netns; run with PEGMARL_NETNS_TEST=1 and --ignored"]
+fn learner_and_actor_on_two_network_namespaces_over_tls() {
+    check("1");
+}
+
+/// Runs the script with `PEGMARL_NETNS_TLS=tls`.
+fn check(tls: &str) {
     if std::env::var_os("PEGMARL_NETNS_TEST").as_deref() != Some("1".as_ref()) {
         eprintln!("skipped: set PEGMARL_NETNS_TEST=1 (as root) to run the network namespace check");
         return;
@@ -17,6 +28,7 @@ fn learner_and_actor_on_two_network_namespaces() {
     let out = Command::new("bash")
         .arg(&script)
         .arg(env!("CARGO_BIN_EXE_pegmarl"))
+        .env("PEGMARL_NETNS_TLS", tls)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -28,4 +40,6 @@ fn learner_and_actor_on_two_network_namespaces() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.starts_with("netns check ok:"), "{stdout}");
+    let route = if tls == "1" { "grpc (tls)" } else { "grpc (plain)" };
+    assert!(stdout.contains(route), "{stdout}");
 }

@@ -6,7 +6,10 @@
 # A only through the veth address. Needs root (ip netns) and jq. See deploy/netns/README.md.
 # Usage: deploy/netns/check.sh [PEGMARL_BINARY]   (default target/debug/pegmarl)
 # Environment: PEGMARL_NETNS_ITERATIONS (default 6), PEGMARL_NETNS_TIMEOUT_S (default 300),
-# PEGMARL_NETNS_KEEP=1 keeps the work directory (logs, config, run dir) even on success.
+# PEGMARL_NETNS_KEEP=1 keeps the work directory (logs, config, run dir) even on success,
+# PEGMARL_NETNS_TLS=1 runs the gRPC route over TLS: the learner gets a self-signed certificate
+# for A's veth address ([transport.grpc_tls] cert/key, no --grpc-allow-insecure-bind) and host B
+# a config of its own with only the certificate as its CA.
 set -euo pipefail
 
 refuse() {
@@ -22,6 +25,8 @@ pegmarl=${1:-target/debug/pegmarl}
 iterations=${PEGMARL_NETNS_ITERATIONS:-6}
 limit_s=${PEGMARL_NETNS_TIMEOUT_S:-300}
 [[ $iterations =~ ^[1-9][0-9]*$ ]] || refuse "PEGMARL_NETNS_ITERATIONS must be a positive integer, got '$iterations'"
+tls=${PEGMARL_NETNS_TLS:-0}
+[[ $tls == 0 || $tls == 1 ]] || refuse "PEGMARL_NETNS_TLS must be 0 or 1, got '$tls'"
 [[ $limit_s =~ ^[1-9][0-9]*$ ]] || refuse "PEGMARL_NETNS_TIMEOUT_S must be a positive integer, got '$limit_s'"
 [[ $(id -u) -eq 0 ]] || refuse "needs root to create network namespaces (run it with sudo)"
 command -v ip > /dev/null || refuse "the ip command (iproute2) is not installed"
@@ -114,7 +119,22 @@ sed -i -e "s/^total_env_steps = .*/total_env_steps = $budget/" \
        -e "s/^count = .*/count = 2/" \
        -e "s/^run_id = .*/run_id = \"netns-$$\"/" \
        -e "s/^prefix = .*/prefix = \"$prefix\"/" "$config"
+# Host B reads its own copy of the config (with TLS it differs: the CA, not the key).
+actor_config=$work/actor-b.toml
+insecure=(--grpc-allow-insecure-bind)
+if ((tls)); then
+    "$pegmarl" tls self-signed --name "$addr_a" --out "$work/tls" > /dev/null
+    cp "$config" "$actor_config"
+    # The preset has an empty [transport.grpc_tls] table: fill it in each copy.
+    sed -i "/^\[transport.grpc_tls\]$/a cert = \"$work/tls/cert.pem\"\nkey = \"$work/tls/key.pem\"" "$config"
+    sed -i "/^\[transport.grpc_tls\]$/a ca = \"$work/tls/cert.pem\"" "$actor_config"
+    grep -q '^key = ' "$config" || fail "no [transport.grpc_tls] table in the preset to fill in"
+    insecure=()
+else
+    cp "$config" "$actor_config"
+fi
 "$pegmarl" config check "$config" > /dev/null
+"$pegmarl" config check "$actor_config" > /dev/null
 
 # Exit status of a TCP connect from a namespace to HOST PORT (bash's /dev/tcp), within 5 s.
 connects() { ip netns exec "$1" timeout 5 bash -c "exec 3<>/dev/tcp/$2/$3" 2> /dev/null; }
@@ -150,7 +170,7 @@ disc_port=${disc_addr##*:}
 # prints {"grpc_addr": ...} first, before the first weights go out). timeout bounds the run.
 timeout --signal=TERM --kill-after=30 "$limit_s" \
     ip netns exec "$ns_a" "$pegmarl" learner --config "$config" --run-dir "$work/run" \
-    --discriminator "http://$disc_addr" --grpc-bind "$addr_a:0" --grpc-allow-insecure-bind \
+    --discriminator "http://$disc_addr" --grpc-bind "$addr_a:0" "${insecure[@]}" \
     --progress-json --report-json > "$work/learner.fifo" 2> "$work/logs/learner.log" &
 learner=$!
 pids+=("$learner")
@@ -176,7 +196,7 @@ actor0=$!
 pids+=("$actor0")
 
 # 5. Host B: actor 1 over gRPC to A's veth address.
-ip netns exec "$ns_b" "$pegmarl" actor --config "$config" --actor-id 1 --learner-grpc "http://$grpc_addr" \
+ip netns exec "$ns_b" "$pegmarl" actor --config "$actor_config" --actor-id 1 --learner-grpc "http://$grpc_addr" \
     --report-json > "$work/actor-1.out" 2> "$work/logs/actor-1.log" &
 actor1=$!
 pids+=("$actor1")
@@ -227,8 +247,14 @@ pub1=$(n .chunks_published "$a1")
 ((recv0 > 0)) || fail "no chunk from the local actor 0: $report"
 ((recv0 == pub0 && recv1 == pub1)) || fail "received 0:$recv0 1:$recv1, published 0:$pub0 1:$pub1: $report"
 ((received == pub0 + pub1)) || fail "received $received, published $((pub0 + pub1)): $report"
+route=plain
+if ((tls)); then
+    sed 's/\x1b\[[0-9;]*m//g' "$work/logs/learner.log" | grep -q 'learner grpc ingest listening.* tls=true' \
+        || fail "the learner's ingest did not say tls=true"
+    route=tls
+fi
 
 ok=1
 echo "netns check ok: $iters iterations, $steps env steps; chunks received $received = published" \
-    "(actor 0 iceoryx2 in $ns_a: $pub0, actor 1 grpc from $ns_b: $pub1), remote $remote," \
+    "(actor 0 iceoryx2 in $ns_a: $pub0, actor 1 grpc ($route) from $ns_b: $pub1), remote $remote," \
     "rejected 0; $separation"
