@@ -40,6 +40,10 @@ fn check(tls: &str) {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.starts_with("netns check ok:"), "{stdout}");
-    let route = if tls == "1" { "grpc (tls)" } else { "grpc (plain)" };
+    let route = if tls == "1" {
+        "grpc (tls)"
+    } else {
+        "grpc (plain)"
+    };
     assert!(stdout.contains(route), "{stdout}");
 }

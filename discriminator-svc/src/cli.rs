@@ -84,12 +84,10 @@ fn load(args: &DiscriminatorArgs) -> anyhow::Result<(ServiceSettings, DemoSet)> 
     Ok((ServiceSettings::from_run_config(&config), demos))
 }
 
-fn write_addr_file(path: &PathBuf, addr: std::net::SocketAddr) -> anyhow::Result<()> {
-    // Written to a temporary name and renamed, so a reader polling for it never sees half a line.
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, format!("{addr}\n"))
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
+fn write_addr_file(path: &std::path::Path, addr: std::net::SocketAddr) -> anyhow::Result<()> {
+    // Atomically, so a reader polling for it never sees half a line.
+    pegmarl_core::atomic_file::write_atomic(path, format!("{addr}\n").as_bytes())?;
+    Ok(())
 }
 
 /// Loads settings and demonstrations, binds and serves until `shutdown` resolves.

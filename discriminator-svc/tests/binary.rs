@@ -119,3 +119,48 @@ async fn unusable_tls_files_fail_the_start_naming_field_and_file_before_any_addr
         "{stderr}"
     );
 }
+
+#[tokio::test]
+async fn the_address_file_holds_the_printed_address_once_it_is_printed() {
+    let dir = tempfile::tempdir().unwrap();
+    let addr_file = dir.path().join("addr");
+    let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_pegmarl-discriminator"))
+        .args([
+            "--bfs-demos",
+            "lava-2",
+            "--bind",
+            "127.0.0.1:0",
+            "--print-addr",
+        ])
+        .arg("--addr-file")
+        .arg(&addr_file)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let line = tokio::time::timeout(
+        Duration::from_secs(60),
+        BufReader::new(stdout).lines().next_line(),
+    )
+    .await
+    .expect("the service printed no address within 60 s")
+    .unwrap()
+    .expect("the service exited before printing its address");
+    // The file is written before the line is printed.
+    assert_eq!(
+        std::fs::read_to_string(&addr_file).unwrap(),
+        format!("{line}\n")
+    );
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        names,
+        vec![std::ffi::OsString::from("addr")],
+        "no temporary left"
+    );
+    terminate(Process { child, addr: line }).await;
+}

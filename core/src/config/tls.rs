@@ -65,6 +65,12 @@ impl TlsConfig {
                 &format!("{section}.server_name"),
                 format!("must be a DNS name or IP address, got `{name}`"),
             );
+            v.check(
+                self.client_ca().is_some(),
+                &format!("{section}.server_name"),
+                "applies to TLS clients only: set ca (or cert) too, or clients connect in plain \
+                 text",
+            );
         }
     }
 }
@@ -106,6 +112,11 @@ mod tests {
             ..TlsConfig::default()
         };
         assert_eq!(field_of(&bad_name), "service.tls.server_name");
+        let name_without_ca = TlsConfig {
+            server_name: Some("learner.internal".into()),
+            ..TlsConfig::default()
+        };
+        assert_eq!(field_of(&name_without_ca), "service.tls.server_name");
     }
 
     #[test]
