@@ -32,24 +32,45 @@ fn write_config(dir: &Path, name: &str, mode: &str, steps: u64) -> std::path::Pa
     path
 }
 
+/// Runs `pegmarl train --config CONFIG --run-dir RUN_DIR --no-progress EXTRA...` and returns
+/// the run's `summary.json`.
+fn train(config: &Path, run_dir: &Path, extra: &[&str]) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(["train", "--config"])
+        .arg(config)
+        .arg("--run-dir")
+        .arg(run_dir)
+        .arg("--no-progress")
+        .args(extra)
+        .output()
+        .unwrap();
+    ok(&out);
+    serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Every one of `iterations` iterations had both actors' shares, nothing was rejected, and
+/// actor 1's shares came over gRPC.
+fn assert_both_routes(summary: &serde_json::Value, iterations: u64) {
+    let learner = &summary["learner"];
+    assert_eq!(learner["iterations"], iterations, "{summary}");
+    assert_eq!(learner["chunks_rejected"], 0, "{summary}");
+    assert_eq!(
+        learner["accepted_per_actor"],
+        serde_json::json!([[0, iterations], [1, iterations]]),
+        "both shares in every iteration: {summary}"
+    );
+    assert_eq!(
+        learner["chunks_remote"], iterations,
+        "actor 1 came over gRPC: {summary}"
+    );
+}
+
 #[test]
 fn short_pegmarl_run_with_two_actors_loses_no_chunk() {
     let dir = tempfile::tempdir().unwrap();
     let config = write_config(dir.path(), "pegmarl2", "pegmarl", 4 * 4096);
     let run_dir = dir.path().join("run");
-    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
-        .args(["train", "--config"])
-        .arg(&config)
-        .arg("--run-dir")
-        .arg(&run_dir)
-        .arg("--no-progress")
-        .output()
-        .unwrap();
-    ok(&out);
-
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
-            .unwrap();
+    let summary = train(&config, &run_dir, &[]);
     let learner = &summary["learner"];
     assert_eq!(learner["iterations"], 4, "{summary}");
     assert_eq!(learner["env_steps"], 4 * 4096, "{summary}");
@@ -147,30 +168,8 @@ fn an_actor_over_grpc_and_one_over_shared_memory_in_one_run() {
     text.push_str("grpc_token = \"mixed-run-token\"\n");
     std::fs::write(&config, text).unwrap();
     let run_dir = dir.path().join("run");
-    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
-        .args(["train", "--config"])
-        .arg(&config)
-        .arg("--run-dir")
-        .arg(&run_dir)
-        .args(["--no-progress", "--grpc-actors", "1"])
-        .output()
-        .unwrap();
-    ok(&out);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
-            .unwrap();
-    let learner = &summary["learner"];
-    assert_eq!(learner["iterations"], 3, "{summary}");
-    assert_eq!(learner["chunks_rejected"], 0, "{summary}");
-    assert_eq!(
-        learner["accepted_per_actor"],
-        serde_json::json!([[0, 3], [1, 3]]),
-        "both shares in every iteration: {summary}"
-    );
-    assert_eq!(
-        learner["chunks_remote"], 3,
-        "actor 1 came over gRPC: {summary}"
-    );
+    let summary = train(&config, &run_dir, &["--grpc-actors", "1"]);
+    assert_both_routes(&summary, 3);
     let log = std::fs::read_to_string(run_dir.join("logs/actor-1.log")).unwrap();
     // The log line is `actor started ... route="grpc"` (with colour codes between the words).
     assert!(
@@ -224,26 +223,8 @@ fn a_run_with_tls_on_the_discriminator_service_and_the_ingest() {
     }
     std::fs::write(&config, text).unwrap();
     let run_dir = dir.path().join("run");
-    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
-        .args(["train", "--config"])
-        .arg(&config)
-        .arg("--run-dir")
-        .arg(&run_dir)
-        .args(["--no-progress", "--grpc-actors", "1"])
-        .output()
-        .unwrap();
-    ok(&out);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
-            .unwrap();
-    let learner = &summary["learner"];
-    assert_eq!(learner["iterations"], 2, "{summary}");
-    assert_eq!(
-        learner["accepted_per_actor"],
-        serde_json::json!([[0, 2], [1, 2]]),
-        "both shares in every iteration: {summary}"
-    );
-    assert_eq!(learner["chunks_remote"], 2, "{summary}");
+    let summary = train(&config, &run_dir, &["--grpc-actors", "1"]);
+    assert_both_routes(&summary, 2);
     // Both services said they serve TLS (`tls=true` in their start lines).
     for (log, line) in [
         ("discriminator", "discriminator service listening"),

@@ -16,6 +16,12 @@ struct Process {
 }
 
 async fn start(checkpoint_dir: &std::path::Path) -> Process {
+    spawn_printing(&["--checkpoint-dir".as_ref(), checkpoint_dir.as_os_str()]).await
+}
+
+/// The service on a free loopback port with lava-2 BFS demos and `extra` arguments, once it
+/// has printed its address.
+async fn spawn_printing(extra: &[&std::ffi::OsStr]) -> Process {
     let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_pegmarl-discriminator"))
         .args([
             "--bfs-demos",
@@ -24,10 +30,9 @@ async fn start(checkpoint_dir: &std::path::Path) -> Process {
             "3",
             "--bind",
             "127.0.0.1:0",
+            "--print-addr",
         ])
-        .arg("--print-addr")
-        .arg("--checkpoint-dir")
-        .arg(checkpoint_dir)
+        .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .kill_on_drop(true)
@@ -124,34 +129,11 @@ async fn unusable_tls_files_fail_the_start_naming_field_and_file_before_any_addr
 async fn the_address_file_holds_the_printed_address_once_it_is_printed() {
     let dir = tempfile::tempdir().unwrap();
     let addr_file = dir.path().join("addr");
-    let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_pegmarl-discriminator"))
-        .args([
-            "--bfs-demos",
-            "lava-2",
-            "--bind",
-            "127.0.0.1:0",
-            "--print-addr",
-        ])
-        .arg("--addr-file")
-        .arg(&addr_file)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let line = tokio::time::timeout(
-        Duration::from_secs(60),
-        BufReader::new(stdout).lines().next_line(),
-    )
-    .await
-    .expect("the service printed no address within 60 s")
-    .unwrap()
-    .expect("the service exited before printing its address");
+    let p = spawn_printing(&["--addr-file".as_ref(), addr_file.as_os_str()]).await;
     // The file is written before the line is printed.
     assert_eq!(
         std::fs::read_to_string(&addr_file).unwrap(),
-        format!("{line}\n")
+        format!("{}\n", p.addr)
     );
     let names: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
@@ -162,5 +144,5 @@ async fn the_address_file_holds_the_printed_address_once_it_is_printed() {
         vec![std::ffi::OsString::from("addr")],
         "no temporary left"
     );
-    terminate(Process { child, addr: line }).await;
+    terminate(p).await;
 }
