@@ -3,7 +3,7 @@
 //! SIGINT/SIGTERM stop the server gracefully and, when a checkpoint directory is configured,
 //! write a checkpoint that the next start restores.
 
-use crate::{Discriminator, ServiceSettings, serve};
+use crate::{Discriminator, ServiceSettings, serve_with};
 use anyhow::Context;
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::demo::{DemoSet, bfs_demo_set, read_demo_set};
@@ -97,7 +97,7 @@ pub async fn run_cli(
 ) -> anyhow::Result<()> {
     let (settings, demos) = load(&args)?;
     // Bad TLS files fail the start before the address is announced.
-    crate::tls_server(&settings.service)?;
+    let server = crate::tls_server(&settings.service)?;
     let bind = settings.service.bind.clone();
     let discriminator = Discriminator::new(settings, demos)?;
     let listener = tokio::net::TcpListener::bind(&bind)
@@ -113,6 +113,6 @@ pub async fn run_cli(
         writeln!(out, "{addr}")?;
         out.flush()?;
     }
-    serve(discriminator, listener, shutdown).await?;
+    serve_with(server, discriminator, listener, shutdown).await?;
     Ok(())
 }

@@ -52,12 +52,23 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServiceError> {
+    // TLS files are read before anything else starts, so a bad one fails the start.
+    let server = tls_server(&discriminator.settings().service)?;
+    serve_with(server, discriminator, listener, shutdown).await
+}
+
+/// [`serve`] with a server builder made beforehand by [`tls_server`] (the command line reads
+/// the TLS files before it announces its address, and only once).
+pub async fn serve_with(
+    mut server: tonic::transport::Server,
+    discriminator: Discriminator,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), ServiceError> {
     let addr = listener
         .local_addr()
         .map_err(|e| ServiceError::Transport(format!("listener address: {e}")))?;
     let settings = discriminator.settings().clone();
-    // TLS files are read before anything else starts, so a bad one fails the start.
-    let mut server = tls_server(&settings.service)?;
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<DiscriminatorServiceServer<Discriminator>>()

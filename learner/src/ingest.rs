@@ -221,8 +221,10 @@ impl IngestOptions {
     }
 }
 
-/// Serves `service` on `listener` until [`IngestStop::stop`] is called.
+/// Serves `service` on `listener` with `server` (a builder carrying the TLS of
+/// `options.tls`, from [`server_builder`]) until [`IngestStop::stop`] is called.
 pub async fn serve(
+    server: tonic::transport::Server,
     service: IngestService,
     listener: TcpListener,
     options: IngestOptions,
@@ -231,10 +233,6 @@ pub async fn serve(
         .local_addr()
         .map(|a| a.to_string())
         .unwrap_or_default();
-    let server = server_builder(&options.tls).map_err(|e| IngestError {
-        addr: addr.clone(),
-        reason: e.to_string(),
-    })?;
     let mut stop = service.inner.stop.clone();
     let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
     server
@@ -362,7 +360,7 @@ pub struct MessageLimitTooSmall {
 
 /// A server builder with the TLS of `tls` when it has a certificate and key: the files are
 /// read and checked here, so [`IngestServer::start`] fails on a bad one.
-fn server_builder(tls: &TlsConfig) -> Result<tonic::transport::Server, TlsError> {
+pub fn server_builder(tls: &TlsConfig) -> Result<tonic::transport::Server, TlsError> {
     pegmarl_proto::tls::server_builder("transport.grpc_tls", tls.server_files())
 }
 
@@ -405,14 +403,14 @@ impl IngestServer {
                 .into());
             }
         }
-        server_builder(&options.tls)?;
+        let server = server_builder(&options.tls)?;
         let addr = listener
             .local_addr()
             .unwrap_or_else(|_| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
         let (service, broadcast, stop) = ingest_service(chunks, run_id_hash);
         let auth = options.token.is_some();
         let tls = options.tls.server_files().is_some();
-        let task = handle.spawn(serve(service.clone(), listener, options));
+        let task = handle.spawn(serve(server, service.clone(), listener, options));
         tracing::info!(%addr, max_message_bytes, auth, tls, "learner grpc ingest listening");
         Ok(IngestServer {
             broadcast,

@@ -4,7 +4,7 @@
 use anyhow::{Context, ensure};
 use clap::Subcommand;
 use pegmarl_core::atomic_file::{write_atomic, write_atomic_private};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Subcommands of `pegmarl tls`.
 #[derive(Debug, Subcommand)]
@@ -27,6 +27,17 @@ pub enum TlsCommand {
     },
 }
 
+/// `dir/cert.pem` and `dir/key.pem` of a new self-signed certificate for `names`, the key
+/// readable by its owner only; `dir` must exist. Returns the two paths.
+pub fn write_self_signed(dir: &Path, names: &[String]) -> anyhow::Result<(PathBuf, PathBuf)> {
+    let (cert, key) = (dir.join("cert.pem"), dir.join("key.pem"));
+    let pair = pegmarl_proto::tls::self_signed(names)
+        .with_context(|| format!("--name {}", names.join(" --name ")))?;
+    write_atomic_private(&key, pair.key_pem.as_bytes())?;
+    write_atomic(&cert, pair.cert_pem.as_bytes())?;
+    Ok((cert, key))
+}
+
 /// Runs a `pegmarl tls` subcommand.
 pub fn run(command: TlsCommand) -> anyhow::Result<()> {
     match command {
@@ -36,20 +47,16 @@ pub fn run(command: TlsCommand) -> anyhow::Result<()> {
             } else {
                 names
             };
-            let cert = out.join("cert.pem");
-            let key = out.join("key.pem");
-            for path in [&cert, &key] {
+            for name in ["cert.pem", "key.pem"] {
+                let path = out.join(name);
                 ensure!(
                     force || !path.exists(),
                     "{} exists; pass --force to replace it",
                     path.display()
                 );
             }
-            let pair = pegmarl_proto::tls::self_signed(&names)
-                .with_context(|| format!("--name {}", names.join(" --name ")))?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            write_atomic_private(&key, pair.key_pem.as_bytes())?;
-            write_atomic(&cert, pair.cert_pem.as_bytes())?;
+            let (cert, key) = write_self_signed(&out, &names)?;
             println!(
                 "{}",
                 serde_json::json!({

@@ -297,13 +297,8 @@ pub fn run(args: &DiscriminatorArgs) -> anyhow::Result<()> {
     // Over TLS: a certificate made for this run, in a directory removed at the end.
     let tls_dir = tempfile::tempdir()?;
     let ca = if args.tls {
-        let pair = pegmarl_proto::tls::self_signed(&["127.0.0.1".to_owned()])?;
-        let (cert, key) = (
-            tls_dir.path().join("cert.pem"),
-            tls_dir.path().join("key.pem"),
-        );
-        std::fs::write(&cert, &pair.cert_pem)?;
-        pegmarl_core::atomic_file::write_atomic_private(&key, pair.key_pem.as_bytes())?;
+        let (cert, key) =
+            crate::cmd::tls::write_self_signed(tls_dir.path(), &["127.0.0.1".to_owned()])?;
         config.service.tls.cert = Some(cert.clone());
         config.service.tls.key = Some(key);
         Some(cert)
