@@ -194,8 +194,8 @@ pub fn read_if_present(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pegmarl_core::config::RunConfig;
     use crate::model::InputEncoding;
+    use pegmarl_core::config::RunConfig;
     use rand::SeedableRng;
     use std::sync::Arc;
 

@@ -14,7 +14,7 @@ use crate::reward::{RewardParams, ShapedRows, eta_at, shape_batch};
 use crate::state::{Snapshot, SnapshotCell, Training};
 use crate::validate::{self, CheckedShaped, Limits};
 use pegmarl_core::config::{DiscriminatorConfig, RunConfig, ServiceConfig};
-use pegmarl_core::demo::{AgentDemos, DemoSet, read_agent};
+use pegmarl_core::demo::{AgentDemos, DemoSet, read_agent, with_goal_holds};
 use pegmarl_core::mode::{Mode, RewardForm};
 use pegmarl_proto::discriminator::v1 as pb;
 use rand::SeedableRng;
@@ -125,6 +125,24 @@ fn check_demos(settings: &ServiceSettings, demos: &DemoSet) -> Result<(), Servic
     Ok(())
 }
 
+/// `demos` with `discriminator.goal_hold_steps` "stay on the goal" rows after each episode that
+/// reached its goal (unchanged for 0). A scenario without a stay action is refused.
+fn hold_goals(settings: &ServiceSettings, demos: AgentDemos) -> Result<AgentDemos, ServiceError> {
+    let steps = settings.discriminator.goal_hold_steps;
+    if steps == 0 {
+        return Ok(demos);
+    }
+    let spec = pegmarl_core::env::scenario_spec(&settings.scenario)
+        .map_err(|e| ServiceError::Mismatch(e.to_string()))?;
+    let stay = spec.stay_action().ok_or_else(|| {
+        ServiceError::Mismatch(format!(
+            "discriminator.goal_hold_steps = {steps} needs a scenario with a stay action; `{}` has none (set it to 0)",
+            settings.scenario
+        ))
+    })?;
+    Ok(with_goal_holds(&demos, steps, stay))
+}
+
 impl Discriminator {
     /// Builds the service from validated settings and demonstrations. If
     /// `service.checkpoint_dir` holds a checkpoint, the weights, optimiser state, model version
@@ -145,7 +163,11 @@ impl Discriminator {
             Some(dir) => persist::read_if_present(dir, &settings, &layouts)?,
             None => None,
         };
-        let demos: Vec<Arc<AgentDemos>> = demos.agents.into_iter().map(Arc::new).collect();
+        let demos: Vec<Arc<AgentDemos>> = demos
+            .agents
+            .into_iter()
+            .map(|d| hold_goals(&settings, d).map(Arc::new))
+            .collect::<Result<_, _>>()?;
         let training = match restored {
             Some(r) => {
                 tracing::info!(
@@ -481,7 +503,7 @@ impl Discriminator {
                         ),
                     ));
                 }
-                demos
+                hold_goals(&self.inner.settings, demos)?
             }
             Some(pb::load_demonstrations_request::Source::Rows(batch)) => {
                 if batch.agent as usize != agent {

@@ -6,8 +6,10 @@ For every scenario/mode it reports the mean return and success rate over the las
 iterations (mean ± std across seeds), how many seeds reach the bar — the first env step at which
 the `WINDOW`-iteration moving averages reach both 0.9 × oracle return and 90 % success — the
 steps to the bar per seed and their median (a seed that never reaches it counts as infinitely
-late, so the median is "—" when half the seeds or more miss it). Only finished runs count
-(summary.json with "interrupted": false). Prints a Markdown table.
+late, so the median is "—" when half the seeds or more miss it). Only finished runs count:
+summary.json with "interrupted": false, or a run that stop_at_bar.py stopped after it met the bar
+(stopped_at_bar.json; its "final" columns are then the last iterations before the stop). Prints a
+Markdown table.
 
 Usage: scripts/experiments/summarize.py [--window N] RESULTS_DIR...
   RESULTS_DIR/<scenario>/<mode>/seed<N>/ are run directories. With more than one RESULTS_DIR
@@ -53,18 +55,32 @@ def steps(h):
     return f"{h / 1e6:.2f}M" if h is not None else "—"
 
 
+def finished(run_dir):
+    """Whether a run ended by itself, or was stopped by stop_at_bar.py after meeting the bar."""
+    summary = run_dir / "summary.json"
+    if (run_dir / "stopped_at_bar.json").exists():
+        return True
+    return summary.exists() and not json.loads(summary.read_text())["interrupted"]
+
+
+def bar_step(data, target, window):
+    """First env step at which the moving averages reach `target` return and 90 % success."""
+    ret = moving([d[1] for d in data], window)
+    suc = moving([d[2] for d in data], window)
+    return next((s for s, r, p in zip((d[0] for d in data), ret, suc) if r >= target and p >= 0.9), None)
+
+
 def seed_results(mode_dir, target, window):
     """(final return, final success, steps to the bar or None) of every finished seed."""
     out = []
-    for seed in sorted(mode_dir.glob("seed*")):
-        m, summary = seed / "metrics.csv", seed / "summary.json"
-        if not summary.exists() or not m.exists() or json.loads(summary.read_text())["interrupted"]:
+    for seed in sorted(p for p in mode_dir.glob("seed*") if p.is_dir()):
+        m = seed / "metrics.csv"
+        if not m.exists() or not finished(seed):
             continue
         data = rows(m)
         ret = moving([d[1] for d in data], window)
         suc = moving([d[2] for d in data], window)
-        hit = next((s for s, r, p in zip((d[0] for d in data), ret, suc) if r >= target and p >= 0.9), None)
-        out.append((ret[-1], suc[-1], hit))
+        out.append((ret[-1], suc[-1], bar_step(data, target, window)))
     return out
 
 

@@ -85,6 +85,11 @@ pub struct DiscriminatorConfig {
     /// `[0, 1]`); a larger scale makes the first layer's features sharper across cells (the
     /// grid size, e.g. `9`, is about the paper authors' raw integer coordinates). Default `1.0`.
     pub state_scale: f64,
+    /// Rows "stay on the goal" appended to every personalized demonstration episode that reached
+    /// its goal ([`crate::demo::with_goal_holds`]), so the discriminators see staying on the goal
+    /// as demonstrated. 0 = the sets as they are. Needs a scenario with a stay action
+    /// (gridworlds). Default `0`; the gridworld presets use 3.
+    pub goal_hold_steps: u32,
 }
 
 /// How `s'` enters the transition discriminator `D_φ̄(s, a, ·)`.
@@ -117,13 +122,45 @@ impl Default for DiscriminatorConfig {
             init_output_gain: 1.0,
             transition_input: TransitionInput::NextState,
             state_scale: 1.0,
+            goal_hold_steps: 0,
         }
     }
 }
 
 impl DiscriminatorConfig {
-    /// The paper's η for a scenario family and mode.
+    /// The preset η for a scenario family and mode.
+    ///
+    /// Coopnav keeps the paper's values (pegmarl 0.2, dm2 0.1). The gridworlds use 0.02 for
+    /// pegmarl and 0.01 for dm2, the paper's 0.05 / 0.02 scaled down with their ratio kept: with
+    /// suboptimal personalized sets on door-hard, the paper's values let the bonus outweigh the
+    /// sparse team reward and neither mode solves the task, while at these values both do (with
+    /// [`super::PpoConfig::preset_lr`] and [`DiscriminatorConfig::preset_goal_hold_steps`]). The
+    /// ablation over η, seeds and demonstration sets is in docs/RESULTS.md.
     pub fn default_eta(scenario: &str, mode: Mode) -> f64 {
+        let continuous = scenario.starts_with("coopnav");
+        match (mode, continuous) {
+            (Mode::Pegmarl, false) => 0.02,
+            (Mode::Pegmarl, true) => 0.2,
+            (Mode::Dm2, false) => 0.01,
+            (Mode::Dm2, true) => 0.1,
+            (Mode::Magail | Mode::Mappo, _) => 1.0,
+        }
+    }
+
+    /// The preset `goal_hold_steps` of a scenario family: 3 for the gridworlds, whose joint tasks
+    /// need agents to stay on their goals (door-hard's door, lava's simultaneous success), 0 for
+    /// coopnav (no stay action; its personalized episodes run to the time limit).
+    pub fn preset_goal_hold_steps(scenario: &str) -> u32 {
+        if scenario.starts_with("coopnav") {
+            0
+        } else {
+            3
+        }
+    }
+
+    /// The paper's η for a scenario family and mode (pegmarl 0.05 / 0.2, dm2 0.02 / 0.1 for
+    /// gridworld / coopnav), for reproducing its settings: `--set discriminator.eta=…`.
+    pub fn paper_eta(scenario: &str, mode: Mode) -> f64 {
         let continuous = scenario.starts_with("coopnav");
         match (mode, continuous) {
             (Mode::Pegmarl, false) => 0.05,
@@ -150,6 +187,11 @@ impl DiscriminatorConfig {
         v.positive(self.init_hidden_gain, "discriminator.init_hidden_gain");
         v.positive(self.init_output_gain, "discriminator.init_output_gain");
         v.positive(self.state_scale, "discriminator.state_scale");
+        v.check(
+            self.goal_hold_steps <= 1000,
+            "discriminator.goal_hold_steps",
+            "must be <= 1000",
+        );
         match self.eta_schedule {
             EtaSchedule::Constant => {}
             EtaSchedule::Linear {

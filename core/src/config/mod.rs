@@ -154,8 +154,10 @@ impl RunConfig {
         self.service.token.is_some() || self.transport.grpc_token.is_some()
     }
 
-    /// The preset for a paper scenario and mode: the defaults with the scenario's η and
-    /// discriminator settings. Validation of the scenario name happens where the registry is
+    /// The preset for a paper scenario and mode: the defaults with the scenario family's η
+    /// ([`DiscriminatorConfig::default_eta`]), goal holds
+    /// ([`DiscriminatorConfig::preset_goal_hold_steps`]) and PPO learning rate
+    /// ([`PpoConfig::preset_lr`]). Validation of the scenario name happens where the registry is
     /// consulted.
     pub fn preset(scenario: &str, mode: Mode) -> Self {
         let mut config = RunConfig {
@@ -164,6 +166,9 @@ impl RunConfig {
             ..RunConfig::default()
         };
         config.discriminator.eta = DiscriminatorConfig::default_eta(scenario, mode);
+        config.discriminator.goal_hold_steps =
+            DiscriminatorConfig::preset_goal_hold_steps(scenario);
+        config.ppo.lr = PpoConfig::preset_lr(scenario);
         config
     }
 
@@ -184,6 +189,15 @@ impl RunConfig {
         v.check(self.checkpoint_every > 0, "checkpoint_every", "must be > 0");
         self.ppo.validate(v);
         self.discriminator.validate(v);
+        if self.discriminator.goal_hold_steps > 0 {
+            if let Ok(spec) = crate::env::scenario_spec(&self.scenario) {
+                v.check(
+                    spec.stay_action().is_some(),
+                    "discriminator.goal_hold_steps",
+                    format!("must be 0 for `{}`: it has no stay action", self.scenario),
+                );
+            }
+        }
         self.service.validate(v);
         self.transport.validate(v);
         self.actors.validate(v);
@@ -240,27 +254,41 @@ mod tests {
     }
 
     #[test]
-    fn presets_set_the_paper_eta() {
+    fn presets_set_the_measured_gridworld_eta_and_lr_and_the_paper_coopnav_ones() {
+        let eta = |scenario, mode| RunConfig::preset(scenario, mode).discriminator.eta;
+        let lr = |scenario, mode| RunConfig::preset(scenario, mode).ppo.lr;
+        assert_eq!(eta("lava-2", Mode::Pegmarl), 0.02);
+        assert_eq!(eta("door-hard", Mode::Dm2), 0.01);
+        let hold = |scenario| {
+            RunConfig::preset(scenario, Mode::Pegmarl)
+                .discriminator
+                .goal_hold_steps
+        };
+        assert_eq!(hold("door-hard"), 3);
+        assert_eq!(hold("coopnav-wall"), 0);
+        assert_eq!(eta("coopnav-wall", Mode::Pegmarl), 0.2);
+        assert_eq!(eta("coopnav-wall", Mode::Dm2), 0.1);
+        assert_eq!(eta("lava-4", Mode::Magail), 1.0);
+        assert_eq!(lr("door-hard", Mode::Pegmarl), 1e-3);
+        assert_eq!(lr("lava-3", Mode::Mappo), 1e-3);
+        assert_eq!(lr("coopnav-wall", Mode::Pegmarl), 1e-4);
         assert_eq!(
-            RunConfig::preset("lava-2", Mode::Pegmarl).discriminator.eta,
+            DiscriminatorConfig::paper_eta("door-hard", Mode::Pegmarl),
             0.05
         );
-        assert_eq!(
-            RunConfig::preset("door-hard", Mode::Dm2).discriminator.eta,
-            0.02
-        );
-        assert_eq!(
-            RunConfig::preset("coopnav-wall", Mode::Pegmarl)
-                .discriminator
-                .eta,
-            0.2
-        );
-        assert_eq!(
-            RunConfig::preset("coopnav-wall", Mode::Dm2)
-                .discriminator
-                .eta,
-            0.1
-        );
+        assert_eq!(DiscriminatorConfig::paper_eta("lava-2", Mode::Dm2), 0.02);
+        // The struct default stays the paper's learning rate.
+        assert_eq!(PpoConfig::default().lr, 1e-4);
+    }
+
+    #[test]
+    fn goal_holds_are_refused_where_the_scenario_has_no_stay_action() {
+        let mut c = RunConfig::preset("coopnav-wall", Mode::Pegmarl);
+        c.discriminator.goal_hold_steps = 3;
+        let err = c.validate().unwrap_err().to_string();
+        assert!(err.contains("discriminator.goal_hold_steps"), "{err}");
+        c.scenario = "door-hard".into();
+        c.validate().unwrap();
     }
 
     #[test]

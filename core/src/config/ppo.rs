@@ -53,7 +53,8 @@ pub struct PpoConfig {
     pub minibatches: u32,
     /// Environment steps per iteration, summed over all actors and envs. Default `4096`.
     pub buffer_steps: u64,
-    /// Adam learning rate. Default `1e-4`.
+    /// Adam learning rate. Default `1e-4` (the paper's); the gridworld presets use `1e-3`
+    /// ([`PpoConfig::preset_lr`]).
     pub lr: f64,
     /// Adam β₁, β₂, ε.
     pub adam: AdamSettings,
@@ -85,6 +86,20 @@ pub enum TimeLimit {
     /// authors' gridworld code does. With a positive per-step bonus this bounds what staying in
     /// the episode is worth by the steps left.
     Terminal,
+}
+
+impl PpoConfig {
+    /// The preset learning rate of a scenario family: `1e-3` for the gridworlds, the paper's `1e-4`
+    /// for coopnav. On door-hard and lava-4 with suboptimal personalized sets `1e-3` reaches the
+    /// bar sooner than `3e-4` and `1e-4` for pegmarl and dm2 (docs/RESULTS.md, learning-rate
+    /// ablation).
+    pub fn preset_lr(scenario: &str) -> f64 {
+        if scenario.starts_with("coopnav") {
+            1e-4
+        } else {
+            1e-3
+        }
+    }
 }
 
 impl Default for PpoConfig {

@@ -22,6 +22,7 @@ pub mod collect;
 mod error;
 pub mod expert;
 pub mod format;
+pub mod hold;
 pub mod inspect;
 pub mod joint;
 pub mod plain;
@@ -38,6 +39,7 @@ pub use format::{
     AgentRowReader, DemoRow, FORMAT_VERSION, PROVENANCE, read_agent, read_demo_set, read_manifest,
     write_agent, write_demo_set, write_provenance,
 };
+pub use hold::with_goal_holds;
 pub use inspect::{InspectError, SetReport, inspect_set, visitation_heatmap};
 pub use joint::collect_joint;
 pub use plain::import_plain;

@@ -55,6 +55,15 @@ impl ScenarioSpec {
         self.personal_agent.is_some()
     }
 
+    /// The action that leaves an agent where it is, where the scenario has one (the gridworlds'
+    /// `stay`); the continuous world's no-op keeps the velocity, so it has none.
+    pub fn stay_action(&self) -> Option<u32> {
+        match self.kind {
+            ScenarioKind::Grid { .. } => Some(u32::from(super::grid::STAY)),
+            ScenarioKind::Continuous => None,
+        }
+    }
+
     /// The personal projection, declared per scenario: the range of `agent`'s observation that
     /// is its personal state `s_i` (gridworld: its own `(i, j)` inside the global state;
     /// coopnav: the first 8 dims). `StepOutput::personal` holds exactly these values.
