@@ -27,6 +27,9 @@
 # runs are made once, under OUT_DIR/optimal/, and linked into OUT_DIR/suboptimal/.
 # Layout: OUT_DIR/<quality>/<scenario>/<mode>/seed<N>/ (run directories),
 # OUT_DIR/<quality>/<scenario>-{return,success}.png, OUT_DIR/summary.md.
+# STOP_MARGIN=N (env) stops each run N env steps after it met the bar (stop_at_bar.py); runs that
+# never meet it train their whole budget. docs/RESULTS.md's gridworld runs used 1000000 (door)
+# and 500000 (lava).
 # Needs `cargo build --release -p pegmarl` (or PEGMARL=path/to/pegmarl).
 #   e.g. a tiny end-to-end check:
 #   scripts/experiments/paper.sh runs/paper-check --scenarios "lava-2 door-easy" \
