@@ -13,7 +13,9 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Args)]
 pub struct PlotArgs {
     /// Run directories (each with config.toml and metrics.csv); runs of the same mode are one
-    /// curve with mean ± std across them.
+    /// curve with mean ± std across them. A run that scripts/experiments/stop_at_bar.py stopped
+    /// after it met the bar (stopped_at_bar.json) is held at the mean of its last 10 iterations
+    /// up to the longest run's end, so the mean across seeds does not end at the earliest stop.
     #[arg(required = true)]
     runs: Vec<PathBuf>,
     /// Column of metrics.csv to plot against env_steps.
@@ -119,6 +121,36 @@ pub fn read_metric(run_dir: &Path, metric: &str) -> anyhow::Result<Vec<(f64, f64
     Ok(points)
 }
 
+/// The marker scripts/experiments/stop_at_bar.py leaves in a run it stopped after the bar.
+const STOPPED_AT_BAR: &str = "stopped_at_bar.json";
+
+/// Iterations whose mean a stopped run is held at.
+const HOLD_WINDOW: usize = 10;
+
+/// Extends `points` to env step `end` at its last spacing, at the mean of its last
+/// [`HOLD_WINDOW`] finite values (a stopped run that solved its task stays where it was).
+fn hold_to(points: &mut Vec<(f64, f64)>, end: f64) {
+    let n = points.len();
+    if n < 2 {
+        return;
+    }
+    let step = points[n - 1].0 - points[n - 2].0;
+    let tail: Vec<f64> = points[n.saturating_sub(HOLD_WINDOW)..]
+        .iter()
+        .map(|p| p.1)
+        .filter(|y| y.is_finite())
+        .collect();
+    if step <= 0.0 || tail.is_empty() {
+        return;
+    }
+    let level = tail.iter().sum::<f64>() / tail.len() as f64;
+    let mut x = points[n - 1].0 + step;
+    while x <= end {
+        points.push((x, level));
+        x += step;
+    }
+}
+
 /// Draws `learning_curve.png` (mean return) and `success_rate.png` of one run into its directory.
 pub fn plot_run(run_dir: &Path, config: &RunConfig) -> anyhow::Result<()> {
     let oracle = pegmarl_core::env::scenario_spec(&config.scenario)?
@@ -172,6 +204,7 @@ fn demo_suffix(mode: Mode, suffix: &str) -> &str {
 /// Runs `pegmarl plot`.
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
     let mut curves: BTreeMap<String, CurveGroup> = BTreeMap::new();
+    let mut stopped: BTreeMap<String, Vec<bool>> = BTreeMap::new();
     let mut scenario = None;
     for run in &args.runs {
         let config = RunConfig::load(&run.join("config.toml"))?;
@@ -180,6 +213,10 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
         if matches!(args.group_by, GroupBy::Mode | GroupBy::ModeEta) {
             label.push_str(demo_suffix(config.mode, &args.label_suffix));
         }
+        stopped
+            .entry(key.clone())
+            .or_default()
+            .push(run.join(STOPPED_AT_BAR).exists());
         curves
             .entry(key)
             .or_insert_with(|| CurveGroup {
@@ -188,6 +225,17 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
             })
             .runs
             .push(read_metric(run, &args.metric)?);
+    }
+    let end = curves
+        .values()
+        .flat_map(|g| g.runs.iter().filter_map(|r| r.last().map(|p| p.0)))
+        .fold(0.0_f64, f64::max);
+    for (key, group) in &mut curves {
+        for (points, &was_stopped) in group.runs.iter_mut().zip(&stopped[key]) {
+            if was_stopped {
+                hold_to(points, end);
+            }
+        }
     }
     let scenario = scenario.unwrap_or_default();
     let oracle = pegmarl_core::env::scenario_spec(&scenario)
@@ -218,6 +266,23 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_stopped_run_is_held_at_its_last_mean_to_the_end() {
+        let mut points: Vec<(f64, f64)> = (1..=12)
+            .map(|i| (f64::from(i) * 10.0, f64::from(i)))
+            .collect();
+        super::hold_to(&mut points, 150.0);
+        assert_eq!(points.len(), 15);
+        assert_eq!(points[12].0, 130.0);
+        assert_eq!(points[14].0, 150.0);
+        // Mean of the last 10 values 3..=12.
+        assert!(points[12..].iter().all(|p| (p.1 - 7.5).abs() < 1e-12));
+        // Nothing to hold past a run that is already the longest.
+        let mut long = points.clone();
+        super::hold_to(&mut long, 150.0);
+        assert_eq!(long, points);
+    }
+
     use super::*;
 
     #[test]
