@@ -11,7 +11,10 @@ summary.json with "interrupted": false, or a run that stop_at_bar.py stopped aft
 (stopped_at_bar.json; its "final" columns are then the last iterations before the stop). Prints a
 Markdown table.
 
-Usage: scripts/experiments/summarize.py [--window N] RESULTS_DIR...
+A scenario without an oracle return (coopnav-wall) has no return bar: `--success S` (default 0.9)
+alone decides, e.g. `--success 0.5` for coopnav's "steps to 50 % success".
+
+Usage: scripts/experiments/summarize.py [--window N] [--success S] RESULTS_DIR...
   RESULTS_DIR/<scenario>/<mode>/seed<N>/ are run directories. With more than one RESULTS_DIR
   (paper.sh: OUT/optimal OUT/suboptimal) a first column names each one's directory.
   The older form `summarize.py RESULTS_DIR [WINDOW]` still works.
@@ -63,14 +66,14 @@ def finished(run_dir):
     return summary.exists() and not json.loads(summary.read_text())["interrupted"]
 
 
-def bar_step(data, target, window):
-    """First env step at which the moving averages reach `target` return and 90 % success."""
+def bar_step(data, target, window, success=0.9):
+    """First env step at which the moving averages reach `target` return and `success`."""
     ret = moving([d[1] for d in data], window)
     suc = moving([d[2] for d in data], window)
-    return next((s for s, r, p in zip((d[0] for d in data), ret, suc) if r >= target and p >= 0.9), None)
+    return next((s for s, r, p in zip((d[0] for d in data), ret, suc) if r >= target and p >= success), None)
 
 
-def seed_results(mode_dir, target, window):
+def seed_results(mode_dir, target, window, success=0.9):
     """(final return, final success, steps to the bar or None) of every finished seed."""
     out = []
     for seed in sorted(p for p in mode_dir.glob("seed*") if p.is_dir()):
@@ -80,16 +83,21 @@ def seed_results(mode_dir, target, window):
         data = rows(m)
         ret = moving([d[1] for d in data], window)
         suc = moving([d[2] for d in data], window)
-        out.append((ret[-1], suc[-1], bar_step(data, target, window)))
+        out.append((ret[-1], suc[-1], bar_step(data, target, window, success)))
     return out
 
 
 def parse_args(argv):
-    window, roots = 10, []
+    window, success, roots = 10, 0.9, []
     i = 0
     while i < len(argv):
-        if argv[i] == "--window":
-            window = int(argv[i + 1])
+        if argv[i] in ("--window", "--success"):
+            if i + 1 >= len(argv):
+                sys.exit(f"{argv[i]} needs a value\n\n{__doc__}")
+            if argv[i] == "--window":
+                window = int(argv[i + 1])
+            else:
+                success = float(argv[i + 1])
             i += 2
             continue
         if argv[i].isdigit() and roots:
@@ -99,22 +107,24 @@ def parse_args(argv):
         i += 1
     if not roots:
         sys.exit(__doc__)
-    return window, roots
+    return window, success, roots
 
 
 def main():
-    window, roots = parse_args(sys.argv[1:])
+    window, success, roots = parse_args(sys.argv[1:])
     label = len(roots) > 1
-    head = "| scenario | mode | seeds | final return (mean ± std) | final success | seeds reaching 0.9×oracle & 90 % | steps to reach (per seed) | median steps to reach |"
+    bar = f"0.9×oracle & {100 * success:.0f} %"
+    head = f"| scenario | mode | seeds | final return (mean ± std) | final success | seeds reaching {bar} | steps to reach (per seed) | median steps to reach |"
     rule = "|---|---|---|---|---|---|---|---|"
     print(("| demos " if label else "") + head)
     print(("|---" if label else "") + rule)
     for root in roots:
         for scenario_dir in sorted(p for p in root.iterdir() if p.is_dir()):
             scenario = scenario_dir.name
-            target = 0.9 * ORACLE.get(scenario, float("inf"))
+            # No oracle: the success rate alone is the bar.
+            target = 0.9 * ORACLE[scenario] if scenario in ORACLE else -math.inf
             for mode_dir in sorted(p for p in scenario_dir.iterdir() if p.is_dir()):
-                results = seed_results(mode_dir, target, window)
+                results = seed_results(mode_dir, target, window, success)
                 n = len(results)
                 if n == 0:
                     continue

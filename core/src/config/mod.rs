@@ -156,8 +156,8 @@ impl RunConfig {
 
     /// The preset for a paper scenario and mode: the defaults with the scenario family's η
     /// ([`DiscriminatorConfig::default_eta`]), goal holds
-    /// ([`DiscriminatorConfig::preset_goal_hold_steps`]) and PPO learning rate
-    /// ([`PpoConfig::preset_lr`]). Validation of the scenario name happens where the registry is
+    /// ([`DiscriminatorConfig::preset_goal_hold_steps`]), PPO learning rate
+    /// ([`PpoConfig::preset_lr`]) and entropy coefficient ([`PpoConfig::preset_entropy_coef`]). Validation of the scenario name happens where the registry is
     /// consulted.
     pub fn preset(scenario: &str, mode: Mode) -> Self {
         let mut config = RunConfig {
@@ -169,6 +169,7 @@ impl RunConfig {
         config.discriminator.goal_hold_steps =
             DiscriminatorConfig::preset_goal_hold_steps(scenario);
         config.ppo.lr = PpoConfig::preset_lr(scenario);
+        config.ppo.entropy_coef = PpoConfig::preset_entropy_coef(scenario);
         config
     }
 
@@ -272,6 +273,11 @@ mod tests {
         assert_eq!(lr("door-hard", Mode::Pegmarl), 1e-3);
         assert_eq!(lr("lava-3", Mode::Mappo), 1e-3);
         assert_eq!(lr("coopnav-wall", Mode::Pegmarl), 1e-4);
+        let entropy = |scenario| RunConfig::preset(scenario, Mode::Dm2).ppo.entropy_coef;
+        assert_eq!(entropy("door-hard"), 0.03);
+        assert_eq!(entropy("door-easy"), 0.03);
+        assert_eq!(entropy("lava-4"), 0.01);
+        assert_eq!(entropy("coopnav-wall"), 0.01);
         assert_eq!(
             DiscriminatorConfig::paper_eta("door-hard", Mode::Pegmarl),
             0.05

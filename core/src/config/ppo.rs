@@ -62,7 +62,8 @@ pub struct PpoConfig {
     pub gamma: f64,
     /// GAE λ. Default `0.95`.
     pub gae_lambda: f64,
-    /// Entropy bonus coefficient. Default `0.01`.
+    /// Entropy bonus coefficient. Default `0.01`; the door presets use `0.03`
+    /// ([`PpoConfig::preset_entropy_coef`]).
     pub entropy_coef: f64,
     /// Value-loss coefficient. Default `0.5`.
     pub value_coef: f64,
@@ -89,6 +90,19 @@ pub enum TimeLimit {
 }
 
 impl PpoConfig {
+    /// The preset entropy coefficient of a scenario family: `0.03` for the door scenarios,
+    /// `0.01` elsewhere. On door-hard from suboptimal sets (5 seeds, one set each) 0.03 turned
+    /// pegmarl's 3/5 seeds at the bar into 4/5 (median 1.95 M steps against 4.70 M) — the failed
+    /// seeds at 0.01 settle early with green next to the closed door — while lava-4 is solved at
+    /// 0.01 by 4/5 seeds in 0.43 M steps (docs/RESULTS.md).
+    pub fn preset_entropy_coef(scenario: &str) -> f64 {
+        if scenario.starts_with("door") {
+            0.03
+        } else {
+            0.01
+        }
+    }
+
     /// The preset learning rate of a scenario family: `1e-3` for the gridworlds, the paper's `1e-4`
     /// for coopnav. On door-hard and lava-4 with suboptimal personalized sets `1e-3` reaches the
     /// bar sooner than `3e-4` and `1e-4` for pegmarl and dm2 (docs/RESULTS.md, learning-rate
