@@ -276,7 +276,7 @@ mod tests {
         let entropy = |scenario| RunConfig::preset(scenario, Mode::Dm2).ppo.entropy_coef;
         assert_eq!(entropy("door-hard"), 0.03);
         assert_eq!(entropy("door-easy"), 0.03);
-        assert_eq!(entropy("lava-4"), 0.01);
+        assert_eq!(entropy("lava-4"), 0.03);
         assert_eq!(entropy("coopnav-wall"), 0.01);
         assert_eq!(
             DiscriminatorConfig::paper_eta("door-hard", Mode::Pegmarl),

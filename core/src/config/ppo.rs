@@ -62,7 +62,7 @@ pub struct PpoConfig {
     pub gamma: f64,
     /// GAE λ. Default `0.95`.
     pub gae_lambda: f64,
-    /// Entropy bonus coefficient. Default `0.01`; the door presets use `0.03`
+    /// Entropy bonus coefficient. Default `0.01`; the gridworld presets use `0.03`
     /// ([`PpoConfig::preset_entropy_coef`]).
     pub entropy_coef: f64,
     /// Value-loss coefficient. Default `0.5`.
@@ -90,16 +90,15 @@ pub enum TimeLimit {
 }
 
 impl PpoConfig {
-    /// The preset entropy coefficient of a scenario family: `0.03` for the door scenarios,
-    /// `0.01` elsewhere. On door-hard from suboptimal sets (5 seeds, one set each) 0.03 turned
-    /// pegmarl's 3/5 seeds at the bar into 4/5 (median 1.95 M steps against 4.70 M) — the failed
-    /// seeds at 0.01 settle early with green next to the closed door — while lava-4 is solved at
-    /// 0.01 by 4/5 seeds in 0.43 M steps (docs/RESULTS.md).
+    /// The preset entropy coefficient of a scenario family: `0.03` for the gridworlds, `0.01`
+    /// (the paper's) for coopnav. From suboptimal sets at 0.01 about one seed in five of every
+    /// gridworld cell settles without ever meeting the team reward (door-hard: pegmarl 3/5 seeds
+    /// at the bar, lava-3 and lava-4 4/5); 0.03 solved each such seed tried (docs/RESULTS.md).
     pub fn preset_entropy_coef(scenario: &str) -> f64 {
-        if scenario.starts_with("door") {
-            0.03
-        } else {
+        if scenario.starts_with("coopnav") {
             0.01
+        } else {
+            0.03
         }
     }
 
