@@ -113,7 +113,7 @@ def parse_args(argv):
 def main():
     window, success, roots = parse_args(sys.argv[1:])
     label = len(roots) > 1
-    bar = f"0.9×oracle & {100 * success:.0f} %"
+    bar = f"0.9×oracle & {100 * success:.0f} %" if success == 0.9 else f"{100 * success:.0f} % (& 0.9×oracle where known)"
     head = f"| scenario | mode | seeds | final return (mean ± std) | final success | seeds reaching {bar} | steps to reach (per seed) | median steps to reach |"
     rule = "|---|---|---|---|---|---|---|---|"
     print(("| demos " if label else "") + head)
