@@ -5,6 +5,8 @@
 # Plot a family of settings with `pegmarl plot OUT_DIR/SCENARIO/*/seed* --group-by dir` (or
 # `--group-by mode-eta` for an η sweep) and summarise with summarize.py OUT_DIR.
 #
+# STOP_MARGIN=N (env): stop each run N env steps after it met the bar (train_run.sh, stop_at_bar.py).
+#
 # Usage: scripts/experiments/ablation.sh OUT_DIR SCENARIO MODE VARIANT "SEEDS" STEPS DEMOS [KEY=VALUE...]
 #   DEMOS: a demonstration directory, "" for the scenario's BFS sets, or a template naming
 #   {seed} (the run's seed), e.g. 'runs/demos/door-hard-ckpt-s{seed}' (one set per seed).
