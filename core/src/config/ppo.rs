@@ -93,7 +93,8 @@ impl PpoConfig {
     /// The preset entropy coefficient of a scenario family: `0.03` for the gridworlds, `0.01`
     /// (the paper's) for coopnav. From suboptimal sets at 0.01 about one seed in five of every
     /// gridworld cell settles without ever meeting the team reward (door-hard: pegmarl 3/5 seeds
-    /// at the bar, lava-3 and lava-4 4/5); 0.03 solved each such seed tried (docs/RESULTS.md).
+    /// at the bar, lava-2/3/4 4/5); at 0.03 pegmarl reaches it on 4/5 (door-hard) and 5/5 (each
+    /// lava) seeds of the same sets (docs/RESULTS.md).
     pub fn preset_entropy_coef(scenario: &str) -> f64 {
         if scenario.starts_with("coopnav") {
             0.01
