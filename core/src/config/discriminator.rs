@@ -133,17 +133,16 @@ impl DiscriminatorConfig {
     /// Coopnav keeps the paper's values (pegmarl 0.2, dm2 0.1). The gridworlds use 0.02 for
     /// pegmarl and 0.01 for dm2, the paper's 0.05 / 0.02 scaled down with their ratio kept: with
     /// suboptimal personalized sets on door-hard, the paper's values let the bonus outweigh the
-    /// sparse team reward and neither mode solves the task, while at these values both do (with
+    /// sparse team reward and neither mode solves the task, while at these values pegmarl reaches
+    /// the bar on 4 of 5 seeds and dm2 on 3 (with
     /// [`super::PpoConfig::preset_lr`] and [`DiscriminatorConfig::preset_goal_hold_steps`]). The
     /// ablation over η, seeds and demonstration sets is in docs/RESULTS.md.
     pub fn default_eta(scenario: &str, mode: Mode) -> f64 {
-        let continuous = scenario.starts_with("coopnav");
-        match (mode, continuous) {
-            (Mode::Pegmarl, false) => 0.02,
-            (Mode::Pegmarl, true) => 0.2,
-            (Mode::Dm2, false) => 0.01,
-            (Mode::Dm2, true) => 0.1,
-            (Mode::Magail | Mode::Mappo, _) => 1.0,
+        let gridworld = !super::is_continuous_family(scenario);
+        match mode {
+            Mode::Pegmarl if gridworld => 0.02,
+            Mode::Dm2 if gridworld => 0.01,
+            _ => Self::paper_eta(scenario, mode),
         }
     }
 
@@ -151,7 +150,7 @@ impl DiscriminatorConfig {
     /// need agents to stay on their goals (door-hard's door, lava's simultaneous success), 0 for
     /// coopnav (no stay action; its personalized episodes run to the time limit).
     pub fn preset_goal_hold_steps(scenario: &str) -> u32 {
-        if scenario.starts_with("coopnav") {
+        if super::is_continuous_family(scenario) {
             0
         } else {
             3
@@ -161,8 +160,7 @@ impl DiscriminatorConfig {
     /// The paper's η for a scenario family and mode (pegmarl 0.05 / 0.2, dm2 0.02 / 0.1 for
     /// gridworld / coopnav), for reproducing its settings: `--set discriminator.eta=…`.
     pub fn paper_eta(scenario: &str, mode: Mode) -> f64 {
-        let continuous = scenario.starts_with("coopnav");
-        match (mode, continuous) {
+        match (mode, super::is_continuous_family(scenario)) {
             (Mode::Pegmarl, false) => 0.05,
             (Mode::Pegmarl, true) => 0.2,
             (Mode::Dm2, false) => 0.02,

@@ -207,6 +207,12 @@ impl RunConfig {
     }
 }
 
+/// Whether a preset's scenario belongs to the continuous family (coopnav) rather than the
+/// gridworlds: the presets differ per family ([`RunConfig::preset`]).
+fn is_continuous_family(scenario: &str) -> bool {
+    scenario.starts_with("coopnav")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

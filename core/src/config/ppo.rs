@@ -96,7 +96,7 @@ impl PpoConfig {
     /// at the bar, lava-2/3/4 4/5); at 0.03 pegmarl reaches it on 4/5 (door-hard) and 5/5 (each
     /// lava) seeds of the same sets (docs/RESULTS.md).
     pub fn preset_entropy_coef(scenario: &str) -> f64 {
-        if scenario.starts_with("coopnav") {
+        if super::is_continuous_family(scenario) {
             0.01
         } else {
             0.03
@@ -108,7 +108,7 @@ impl PpoConfig {
     /// bar sooner than `3e-4` and `1e-4` for pegmarl and dm2 (docs/RESULTS.md, learning-rate
     /// ablation).
     pub fn preset_lr(scenario: &str) -> f64 {
-        if scenario.starts_with("coopnav") {
+        if super::is_continuous_family(scenario) {
             1e-4
         } else {
             1e-3
