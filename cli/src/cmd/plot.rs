@@ -203,8 +203,7 @@ fn demo_suffix(mode: Mode, suffix: &str) -> &str {
 
 /// Runs `pegmarl plot`.
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
-    let mut curves: BTreeMap<String, CurveGroup> = BTreeMap::new();
-    let mut stopped: BTreeMap<String, Vec<bool>> = BTreeMap::new();
+    let mut loaded = Vec::with_capacity(args.runs.len());
     let mut scenario = None;
     for run in &args.runs {
         let config = RunConfig::load(&run.join("config.toml"))?;
@@ -213,10 +212,18 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
         if matches!(args.group_by, GroupBy::Mode | GroupBy::ModeEta) {
             label.push_str(demo_suffix(config.mode, &args.label_suffix));
         }
-        stopped
-            .entry(key.clone())
-            .or_default()
-            .push(run.join(STOPPED_AT_BAR).exists());
+        let points = read_metric(run, &args.metric)?;
+        loaded.push((key, label, points, run.join(STOPPED_AT_BAR).exists()));
+    }
+    let end = loaded
+        .iter()
+        .filter_map(|(_, _, points, _)| points.last().map(|p| p.0))
+        .fold(0.0_f64, f64::max);
+    let mut curves: BTreeMap<String, CurveGroup> = BTreeMap::new();
+    for (key, label, mut points, stopped) in loaded {
+        if stopped {
+            hold_to(&mut points, end);
+        }
         curves
             .entry(key)
             .or_insert_with(|| CurveGroup {
@@ -224,18 +231,7 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
                 runs: Vec::new(),
             })
             .runs
-            .push(read_metric(run, &args.metric)?);
-    }
-    let end = curves
-        .values()
-        .flat_map(|g| g.runs.iter().filter_map(|r| r.last().map(|p| p.0)))
-        .fold(0.0_f64, f64::max);
-    for (key, group) in &mut curves {
-        for (points, &was_stopped) in group.runs.iter_mut().zip(&stopped[key]) {
-            if was_stopped {
-                hold_to(points, end);
-            }
-        }
+            .push(points);
     }
     let scenario = scenario.unwrap_or_default();
     let oracle = pegmarl_core::env::scenario_spec(&scenario)
