@@ -474,7 +474,6 @@ impl Discriminator {
             ));
         };
         tracing::Span::current().record("agent", agent);
-        let scenario = self.inner.settings.scenario.clone();
         let demos = match req.source {
             None => {
                 return Err(ServiceError::invalid(
@@ -484,55 +483,10 @@ impl Discriminator {
                 ));
             }
             Some(pb::load_demonstrations_request::Source::Path(path)) => {
-                let dir = PathBuf::from(&path);
-                let demos = tokio::task::spawn_blocking(move || read_agent(&dir, agent as u32))
-                    .await
-                    .map_err(|e| ServiceError::Internal(format!("demonstration reader: {e}")))??;
-                if demos.personal_dim != layout.personal_dim
-                    || demos.num_actions as usize != layout.num_actions
-                {
-                    return Err(ServiceError::invalid(
-                        "path",
-                        None,
-                        format!(
-                            "agent {agent} of {path} has personal_dim = {}, num_actions = {}; the service's agent {agent} has {}, {}",
-                            demos.personal_dim,
-                            demos.num_actions,
-                            layout.personal_dim,
-                            layout.num_actions
-                        ),
-                    ));
-                }
-                hold_goals(&self.inner.settings, demos)?
+                self.demos_from_path(agent, layout, path).await?
             }
             Some(pb::load_demonstrations_request::Source::Rows(batch)) => {
-                if batch.agent as usize != agent {
-                    return Err(ServiceError::invalid(
-                        "rows.agent",
-                        None,
-                        format!("{} differs from the request's agent {agent}", batch.agent),
-                    ));
-                }
-                let c = validate::check_batch(
-                    &batch,
-                    "rows",
-                    &self.inner.layouts,
-                    self.inner.limits,
-                    true,
-                )?;
-                let mut d = AgentDemos::new(
-                    &scenario,
-                    agent as u32,
-                    layout.personal_dim,
-                    layout.num_actions as u32,
-                    "inline",
-                );
-                d.states = batch.states;
-                d.actions = batch.actions;
-                d.next_states = batch.next_states;
-                d.rewards = vec![0.0; c.rows];
-                d.dones = vec![false; c.rows];
-                d
+                self.demos_from_rows(agent, layout, batch)?
             }
         };
         let rows = demos.rows();
@@ -560,6 +514,65 @@ impl Discriminator {
             },
             rows,
         ))
+    }
+
+    /// Agent `agent`'s demonstrations read from the set at `path`, checked against the service's
+    /// layout, with the configured goal holds.
+    async fn demos_from_path(
+        &self,
+        agent: usize,
+        layout: AgentLayout,
+        path: String,
+    ) -> Result<AgentDemos, ServiceError> {
+        let dir = PathBuf::from(&path);
+        let demos = tokio::task::spawn_blocking(move || read_agent(&dir, agent as u32))
+            .await
+            .map_err(|e| ServiceError::Internal(format!("demonstration reader: {e}")))??;
+        if demos.personal_dim != layout.personal_dim
+            || demos.num_actions as usize != layout.num_actions
+        {
+            return Err(ServiceError::invalid(
+                "path",
+                None,
+                format!(
+                    "agent {agent} of {path} has personal_dim = {}, num_actions = {}; the service's agent {agent} has {}, {}",
+                    demos.personal_dim, demos.num_actions, layout.personal_dim, layout.num_actions
+                ),
+            ));
+        }
+        hold_goals(&self.inner.settings, demos)
+    }
+
+    /// Agent `agent`'s demonstrations from inline rows (no rewards or episode ends), validated
+    /// like any batch.
+    fn demos_from_rows(
+        &self,
+        agent: usize,
+        layout: AgentLayout,
+        batch: pb::TransitionBatch,
+    ) -> Result<AgentDemos, ServiceError> {
+        if batch.agent as usize != agent {
+            return Err(ServiceError::invalid(
+                "rows.agent",
+                None,
+                format!("{} differs from the request's agent {agent}", batch.agent),
+            ));
+        }
+        let c =
+            validate::check_batch(&batch, "rows", &self.inner.layouts, self.inner.limits, true)?;
+        let mut d = AgentDemos::new(
+            &self.inner.settings.scenario,
+            agent as u32,
+            layout.personal_dim,
+            layout.num_actions as u32,
+            "inline",
+        );
+        d.states = batch.states;
+        d.actions = batch.actions;
+        d.next_states = batch.next_states;
+        d.rewards = vec![0.0; c.rows];
+        d.dones = vec![false; c.rows];
+        Ok(d)
     }
 }
 
