@@ -19,7 +19,7 @@
 //!   seeded RNG (the joint scenario has no randomness: its seed has no effect).
 
 use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec};
-use super::vec::{StepOutput, env_rngs};
+use super::output::{StepOutput, env_rngs};
 use crate::config::{CoopNavConfig, PersonalTask};
 use rand::Rng;
 use rand_xoshiro::Xoshiro256PlusPlus;

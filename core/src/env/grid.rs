@@ -17,7 +17,7 @@
 //! `cell × action → cell` table. Nothing is allocated per step.
 
 use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec};
-use super::vec::{StepOutput, env_rngs};
+use super::output::{StepOutput, env_rngs};
 use rand::RngCore;
 use rand_xoshiro::Xoshiro256PlusPlus;
 

@@ -26,7 +26,8 @@
 //! - [`grid`]: gridworld mechanics shared by lava and door (moves, collisions, rewards);
 //! - [`lava`], [`door`]: the gridworld maps;
 //! - [`coopnav`]: the continuous particle world with a wall;
-//! - [`vec`](mod@vec): [`VecEnv`], the batched reset/step API writing into a caller-owned [`StepOutput`];
+//! - [`output`]: [`StepOutput`], the caller-owned buffers a step writes into, and the per-env RNGs;
+//! - [`vec`](mod@vec): [`VecEnv`], the batched reset/step API writing into a [`StepOutput`];
 //! - [`registry`]: scenario names, `<scenario>:agent<i>` parsing, construction;
 //! - [`expert`]: the exact BFS shortest-path expert of every gridworld personalized task,
 //!   expert rollouts (demonstrations) and the independent-experts evaluation;
@@ -38,6 +39,7 @@ pub mod expert;
 pub mod grid;
 pub mod lava;
 pub mod oracle;
+pub mod output;
 pub mod registry;
 pub mod spec;
 pub mod vec;
@@ -50,4 +52,5 @@ pub use registry::{
     make_vec_env, make_vec_env_with, scenario_names, scenario_spec, scenario_spec_with,
 };
 pub use spec::{EnvError, ScenarioKind, ScenarioSpec};
-pub use vec::{Snapshot, StepOutput, VecEnv};
+pub use output::StepOutput;
+pub use vec::{Snapshot, VecEnv};
