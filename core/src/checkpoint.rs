@@ -23,7 +23,7 @@
 //! which is fsynced, renamed over the target and followed by an fsync of the directory, so a crash
 //! leaves either the old or the new checkpoint, never a torn one.
 
-use crate::nn::{Adam, AdamConfig, Mlp, MlpSpec, NnError};
+use pegmarl_nn::{Adam, AdamConfig, Mlp, MlpSpec, NnError};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -631,7 +631,7 @@ impl<'a> Reader<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::{Activation, AdamConfig};
+    use pegmarl_nn::{Activation, AdamConfig};
     use proptest::prelude::*;
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;

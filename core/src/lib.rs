@@ -3,8 +3,6 @@
 //! Everything the three processes (actors, learner, discriminator service) have in common lives
 //! here, one module per concept:
 //!
-//! - [`nn`]: small MLPs on nalgebra (batched forward/backward, orthogonal init, Adam, clipping,
-//!   categorical distribution, BCE with logits, flat parameter vectors);
 //! - [`env`](mod@env): the paper's environments (lava, door, coopnav-wall and every personalized MDP),
 //!   batched and seeded, with BFS experts and scripted oracle plans;
 //! - [`render`]: ASCII frames, PNG frames, animated GIFs and visitation heatmaps;
@@ -27,7 +25,6 @@ pub mod config;
 pub mod demo;
 pub mod env;
 pub mod mode;
-pub mod nn;
 pub mod plot;
 pub mod policy;
 pub mod process;

@@ -4,7 +4,7 @@
 //! layout ([`Mlp::params`]). Every agent's policy has the same shape, so one [`MlpSpec`] and the
 //! agent count describe the whole vector.
 
-use crate::nn::{Mlp, MlpSpec, MlpWorkspace, NnError, categorical};
+use pegmarl_nn::{Mlp, MlpSpec, MlpWorkspace, NnError, categorical};
 use rand::Rng;
 
 /// Why a weight vector was refused.
@@ -209,7 +209,7 @@ pub fn write_weights<'a>(policies: impl Iterator<Item = &'a Mlp>, out: &mut Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::Activation;
+    use pegmarl_nn::Activation;
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
 

@@ -272,7 +272,7 @@ impl RolloutWorker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::{Activation, Mlp, MlpSpec};
+    use pegmarl_nn::{Activation, Mlp, MlpSpec};
 
     fn uniform_policies(spec: &ScenarioSpec) -> PolicySet {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);

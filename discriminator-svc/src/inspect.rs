@@ -300,7 +300,7 @@ mod tests {
         assert_eq!(at((2, 2)).next_cell[4], (2, 2));
         // One value recomputed by hand from the networks.
         let c = at((2, 2));
-        let mut ws = pegmarl_core::nn::MlpWorkspace::new();
+        let mut ws = pegmarl_nn::MlpWorkspace::new();
         let s = layout.to_personal((2, 2));
         let s_next = layout.to_personal((2, 3));
         let lb = pair

@@ -6,7 +6,7 @@
 
 use pegmarl_core::config::{DiscriminatorConfig, TransitionInput};
 use pegmarl_core::demo::AgentDemos;
-use pegmarl_core::nn::{Adam, AdamConfig, Mlp, MlpSpec, MlpWorkspace, bce_with_logits, sigmoid};
+use pegmarl_nn::{Adam, AdamConfig, Mlp, MlpSpec, MlpWorkspace, bce_with_logits, sigmoid};
 use rand::Rng;
 
 /// Step of the central finite difference that turns the gradient penalty's second derivative
@@ -736,7 +736,7 @@ mod tests {
             input: 3,
             hidden: vec![6, 5],
             output: 1,
-            activation: pegmarl_core::nn::Activation::Tanh,
+            activation: pegmarl_nn::Activation::Tanh,
         };
         let mut net = Mlp::new(spec, 1.5, 1.0, &mut rng);
         let x: Vec<f32> = (0..3 * 4).map(|_| rng.random_range(-1.0..1.0)).collect();

@@ -6,7 +6,7 @@ use crate::ppo::gae::{GaeInput, GaeParams, RolloutShape, gae};
 use crate::ppo::update::{AgentNets, AgentRollout, UpdateStats, UpdateWorkspace, ppo_update};
 use pegmarl_core::config::{PpoConfig, TimeLimit};
 use pegmarl_core::env::ScenarioSpec;
-use pegmarl_core::nn::{MlpSpec, MlpWorkspace};
+use pegmarl_nn::{MlpSpec, MlpWorkspace};
 use pegmarl_core::policy::write_weights;
 use pegmarl_core::rollout::Rollout;
 use rand::Rng;

@@ -4,7 +4,7 @@ use pegmarl_core::config::{RunConfig, ServiceConfig};
 use pegmarl_core::demo::expert::bfs_demo_set;
 use pegmarl_core::env::scenario_spec;
 use pegmarl_core::mode::Mode;
-use pegmarl_core::nn::{Activation, Mlp, MlpSpec};
+use pegmarl_nn::{Activation, Mlp, MlpSpec};
 use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_core::rollout::{Rollout, RolloutWorker};
 use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};

@@ -2,7 +2,7 @@
 
 use super::error::Validator;
 use crate::mode::{Mode, RewardForm};
-use crate::nn::Activation;
+use pegmarl_nn::Activation;
 use serde::{Deserialize, Serialize};
 
 /// How η changes with the iteration k (`{η_k}` in the paper).
@@ -172,7 +172,7 @@ impl DiscriminatorConfig {
     pub(crate) fn validate(&self, v: &mut Validator) {
         v.layer_sizes(&self.hidden, "discriminator.hidden");
         v.positive(self.lr, "discriminator.lr");
-        self.adam.validate(v, "discriminator");
+        super::ppo::validate_adam(&self.adam, v, "discriminator");
         v.check(self.epochs >= 1, "discriminator.epochs", "must be >= 1");
         v.check(
             self.batch_size >= 1,

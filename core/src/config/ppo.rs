@@ -1,37 +1,15 @@
 //! MAPPO hyperparameters (paper Appendix; DESIGN §3).
 
 use super::error::Validator;
-use crate::nn::{Activation, MlpSpec};
+pub use pegmarl_nn::AdamSettings;
+use pegmarl_nn::{Activation, MlpSpec};
 use serde::{Deserialize, Serialize};
 
-/// Adam settings shared by every optimiser in the system.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct AdamSettings {
-    /// First-moment decay β₁. Default `0.9`.
-    pub beta1: f64,
-    /// Second-moment decay β₂. Default `0.999`.
-    pub beta2: f64,
-    /// Denominator ε. Default `1e-5` (the MAPPO reference implementation's value).
-    pub eps: f64,
-}
-
-impl Default for AdamSettings {
-    fn default() -> Self {
-        AdamSettings {
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-5,
-        }
-    }
-}
-
-impl AdamSettings {
-    pub(crate) fn validate(&self, v: &mut Validator, section: &str) {
-        v.in_open(self.beta1, 0.0, 1.0, &format!("{section}.adam.beta1"));
-        v.in_open(self.beta2, 0.0, 1.0, &format!("{section}.adam.beta2"));
-        v.positive(self.eps, &format!("{section}.adam.eps"));
-    }
+/// Checks Adam settings of the config section `section` (`ppo`, `discriminator`).
+pub(crate) fn validate_adam(adam: &AdamSettings, v: &mut Validator, section: &str) {
+    v.in_open(adam.beta1, 0.0, 1.0, &format!("{section}.adam.beta1"));
+    v.in_open(adam.beta2, 0.0, 1.0, &format!("{section}.adam.beta2"));
+    v.positive(adam.eps, &format!("{section}.adam.eps"));
 }
 
 /// Per-agent actor and centralised critic, trained with PPO.
@@ -176,7 +154,7 @@ impl PpoConfig {
             ),
         );
         v.positive(self.lr, "ppo.lr");
-        self.adam.validate(v, "ppo");
+        validate_adam(&self.adam, v, "ppo");
         v.in_closed(self.gamma, 0.0, 1.0, "ppo.gamma");
         v.in_closed(self.gae_lambda, 0.0, 1.0, "ppo.gae_lambda");
         v.non_negative(self.entropy_coef, "ppo.entropy_coef");

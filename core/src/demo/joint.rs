@@ -137,7 +137,7 @@ fn clear(d: &mut AgentDemos) {
 mod tests {
     use super::*;
     use crate::demo::{inspect_set, read_demo_set, write_demo_set};
-    use crate::nn::{Activation, Mlp, MlpSpec};
+    use pegmarl_nn::{Activation, Mlp, MlpSpec};
 
     fn random_policies(obs_dim: usize, agents: usize) -> PolicySet {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);

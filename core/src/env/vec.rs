@@ -237,7 +237,8 @@ impl VecEnv {
 mod tests {
     use super::*;
     use crate::env::make_vec_env;
-    use rand::Rng;
+    use rand::{Rng, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
 
     #[test]
     fn an_episode_starts_at_a_given_start_state_or_is_refused() {

@@ -8,7 +8,7 @@
 //!
 //! Value: `L_V = c_V · mean_i ½ (V_i − R_i)²`.
 
-use pegmarl_core::nn::categorical;
+use pegmarl_nn::categorical;
 
 /// Coefficients of the PPO policy loss.
 #[derive(Debug, Clone, Copy, PartialEq)]

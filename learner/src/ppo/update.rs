@@ -4,7 +4,7 @@
 
 use super::loss::{PolicyBatch, PolicyLossParams, normalize_advantages, policy_loss, value_loss};
 use pegmarl_core::config::PpoConfig;
-use pegmarl_core::nn::{Adam, AdamConfig, Mlp, MlpWorkspace, clip_grad_norm};
+use pegmarl_nn::{Adam, AdamConfig, Mlp, MlpWorkspace, clip_grad_norm};
 use rand::Rng;
 use rand::seq::SliceRandom;
 
@@ -296,7 +296,7 @@ fn gather_minibatch(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pegmarl_core::nn::categorical;
+    use pegmarl_nn::categorical;
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
 

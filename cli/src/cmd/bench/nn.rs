@@ -6,7 +6,7 @@
 
 use super::{measure, parse_seconds, report};
 use clap::Args;
-use pegmarl_core::nn::{Activation, Adam, AdamConfig, Mlp, MlpSpec, MlpWorkspace, fastmath};
+use pegmarl_nn::{Activation, Adam, AdamConfig, Mlp, MlpSpec, MlpWorkspace, fastmath};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::hint::black_box;

@@ -3,6 +3,10 @@
 //!
 //! Every network keeps its parameters in one flat `Vec<f32>` so optimisers, clipping, weight
 //! broadcast and checkpoints all work on plain slices.
+//!
+//! A leaf crate: it knows nothing of environments, configs files or transport, so the
+//! discriminator service, the learner and the actors all build on it.
+#![deny(missing_docs)]
 
 mod adam;
 pub mod categorical;
@@ -15,7 +19,7 @@ mod init;
 mod loss;
 mod mlp;
 
-pub use adam::{Adam, AdamConfig};
+pub use adam::{Adam, AdamConfig, AdamSettings};
 pub use clip::clip_grad_norm;
 pub use error::NnError;
 pub use init::orthogonal;

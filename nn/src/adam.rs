@@ -1,8 +1,29 @@
 //! Adam optimiser over a flat parameter vector, with `torch.optim.Adam` semantics.
 
 use super::error::{NnError, first_non_finite};
-use crate::config::AdamSettings;
 use serde::{Deserialize, Serialize};
+
+/// Adam settings shared by every optimiser in the system.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AdamSettings {
+    /// First-moment decay β₁. Default `0.9`.
+    pub beta1: f64,
+    /// Second-moment decay β₂. Default `0.999`.
+    pub beta2: f64,
+    /// Denominator ε. Default `1e-5` (the MAPPO reference implementation's value).
+    pub eps: f64,
+}
+
+impl Default for AdamSettings {
+    fn default() -> Self {
+        AdamSettings {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-5,
+        }
+    }
+}
 
 /// Adam hyperparameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
