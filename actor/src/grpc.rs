@@ -12,7 +12,7 @@
 //! after `transport.actor_timeout_ms`. The next publish opens a new stream.
 
 use pegmarl_core::config::TransportConfig;
-use pegmarl_core::transport::{
+use pegmarl_transport::{
     ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, EpisodeSummary, LayoutError, PolicyCounters,
     PolicyHeader, PolicyRejected, PolicyStamp, check_policy, payload_from_le_bytes,
     payload_to_le_bytes,
@@ -237,7 +237,7 @@ impl GrpcLink {
         let client = TrajectoryIngestClient::with_interceptor(channel, auth)
             .max_decoding_message_size(max_message_bytes)
             .max_encoding_message_size(max_message_bytes);
-        let run_id_hash = pegmarl_core::transport::run_id_hash(&transport.run_id);
+        let run_id_hash = pegmarl_transport::run_id_hash(&transport.run_id);
         let (policy_tx, policy) = watch::channel(None);
         let policy_counters = Arc::new(Mutex::new(PolicyCounters::default()));
         let refused = Arc::new(Mutex::new(None));

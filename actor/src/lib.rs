@@ -17,8 +17,9 @@ pub use link::{Link, LinkError};
 use pegmarl_core::config::{ConfigError, RunConfig};
 use pegmarl_core::env::{EnvError, scenario_spec_with};
 use pegmarl_core::policy::{ActionSelection, PolicySet, PolicyWeightsError};
-use pegmarl_core::rollout::{Rollout, RolloutWorker, chunk as rollout_chunk};
-use pegmarl_core::transport::{
+use pegmarl_core::rollout::{Rollout, RolloutWorker};
+use pegmarl_transport::rollout_chunk;
+use pegmarl_transport::{
     ChunkFlags, EpisodeSummary, LayoutError, PolicyStamp, TransportError,
 };
 use std::future::Future;

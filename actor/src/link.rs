@@ -4,7 +4,7 @@
 
 use crate::grpc::{GrpcLink, GrpcLinkError};
 use pegmarl_core::config::RunConfig;
-use pegmarl_core::transport::{
+use pegmarl_transport::{
     ChunkDims, ChunkFlags, EpisodeSummary, PolicyStamp, PolicySubscriber, TrajectoryPublisher,
     TransportError, TransportNode,
 };

@@ -11,7 +11,7 @@
 use pegmarl_core::checkpoint::Checkpoint;
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::scenario_spec;
-use pegmarl_core::transport::{
+use pegmarl_transport::{
     CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
     PolicySubscriber, TrajectoryPublisher, TransportNode, run_id_hash,
 };

@@ -15,8 +15,6 @@
 //! - [`demo`]: personalized demonstration sets (per-agent `(s, a, s')` rows) and their file format;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
 //! - [`process`]: tracing set-up and shutdown signals shared by every binary;
-//! - [`transport`]: the iceoryx2 shared-memory transport between actors and learner
-//!   (trajectory chunks, policy weights, wake-ups, counters).
 #![deny(missing_docs)]
 
 pub mod atomic_file;
@@ -30,4 +28,3 @@ pub mod policy;
 pub mod process;
 pub mod render;
 pub mod rollout;
-pub mod transport;

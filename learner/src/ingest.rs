@@ -3,7 +3,7 @@
 //!
 //! `PushChunks` decodes each message into the same `(ChunkHeader, [f32])` pair a same-host
 //! actor puts into shared memory and forwards it to the learner's
-//! [`TrajectoryReceiver`](pegmarl_core::transport::TrajectoryReceiver) through its remote
+//! [`TrajectoryReceiver`](pegmarl_transport::TrajectoryReceiver) through its remote
 //! inbox: validation, reject counting and iteration assembly are the shared-memory path's own.
 //! `SubscribePolicy` streams the latest weights, then every new version, from a
 //! [`PolicyBroadcast`] that the learner publishes to next to its iceoryx2 policy service.
@@ -13,7 +13,7 @@
 //! directions are limited to `transport.grpc_max_message_bytes`.
 
 use pegmarl_core::config::{TlsConfig, TransportConfig};
-use pegmarl_core::transport::{
+use pegmarl_transport::{
     CHUNK_HEADER_BYTES, ChunkHeader, PolicyHeader, RemoteChunk, RemoteChunkSender,
     payload_from_le_bytes, payload_to_le_bytes,
 };
@@ -77,7 +77,7 @@ pub fn chunk_message_bytes(payload_len: usize) -> usize {
 
 /// Encoded size of a weights message with `num_params` values.
 pub fn policy_message_bytes(num_params: usize) -> usize {
-    pegmarl_core::transport::POLICY_HEADER_BYTES + num_params * 4 + 2 * 11
+    pegmarl_transport::POLICY_HEADER_BYTES + num_params * 4 + 2 * 11
 }
 
 /// The learner's side of `SubscribePolicy`: every published version, encoded once and shared
@@ -453,7 +453,7 @@ mod tests {
     use super::*;
     use pb::trajectory_ingest_client::TrajectoryIngestClient;
     use pegmarl_core::config::{TlsConfig, TransportConfig};
-    use pegmarl_core::transport::{
+    use pegmarl_transport::{
         ChunkDims, ChunkFlags, ChunkLayout, ChunkRoute, Done, EpisodeSummary, LearnerEndpoint,
         RejectKind, Section, TrajectoryPublisher, TransportNode, check_policy,
     };
@@ -682,7 +682,7 @@ mod tests {
         let layout = ChunkLayout::new(dims()).unwrap();
         let header = |sequence| {
             ChunkHeader::for_chunk(
-                pegmarl_core::transport::run_id_hash("ingest-test"),
+                pegmarl_transport::run_id_hash("ingest-test"),
                 1,
                 sequence,
                 0,
@@ -699,7 +699,7 @@ mod tests {
         })
         .unwrap();
         let mut wrong_dims = ChunkHeader::for_chunk(
-            pegmarl_core::transport::run_id_hash("ingest-test"),
+            pegmarl_transport::run_id_hash("ingest-test"),
             1,
             1,
             0,
@@ -762,7 +762,7 @@ mod tests {
         let layout = ChunkLayout::new(dims()).unwrap();
         let header = |sequence| {
             ChunkHeader::for_chunk(
-                pegmarl_core::transport::run_id_hash("ingest-test"),
+                pegmarl_transport::run_id_hash("ingest-test"),
                 2,
                 sequence,
                 0,
@@ -850,7 +850,7 @@ mod tests {
     #[test]
     fn policy_subscribers_get_the_latest_weights_then_every_new_version() {
         let f = Fixture::new("policy");
-        let run_hash = pegmarl_core::transport::run_id_hash("ingest-test");
+        let run_hash = pegmarl_transport::run_id_hash("ingest-test");
         f.server().publish_policy(0, &[0.5; NUM_PARAMS]);
         f.server().publish_policy(1, &[1.5; NUM_PARAMS]);
         let mut client = f.client();

@@ -5,7 +5,7 @@
 //! receives anything attributed to its id (a restarted actor's first chunk, even one rejected as
 //! stale), and waited for again from then on.
 
-use pegmarl_core::transport::ReceiverCounters;
+use pegmarl_transport::ReceiverCounters;
 use std::collections::BTreeSet;
 
 /// Presence of the actor ids `0..count`.
@@ -96,7 +96,7 @@ fn received_from(counters: &ReceiverCounters, actor: u32) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pegmarl_core::transport::ActorCounters;
+    use pegmarl_transport::ActorCounters;
 
     fn counters(received: &[(u32, u64)]) -> ReceiverCounters {
         let mut c = ReceiverCounters::default();

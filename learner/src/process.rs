@@ -7,8 +7,9 @@ use crate::shaping::{DiscriminatorClient, ShapingError};
 use crate::trainer::{RolloutTimings, Trainer, TrainerError};
 use pegmarl_core::config::{ConfigError, RunConfig};
 use pegmarl_core::env::{EnvError, scenario_spec_with};
-use pegmarl_core::rollout::{EpisodeStats, Rollout, chunk as rollout_chunk};
-use pegmarl_core::transport::{LearnerEndpoint, TransportError, TransportNode};
+use pegmarl_core::rollout::{EpisodeStats, Rollout};
+use pegmarl_transport::rollout_chunk;
+use pegmarl_transport::{LearnerEndpoint, TransportError, TransportNode};
 use std::collections::BTreeSet;
 use std::future::Future;
 use std::path::{Path, PathBuf};
@@ -299,7 +300,7 @@ fn run_blocking(
             listener,
             endpoint.open_remote_inbox(config.transport.learner_queue_chunks)?,
             node.run_id_hash(),
-            pegmarl_core::transport::ChunkLayout::new(max_dims)
+            pegmarl_transport::ChunkLayout::new(max_dims)
                 .map_err(TransportError::from)?
                 .total_len(),
             trainer.policy_weights().len(),

@@ -31,7 +31,7 @@ use pegmarl_actor::grpc::GrpcLink;
 use pegmarl_core::config::{RunConfig, TransportConfig};
 use pegmarl_core::env::scenario_spec;
 use pegmarl_core::mode::Mode;
-use pegmarl_core::transport::{
+use pegmarl_transport::{
     CHUNK_HEADER_BYTES, ChunkDims, ChunkFlags, ChunkLayout, EpisodeSummary, LearnerEndpoint,
     TrajectoryPublisher, TransportNode,
 };

@@ -14,7 +14,7 @@
 use super::{measure, parse_seconds, report};
 use clap::Args;
 use pegmarl_core::config::TransportConfig;
-use pegmarl_core::transport::{
+use pegmarl_transport::{
     ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkView, Done, ExpectedChunks,
     LearnerEndpoint, TrajectoryPublisher, TransportNode, run_id_hash,
 };
@@ -192,8 +192,8 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
     // Validation alone.
     {
         let header = ChunkHeader {
-            magic: pegmarl_core::transport::CHUNK_MAGIC,
-            layout_version: pegmarl_core::transport::CHUNK_LAYOUT_VERSION,
+            magic: pegmarl_transport::CHUNK_MAGIC,
+            layout_version: pegmarl_transport::CHUNK_LAYOUT_VERSION,
             run_id_hash: run_id_hash("bench"),
             num_envs: dims.num_envs,
             steps_per_env: dims.steps_per_env,
@@ -233,8 +233,8 @@ mod tests {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
         let payload = chunk_payload(&layout, &mut rng);
         let header = ChunkHeader {
-            magic: pegmarl_core::transport::CHUNK_MAGIC,
-            layout_version: pegmarl_core::transport::CHUNK_LAYOUT_VERSION,
+            magic: pegmarl_transport::CHUNK_MAGIC,
+            layout_version: pegmarl_transport::CHUNK_LAYOUT_VERSION,
             run_id_hash: 7,
             num_envs: 3,
             steps_per_env: 5,

@@ -29,6 +29,7 @@ mod policy;
 mod remote;
 mod trajectory;
 mod wake;
+pub mod rollout_chunk;
 
 pub use chunk::{
     CHUNK_HEADER_BYTES, CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader,

@@ -3,7 +3,7 @@
 use super::Ipc;
 use super::chunk::run_id_hash;
 use super::error::TransportError;
-use crate::config::TransportConfig;
+use pegmarl_core::config::TransportConfig;
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::prelude::{FileName, NodeName, SemanticString, ServiceName, SignalHandlingMode};

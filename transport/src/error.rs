@@ -9,7 +9,7 @@ use super::chunk::LayoutError;
 pub enum TransportError {
     /// The transport config is invalid (the message names the field).
     #[error(transparent)]
-    Config(#[from] crate::config::ConfigError),
+    Config(#[from] pegmarl_core::config::ConfigError),
     /// A name built from the config is not a valid iceoryx2 name.
     #[error("invalid transport name: field = {field}, value = `{value}`, reason = {reason}")]
     InvalidName {

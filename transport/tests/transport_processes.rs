@@ -4,7 +4,7 @@
 //! after it, gets the current weights and delivers the whole share.
 
 use pegmarl_core::config::TransportConfig;
-use pegmarl_core::transport::{
+use pegmarl_transport::{
     ChunkDims, ChunkFlags, ChunkLayout, LearnerEndpoint, PolicySubscriber, TrajectoryPublisher,
     TransportNode,
 };

@@ -2,7 +2,7 @@
 //! their own node, under an iceoryx2 prefix no other test uses.
 
 use pegmarl_core::config::TransportConfig;
-use pegmarl_core::transport::{
+use pegmarl_transport::{
     ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected, ChunkRoute, Done,
     EpisodeSummary, LearnerEndpoint, PolicySubscriber, RejectKind, RemoteChunk, Section,
     TrajectoryPublisher, TrajectoryReceiver, TransportError, TransportNode, run_id_hash,
@@ -559,7 +559,7 @@ fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
 
 #[test]
 fn foreign_publisher_with_another_layout_version_is_rejected() {
-    use pegmarl_core::transport::{CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkHeader, run_id_hash};
+    use pegmarl_transport::{CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkHeader, run_id_hash};
     let cfg = config("foreign_publisher");
     let n = node(&cfg, "both");
     let mut receiver = TrajectoryReceiver::create(&n, dims(3), 0..=0).unwrap();

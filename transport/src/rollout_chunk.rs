@@ -1,0 +1,138 @@
+//! Conversion between a [`Rollout`] and the trajectory chunk the transport ships
+//! (`docs/TRANSPORT.md`): the actor writes its rollout into a chunk payload, the learner reads a
+//! validated chunk back into a rollout.
+
+use pegmarl_core::rollout::{EpisodeStats, Rollout};
+use crate::{ChunkDims, ChunkLayout, ChunkView, Done, EpisodeSummary, LayoutError};
+
+/// The header's episode summary of a rollout's ended episodes (counts saturate at `u32`).
+impl From<&EpisodeStats> for EpisodeSummary {
+    fn from(e: &EpisodeStats) -> Self {
+        let count = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
+        EpisodeSummary {
+            episodes: count(e.count),
+            successes: count(e.successes),
+            collision_steps: count(e.collision_steps),
+            return_sum: e.return_sum,
+            length_sum: e.length_sum,
+        }
+    }
+}
+
+/// A received chunk's episode summary as episode statistics.
+impl From<EpisodeSummary> for EpisodeStats {
+    fn from(s: EpisodeSummary) -> Self {
+        EpisodeStats {
+            count: u64::from(s.episodes),
+            return_sum: s.return_sum,
+            successes: u64::from(s.successes),
+            collision_steps: u64::from(s.collision_steps),
+            length_sum: s.length_sum,
+        }
+    }
+}
+
+/// The chunk dims of a rollout.
+pub fn dims_of(rollout: &Rollout, num_actions: usize) -> ChunkDims {
+    ChunkDims {
+        num_envs: rollout.num_envs as u32,
+        steps_per_env: rollout.steps as u32,
+        num_agents: rollout.num_agents as u32,
+        global_state_dim: rollout.global_dim as u32,
+        obs_dim: rollout.obs_dim as u32,
+        personal_dim: rollout.personal_dim as u32,
+        num_actions: num_actions as u32,
+    }
+}
+
+/// Writes `rollout` into `payload` (resized to the layout's length) in wire order.
+/// `bootstrap_obs` (`E·N·O`) is the observation after the last step.
+pub fn write_payload(
+    rollout: &Rollout,
+    num_actions: usize,
+    bootstrap_obs: &[f32],
+    payload: &mut Vec<f32>,
+) -> Result<ChunkLayout, LayoutError> {
+    let layout = ChunkLayout::new(dims_of(rollout, num_actions))?;
+    payload.resize(layout.total_len(), 0.0);
+    let s = layout
+        .sections_mut(payload)
+        .expect("payload sized by its layout");
+    s.global_state.copy_from_slice(&rollout.global_state);
+    s.obs.copy_from_slice(&rollout.obs);
+    for (dst, &a) in s.actions.iter_mut().zip(&rollout.actions) {
+        *dst = f32::from(a);
+    }
+    s.log_probs.copy_from_slice(&rollout.log_probs);
+    s.rewards.copy_from_slice(&rollout.rewards);
+    for (i, dst) in s.dones.iter_mut().enumerate() {
+        let done = if rollout.terminated[i] {
+            Done::Terminated
+        } else if rollout.truncated[i] {
+            Done::Truncated
+        } else {
+            Done::Running
+        };
+        *dst = done.as_f32();
+    }
+    s.personal.copy_from_slice(&rollout.personal);
+    s.next_personal.copy_from_slice(&rollout.next_personal);
+    s.bootstrap_global_state
+        .copy_from_slice(&rollout.bootstrap_global_state);
+    s.bootstrap_obs.copy_from_slice(bootstrap_obs);
+    Ok(layout)
+}
+
+/// Reads a validated chunk into `rollout` (reshaped to the chunk's dims). Episode
+/// statistics are not part of a chunk and are left empty. Where an episode was truncated the
+/// chunk carries no final state, so its critic bootstrap uses the state before the last
+/// step (its `global_state` row).
+pub fn read_view(view: &ChunkView<'_>, rollout: &mut Rollout) {
+    let d = view.dims();
+    let s = view.sections();
+    let (t, e, n) = (
+        d.steps_per_env as usize,
+        d.num_envs as usize,
+        d.num_agents as usize,
+    );
+    let (g, o, p) = (
+        d.global_state_dim as usize,
+        d.obs_dim as usize,
+        d.personal_dim as usize,
+    );
+    let rows = t * e;
+    rollout.steps = t;
+    rollout.num_envs = e;
+    rollout.num_agents = n;
+    rollout.global_dim = g;
+    rollout.obs_dim = o;
+    rollout.personal_dim = p;
+    let copy = |dst: &mut Vec<f32>, src: &[f32]| {
+        dst.clear();
+        dst.extend_from_slice(src);
+    };
+    copy(&mut rollout.global_state, s.global_state);
+    copy(&mut rollout.obs, s.obs);
+    rollout.actions.clear();
+    // Validated: every value is an integer in [0, num_actions) with num_actions <= 255
+    // for the scenarios of this system.
+    rollout.actions.extend(s.actions.iter().map(|&a| a as u8));
+    copy(&mut rollout.log_probs, s.log_probs);
+    copy(&mut rollout.rewards, s.rewards);
+    rollout.terminated.clear();
+    rollout.truncated.clear();
+    for &v in s.dones {
+        let done = Done::from_f32(v).unwrap_or(Done::Running);
+        rollout.terminated.push(done == Done::Terminated);
+        rollout.truncated.push(done == Done::Truncated);
+    }
+    copy(&mut rollout.personal, s.personal);
+    copy(&mut rollout.next_personal, s.next_personal);
+    copy(&mut rollout.terminal_global_state, s.global_state);
+    debug_assert_eq!(rollout.terminal_global_state.len(), rows * g);
+    copy(
+        &mut rollout.bootstrap_global_state,
+        s.bootstrap_global_state,
+    );
+    rollout.episodes = EpisodeStats::default();
+}
