@@ -1,12 +1,9 @@
-//! Shared library of the PegMARL service.
-//!
-//! Everything the three processes (actors, learner, discriminator service) have in common lives
-//! here, one module per concept:
+//! The PegMARL domain: what the actors, the learner and the discriminator service have in common,
+//! one module per concept. It builds on the leaf `pegmarl-nn` (networks) and links no transport or
+//! image library; `pegmarl-transport` and `pegmarl-viz` build on it.
 //!
 //! - [`env`](mod@env): the paper's environments (lava, door, coopnav-wall and every personalized MDP),
 //!   batched and seeded, with BFS experts and scripted oracle plans;
-//! - [`render`]: ASCII frames, PNG frames, animated GIFs and visitation heatmaps;
-//! - [`plot`]: learning-curve PNGs (mean ± std across seeds);
 //! - [`policy`]: the agents' policies as actors run them and the broadcast weight layout;
 //! - [`rollout`]: on-policy rollout collection into time-major buffers;
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
@@ -23,8 +20,6 @@ pub mod config;
 pub mod demo;
 pub mod env;
 pub mod mode;
-pub mod plot;
 pub mod policy;
 pub mod process;
-pub mod render;
 pub mod rollout;

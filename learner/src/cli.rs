@@ -1,6 +1,6 @@
 //! The learner's command line, shared by the `pegmarl-learner` binary and `pegmarl learner`.
 
-use crate::process::LearnerOptions;
+use crate::run::LearnerOptions;
 use pegmarl_core::config::RunConfig;
 use std::future::Future;
 use std::path::PathBuf;
@@ -58,29 +58,9 @@ pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> a
     };
     let report = crate::run(config, options, shutdown).await?;
     if args.report_json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "report": "learner",
-                "iterations": report.iterations,
-                "env_steps": report.env_steps,
-                "chunks_received": report.chunks_received,
-                "chunks_remote": report.chunks_remote,
-                "chunks_accepted": report.chunks_accepted,
-                "chunks_rejected": report.chunks_rejected,
-                "accepted_per_actor": report.accepted_per_actor,
-                "chunks_used": report.chunks_used,
-                "unused": report.unused,
-                "rejected_by_reason": report
-                    .rejected_by_reason
-                    .iter()
-                    .map(|&(reason, n)| (reason.to_owned(), serde_json::Value::from(n)))
-                    .collect::<serde_json::Map<_, _>>(),
-                "per_actor": report.per_actor,
-                "timed_out_iterations": report.timed_out_iterations,
-                "discriminator_retries": report.discriminator_retries,
-            })
-        );
+        let mut line = serde_json::to_value(&report).expect("the report serialises");
+        line["report"] = "learner".into();
+        println!("{line}");
     }
     Ok(())
 }

@@ -17,6 +17,7 @@
 #![deny(missing_docs)]
 
 pub mod cli;
+pub mod collect;
 pub mod ingest;
 pub mod local;
 pub mod mappo;
@@ -24,9 +25,12 @@ pub mod metrics;
 pub mod permdp;
 pub mod ppo;
 pub mod presence;
-pub mod process;
+pub mod report;
+pub mod run;
+pub mod run_dir;
 pub mod shaping;
 pub mod suboptimal;
 pub mod trainer;
 
-pub use process::{LearnerOptions, LearnerReport, run, run_with_listener};
+pub use report::LearnerReport;
+pub use run::{LearnerOptions, run, run_with_listener};

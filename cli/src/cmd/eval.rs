@@ -46,7 +46,7 @@ pub struct RunPolicies {
 pub fn load_run_policies(run_dir: &Path) -> anyhow::Result<RunPolicies> {
     let config = RunConfig::load(&run_dir.join("config.toml"))?;
     let spec = scenario_spec(&config.scenario)?;
-    let ckpt_path = pegmarl_learner::process::checkpoint_path(run_dir);
+    let ckpt_path = pegmarl_learner::run_dir::checkpoint_path(run_dir);
     let ckpt = Checkpoint::read(&ckpt_path)?;
     let mlp = config.ppo.policy_spec(spec.obs_dim, spec.num_actions);
     let policies = (0..spec.num_agents)

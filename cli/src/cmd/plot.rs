@@ -5,7 +5,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::mode::Mode;
-use pegmarl_core::plot::{CurveGroup, CurvePlot, draw_curves};
+use pegmarl_viz::plot::{CurveGroup, CurvePlot, draw_curves};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

@@ -5,11 +5,11 @@ use anyhow::{Context, bail, ensure};
 use clap::Args;
 use pegmarl_core::env::registry::grid_layout;
 use pegmarl_core::env::{rollout_expert, scenario_spec};
-use pegmarl_core::render::episode::{ScriptedPolicy, record_episode};
-use pegmarl_core::render::gif::write_gif;
-use pegmarl_core::render::heatmap::{GridVisits, PlaneVisits, coopnav_heatmap, grid_heatmap};
-use pegmarl_core::render::png::write_png;
-use pegmarl_core::render::scene::agent_slots;
+use pegmarl_viz::render::episode::{ScriptedPolicy, record_episode};
+use pegmarl_viz::render::gif::write_gif;
+use pegmarl_viz::render::heatmap::{GridVisits, PlaneVisits, coopnav_heatmap, grid_heatmap};
+use pegmarl_viz::render::png::write_png;
+use pegmarl_viz::render::scene::agent_slots;
 use std::path::{Path, PathBuf};
 
 /// Most episodes a heatmap may aggregate.

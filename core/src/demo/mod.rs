@@ -40,7 +40,7 @@ pub use format::{
     write_agent, write_demo_set, write_provenance,
 };
 pub use hold::with_goal_holds;
-pub use inspect::{InspectError, SetReport, inspect_set, visitation_heatmap};
+pub use inspect::{InspectError, SetReport, inspect_set};
 pub use joint::collect_joint;
 pub use plain::import_plain;
 pub use quality::{

@@ -2,8 +2,9 @@
 
 use clap::Args;
 use pegmarl_core::config::DemosConfig;
-use pegmarl_core::demo::{inspect_set, read_demo_set, visitation_heatmap};
-use pegmarl_core::render::png::write_png;
+use pegmarl_core::demo::{inspect_set, read_demo_set};
+use pegmarl_viz::demo_heatmap::visitation_heatmap;
+use pegmarl_viz::render::png::write_png;
 use std::path::PathBuf;
 
 /// Arguments of `pegmarl demos inspect`.

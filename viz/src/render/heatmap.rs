@@ -4,10 +4,10 @@
 
 use super::canvas::{Canvas, color, ramp_index};
 use super::scene::{CELL_PX, COOPNAV_EXTENT, COOPNAV_PX, cell_origin, draw_coopnav_map};
-use crate::env::EnvError;
-use crate::env::ExpertRollout;
-use crate::env::grid::GridLayout;
-use crate::env::vec::Snapshot;
+use pegmarl_core::env::EnvError;
+use pegmarl_core::env::ExpertRollout;
+use pegmarl_core::env::grid::GridLayout;
+use pegmarl_core::env::vec::Snapshot;
 
 /// Pixels between panels.
 pub const PANEL_GAP: usize = 12;
@@ -226,8 +226,8 @@ pub fn coopnav_heatmap(visits: &PlaneVisits) -> Canvas {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::expert::rollout_expert;
-    use crate::env::registry::grid_layout;
+    use pegmarl_core::env::expert::rollout_expert;
+    use pegmarl_core::env::registry::grid_layout;
 
     #[test]
     fn expert_visits_follow_shortest_paths_and_the_image_shows_them() {

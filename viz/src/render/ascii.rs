@@ -5,8 +5,8 @@
 //! square `[-1.2, 1.2]²` on a 48 × 24 character raster, `#` wall, `*` landmark, digits agents.
 
 use super::scene::COOPNAV_EXTENT;
-use crate::env::coopnav::{CoopNavSnapshot, LANDMARKS, WALL_CENTER, WALL_HEIGHT, WALL_WIDTH};
-use crate::env::grid::{GridLayout, GridSnapshot};
+use pegmarl_core::env::coopnav::{CoopNavSnapshot, LANDMARKS, WALL_CENTER, WALL_HEIGHT, WALL_WIDTH};
+use pegmarl_core::env::grid::{GridLayout, GridSnapshot};
 use std::fmt::Write;
 
 /// Columns of the coopnav raster.
@@ -92,7 +92,7 @@ pub fn coopnav_ascii(snap: &CoopNavSnapshot, slots: &[usize]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::registry::grid_layout;
+    use pegmarl_core::env::registry::grid_layout;
 
     #[test]
     fn door_hard_start_frame() {

@@ -1,7 +1,7 @@
 //! Learning-curve plots (PNG): mean ± standard deviation across seeds, one colour per group
 //! (mode), optionally with the scenario's oracle return as a dashed line.
 //!
-//! Text is drawn with an embedded DejaVu Sans (`core/assets/`, its license beside it), so plots
+//! Text is drawn with an embedded DejaVu Sans (`viz/assets/`, its license beside it), so plots
 //! render the same on a machine without any system font.
 
 use plotters::prelude::*;

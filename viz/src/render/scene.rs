@@ -1,11 +1,11 @@
 //! A scenario state drawn on a [`Canvas`]: map, goals, door, agents.
 
 use super::canvas::{Canvas, color};
-use crate::env::coopnav::{
+use pegmarl_core::env::coopnav::{
     AGENT_SIZE, LANDMARK_SIZE, LANDMARKS, WALL_CENTER, WALL_HEIGHT, WALL_WIDTH,
 };
-use crate::env::grid::{GridLayout, GridSnapshot};
-use crate::env::{ScenarioSpec, coopnav::CoopNavSnapshot};
+use pegmarl_core::env::grid::{GridLayout, GridSnapshot};
+use pegmarl_core::env::{ScenarioSpec, coopnav::CoopNavSnapshot};
 
 /// Side of a gridworld cell in pixels.
 pub const CELL_PX: usize = 40;
@@ -172,7 +172,7 @@ pub fn draw_coopnav(snap: &CoopNavSnapshot, slots: &[usize]) -> Canvas {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::registry::grid_layout;
+    use pegmarl_core::env::registry::grid_layout;
 
     #[test]
     fn grid_frame_puts_walls_lava_goals_and_agents_in_their_cells() {

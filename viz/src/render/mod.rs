@@ -30,7 +30,7 @@ use std::path::PathBuf;
 pub enum RenderError {
     /// The environment refused (unknown scenario, no expert, ...).
     #[error(transparent)]
-    Env(#[from] crate::env::EnvError),
+    Env(#[from] pegmarl_core::env::EnvError),
     /// Writing the file failed.
     #[error("cannot write {}: {source}", path.display())]
     Io {
