@@ -6,20 +6,29 @@
 //! checkpoints. `src/main.rs` only parses the command line, sets up tracing and signals, and
 //! calls [`run`].
 //!
-//! Modules: [`ppo`] (GAE, losses, the per-agent update), [`mappo`] (all agents, an iteration),
-//! [`shaping`] (the discriminator-service client), [`trainer`] (an iteration with metrics and
-//! checkpoints, independent of where rollouts come from), [`local`] (in-process rollout
-//! workers), [`metrics`] (metrics.csv/jsonl), [`permdp`] (single-agent PPO in a personalized
-//! MDP until solved, for demonstrations), [`suboptimal`] (the earliest checkpoint of such a run
-//! in a return band, for the paper's suboptimal sets), [`presence`] (which actors an iteration waits for),
-//! [`process`] (the learner process over iceoryx2), [`ingest`] (the gRPC chunk and weight
-//! streams of actors on other hosts).
+//! Modules, in the order an iteration meets them:
+//! - [`run`]: the learner process over iceoryx2 (and gRPC) — its loop reads top to bottom:
+//!   [`run_dir`] (prepare, resume, checkpoint) → [`collect`] (one iteration's shares, with
+//!   [`presence`] deciding whom to wait for) → [`trainer`] (shaped rewards and MAPPO, metrics and
+//!   checkpoints, independent of where rollouts come from) → [`metrics`] (metrics.csv/jsonl) →
+//!   publish → [`report`] (what the learner did);
+//! - [`discriminator_client`]: the gRPC client of the discriminator service (Update and
+//!   ShapedReward of an iteration); the shaping math lives in the service;
+//! - [`mappo`] (all agents, an iteration) and [`ppo`] (GAE, losses, the per-agent update);
+//! - [`in_process`]: rollout workers inside the learner's own process (tests, `pegmarl
+//!   demos`), not the separate actor processes;
+//! - [`ingest`]: the gRPC chunk and weight streams of actors on other hosts;
+//! - [`permdp`] (single-agent PPO in a personalized MDP until solved, for demonstrations) and
+//!   [`suboptimal`] (the earliest checkpoint of such a run in a return band, for the paper's
+//!   suboptimal sets);
+//! - [`cli`]: the `pegmarl-learner` command line.
 #![deny(missing_docs)]
 
 pub mod cli;
 pub mod collect;
+pub mod discriminator_client;
+pub mod in_process;
 pub mod ingest;
-pub mod local;
 pub mod mappo;
 pub mod metrics;
 pub mod permdp;
@@ -28,7 +37,6 @@ pub mod presence;
 pub mod report;
 pub mod run;
 pub mod run_dir;
-pub mod shaping;
 pub mod suboptimal;
 pub mod trainer;
 

@@ -9,7 +9,7 @@
 //! optimal return (where the caller knows one). Not solved within `solve.max_env_steps` is an
 //! error.
 
-use crate::local::{LocalRunError, train_local};
+use crate::in_process::{LocalRunError, train_local};
 use crate::trainer::{Trainer, TrainerError};
 use pegmarl_core::config::{DemosConfig, RunConfig};
 use pegmarl_core::demo::{CollectPlan, EvalStats, NetworkPolicy, evaluate_permdp};

@@ -8,7 +8,7 @@ use crate::ingest::{IngestError, IngestOptions, IngestServer, IngestStartError};
 use crate::metrics::{IterationMetrics, MetricsError, MetricsWriter};
 use crate::report::{LearnerReport, LoopCounts};
 use crate::run_dir::RunDir;
-use crate::shaping::{DiscriminatorClient, ShapingError};
+use crate::discriminator_client::{DiscriminatorClient, ShapingError};
 use crate::trainer::{Trainer, TrainerError};
 use pegmarl_core::config::{ConfigError, RunConfig};
 use pegmarl_core::env::{EnvError, scenario_spec_with};

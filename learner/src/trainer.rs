@@ -6,7 +6,7 @@
 
 use crate::mappo::{Mappo, TrainRewards};
 use crate::metrics::IterationMetrics;
-use crate::shaping::{DiscriminatorClient, DiscriminatorStats, ShapingError};
+use crate::discriminator_client::{DiscriminatorClient, DiscriminatorStats, ShapingError};
 use pegmarl_core::checkpoint::{Checkpoint, CheckpointError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::{EnvError, ScenarioSpec, scenario_spec_with};

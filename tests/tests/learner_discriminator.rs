@@ -8,7 +8,7 @@ use pegmarl_nn::{Activation, Mlp, MlpSpec};
 use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_core::rollout::{Rollout, RolloutWorker};
 use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
-use pegmarl_learner::shaping::{DiscriminatorClient, ShapingError, agent_batch};
+use pegmarl_learner::discriminator_client::{DiscriminatorClient, ShapingError, agent_batch};
 use pegmarl_proto::discriminator::v1 as pb;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;

@@ -288,16 +288,33 @@ impl DiscriminatorClient {
             })
     }
 
+    /// Algorithm 1's discriminator steps for one iteration: Update both discriminators of
+    /// every agent with this iteration's rows, then score the same rows with the updated ones.
     async fn try_update_and_shape(
         &mut self,
         rollouts: &[&Rollout],
     ) -> Result<(TrainRewards, DiscriminatorStats), ShapingError> {
         let n = rollouts.first().map_or(0, |r| r.num_agents);
         let batches: Vec<pb::TransitionBatch> = (0..n).map(|a| agent_batch(rollouts, a)).collect();
-        let total_rows = batches.first().map_or(0, |b| b.actions.len());
         let mut stats = DiscriminatorStats::default();
+        self.update(&batches, &mut stats).await?;
+        // The team reward is every agent's environment reward.
+        let team: Vec<f32> = rollouts
+            .iter()
+            .flat_map(|r| r.rewards.iter().copied())
+            .collect();
+        let shaped = self.shape(&batches, &team, &mut stats).await?;
+        Ok((per_rollout(&shaped, rollouts), stats))
+    }
 
-        // Update, in as many requests as the row limit needs (each one a training step).
+    /// Update, in as many requests as the row limit needs (each one a training step); the
+    /// losses and accuracies in `stats` are the means over requests and agents.
+    async fn update(
+        &mut self,
+        batches: &[pb::TransitionBatch],
+        stats: &mut DiscriminatorStats,
+    ) -> Result<(), ShapingError> {
+        let total_rows = batches.first().map_or(0, |b| b.actions.len());
         let mut sums = [0.0f64; 6];
         let mut updates = 0usize;
         for start in (0..total_rows).step_by(self.max_rows) {
@@ -337,15 +354,24 @@ impl DiscriminatorClient {
             stats.transition_acc_policy,
             stats.transition_acc_expert,
         ] = sums.map(|s| s / per);
+        Ok(())
+    }
 
-        // ShapedReward per agent with the team reward as the environment reward.
-        let team: Vec<f32> = rollouts
+    /// ShapedReward of every agent's rows (in requests of at most the row limit) with the team
+    /// reward as the environment reward; returns the shaped rewards per agent and records the
+    /// mean discriminator outputs in `stats`.
+    async fn shape(
+        &mut self,
+        batches: &[pb::TransitionBatch],
+        team: &[f32],
+        stats: &mut DiscriminatorStats,
+    ) -> Result<Vec<Vec<f32>>, ShapingError> {
+        let total_rows = team.len();
+        let mut shaped: Vec<Vec<f32>> = batches
             .iter()
-            .flat_map(|r| r.rewards.iter().copied())
+            .map(|_| Vec::with_capacity(total_rows))
             .collect();
-        let mut shaped: Vec<Vec<f32>> = (0..n).map(|_| Vec::with_capacity(total_rows)).collect();
-        let (mut d_sum, mut dbar_sum, mut dbar_count) = (0.0f64, 0.0f64, 0usize);
-        let mut below_half = vec![0usize; n];
+        let mut outputs = DiscriminatorOutputs::new(batches.len());
         for (agent, batch) in batches.iter().enumerate() {
             for start in (0..total_rows).step_by(self.max_rows) {
                 let end = (start + self.max_rows).min(total_rows);
@@ -371,48 +397,78 @@ impl DiscriminatorClient {
                     });
                 }
                 shaped[agent].extend_from_slice(&response.shaped_rewards);
-                d_sum += response
-                    .d_behavior
-                    .iter()
-                    .map(|&d| f64::from(d))
-                    .sum::<f64>();
-                dbar_sum += response
-                    .d_transition
-                    .iter()
-                    .map(|&d| f64::from(d))
-                    .sum::<f64>();
-                dbar_count += response.d_transition.len();
-                below_half[agent] += response.d_transition.iter().filter(|&&d| d < 0.5).count();
+                outputs.add(agent, &response);
                 stats.model_version = response.model_version;
             }
         }
-        if dbar_count > 0 {
-            stats.d_transition_below_half = below_half
+        outputs.write(total_rows, stats);
+        Ok(shaped)
+    }
+}
+
+/// Sums of the discriminator outputs of one iteration's ShapedReward responses.
+#[derive(Debug)]
+struct DiscriminatorOutputs {
+    d_sum: f64,
+    dbar_sum: f64,
+    dbar_count: usize,
+    below_half: Vec<usize>,
+}
+
+impl DiscriminatorOutputs {
+    fn new(agents: usize) -> Self {
+        DiscriminatorOutputs {
+            d_sum: 0.0,
+            dbar_sum: 0.0,
+            dbar_count: 0,
+            below_half: vec![0; agents],
+        }
+    }
+
+    fn add(&mut self, agent: usize, response: &pb::ShapedRewardResponse) {
+        let sum = |v: &[f32]| v.iter().map(|&d| f64::from(d)).sum::<f64>();
+        self.d_sum += sum(&response.d_behavior);
+        self.dbar_sum += sum(&response.d_transition);
+        self.dbar_count += response.d_transition.len();
+        self.below_half[agent] += response.d_transition.iter().filter(|&&d| d < 0.5).count();
+    }
+
+    /// Means over `rows` rows per agent: mean D_φ, mean D_φ̄ (NaN without a transition
+    /// discriminator) and each agent's share of rows with D_φ̄ < 0.5.
+    fn write(&self, rows: usize, stats: &mut DiscriminatorStats) {
+        let agents = self.below_half.len();
+        if self.dbar_count > 0 {
+            stats.d_transition_below_half = self
+                .below_half
                 .iter()
-                .map(|&k| k as f64 / total_rows.max(1) as f64)
+                .map(|&k| k as f64 / rows.max(1) as f64)
                 .collect();
         }
-        stats.d_behavior_mean = d_sum / (n * total_rows).max(1) as f64;
-        stats.d_transition_mean = if dbar_count == 0 {
+        stats.d_behavior_mean = self.d_sum / (agents * rows).max(1) as f64;
+        stats.d_transition_mean = if self.dbar_count == 0 {
             f64::NAN
         } else {
-            dbar_sum / dbar_count as f64
+            self.dbar_sum / self.dbar_count as f64
         };
-
-        // Back to TrainRewards: per rollout, agent-major.
-        let mut rewards = TrainRewards::default();
-        let mut offset = 0;
-        for r in rollouts {
-            let rows = r.rows();
-            let mut v = Vec::with_capacity(n * rows);
-            for agent_rewards in &shaped {
-                v.extend_from_slice(&agent_rewards[offset..offset + rows]);
-            }
-            rewards.per_rollout.push(v);
-            offset += rows;
-        }
-        Ok((rewards, stats))
     }
+}
+
+/// Shaped rewards per agent (over all rollouts' rows) back to [`TrainRewards`]: per rollout,
+/// agent-major.
+fn per_rollout(shaped: &[Vec<f32>], rollouts: &[&Rollout]) -> TrainRewards {
+    let n = shaped.len();
+    let mut rewards = TrainRewards::default();
+    let mut offset = 0;
+    for r in rollouts {
+        let rows = r.rows();
+        let mut v = Vec::with_capacity(n * rows);
+        for agent_rewards in shaped {
+            v.extend_from_slice(&agent_rewards[offset..offset + rows]);
+        }
+        rewards.per_rollout.push(v);
+        offset += rows;
+    }
+    rewards
 }
 
 /// Checks the service's `Info` against the learner's scenario and mode.
