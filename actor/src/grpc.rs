@@ -12,15 +12,14 @@
 //! after `transport.actor_timeout_ms`. The next publish opens a new stream.
 
 use pegmarl_core::config::TransportConfig;
-use pegmarl_transport::{
-    ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, EpisodeSummary, LayoutError, PolicyCounters,
-    PolicyHeader, PolicyRejected, PolicyStamp, check_policy, payload_from_le_bytes,
-    payload_to_le_bytes,
-};
 use pegmarl_proto::auth::AttachBearer;
 use pegmarl_proto::learner::v1 as pb;
 use pegmarl_proto::learner::v1::trajectory_ingest_client::TrajectoryIngestClient;
 use pegmarl_proto::prost::bytes::Bytes;
+use pegmarl_transport::{
+    ChunkDims, ChunkHeader, ChunkLayout, LayoutError, OutgoingChunk, PolicyCounters, PolicyHeader,
+    PolicyRejected, PolicyStamp, check_policy, payload_from_le_bytes, payload_to_le_bytes,
+};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::runtime::Handle;
@@ -335,14 +334,14 @@ impl GrpcLink {
     /// Sends one chunk (laid out for `steps_per_env` steps) on the push stream, opening one if
     /// needed; returns its sequence number. After a retryable error call it again with the
     /// same data. Call from outside the runtime.
-    pub fn publish(
-        &mut self,
-        steps_per_env: u32,
-        payload: &[f32],
-        policy_version: u64,
-        flags: ChunkFlags,
-        summary: EpisodeSummary,
-    ) -> Result<u64, GrpcLinkError> {
+    pub fn publish(&mut self, chunk: OutgoingChunk<'_>) -> Result<u64, GrpcLinkError> {
+        let OutgoingChunk {
+            steps_per_env,
+            payload,
+            policy_version,
+            flags,
+            summary,
+        } = chunk;
         if steps_per_env > self.max_dims.steps_per_env {
             return Err(GrpcLinkError::ChunkTooLarge {
                 steps: steps_per_env,

@@ -5,8 +5,8 @@
 use crate::grpc::{GrpcLink, GrpcLinkError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_transport::{
-    ChunkDims, ChunkFlags, EpisodeSummary, PolicyStamp, PolicySubscriber, TrajectoryPublisher,
-    TransportError, TransportNode,
+    ChunkDims, OutgoingChunk, PolicyStamp, PolicySubscriber, TrajectoryPublisher, TransportError,
+    TransportNode,
 };
 use std::time::Duration;
 
@@ -138,25 +138,10 @@ impl Link {
     }
 
     /// Publishes one chunk; its sequence number.
-    pub fn publish(
-        &mut self,
-        steps_per_env: u32,
-        payload: &[f32],
-        policy_version: u64,
-        flags: ChunkFlags,
-        summary: EpisodeSummary,
-    ) -> Result<u64, LinkError> {
+    pub fn publish(&mut self, chunk: OutgoingChunk<'_>) -> Result<u64, LinkError> {
         match self {
-            Link::SharedMemory(shm) => Ok(shm.publisher.publish_with_summary(
-                steps_per_env,
-                payload,
-                policy_version,
-                flags,
-                summary,
-            )?),
-            Link::Grpc(link) => {
-                Ok(link.publish(steps_per_env, payload, policy_version, flags, summary)?)
-            }
+            Link::SharedMemory(shm) => Ok(shm.publisher.publish_chunk(chunk)?),
+            Link::Grpc(link) => Ok(link.publish(chunk)?),
         }
     }
 

@@ -11,11 +11,11 @@
 use pegmarl_core::checkpoint::Checkpoint;
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::scenario_spec;
+use pegmarl_learner::trainer::policy_section;
 use pegmarl_transport::{
     CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout,
     PolicySubscriber, TrajectoryPublisher, TransportNode, run_id_hash,
 };
-use pegmarl_learner::trainer::policy_section;
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};

@@ -5,8 +5,8 @@ use pegmarl_core::config::RunConfig;
 use pegmarl_core::demo::expert::bfs_demo_set;
 use pegmarl_core::mode::Mode;
 use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
-use pegmarl_learner::in_process::train_local;
 use pegmarl_learner::discriminator_client::DiscriminatorClient;
+use pegmarl_learner::in_process::train_local;
 use pegmarl_learner::trainer::Trainer;
 
 #[tokio::main]

@@ -103,8 +103,7 @@ impl ShareCollector {
                 d.saturating_duration_since(Instant::now()).min(STOP_CHECK)
             });
             let received = endpoint.recv_timeout(wait)?;
-            if self.presence.readmit(endpoint.trajectories().counters()) > 0 && deadline.is_some()
-            {
+            if self.presence.readmit(endpoint.trajectories().counters()) > 0 && deadline.is_some() {
                 // A returning actor is collecting with the current weights: give it a full
                 // timeout, so it is not dropped again straight away.
                 deadline = Some(Instant::now() + self.timeout);

@@ -13,14 +13,14 @@
 //! directions are limited to `transport.grpc_max_message_bytes`.
 
 use pegmarl_core::config::{TlsConfig, TransportConfig};
-use pegmarl_transport::{
-    CHUNK_HEADER_BYTES, ChunkHeader, PolicyHeader, RemoteChunk, RemoteChunkSender,
-    payload_from_le_bytes, payload_to_le_bytes,
-};
 use pegmarl_proto::auth::BearerAuth;
 use pegmarl_proto::learner::v1 as pb;
 use pegmarl_proto::prost::bytes::Bytes;
 use pegmarl_proto::tls::TlsError;
+use pegmarl_transport::{
+    CHUNK_HEADER_BYTES, ChunkHeader, PolicyHeader, RemoteChunk, RemoteChunkSender,
+    payload_from_le_bytes, payload_to_le_bytes,
+};
 use std::pin::Pin;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -603,7 +603,13 @@ mod tests {
             length_sum: 17,
         };
         publisher
-            .publish_with_summary(3, &data, 0, ChunkFlags::END_OF_SHARE, summary)
+            .publish_chunk(pegmarl_transport::OutgoingChunk {
+                steps_per_env: 3,
+                payload: &data,
+                policy_version: 0,
+                flags: ChunkFlags::END_OF_SHARE,
+                summary,
+            })
             .unwrap();
         let shared = f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap();
         assert_eq!(shared.route(), ChunkRoute::SharedMemory);

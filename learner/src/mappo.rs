@@ -2,13 +2,13 @@
 //! centralised on the global state; each iteration runs GAE on the reward PPO optimises (the
 //! environment's or the discriminator-shaped one) and a PPO update per agent.
 
-use crate::ppo::gae::{GaeInput, GaeParams, RolloutShape, gae};
+use crate::ppo::gae::{CriticValues, GaeInput, GaeParams, RolloutShape, gae, next_values};
 use crate::ppo::update::{AgentNets, AgentRollout, UpdateStats, UpdateWorkspace, ppo_update};
 use pegmarl_core::config::{PpoConfig, TimeLimit};
 use pegmarl_core::env::ScenarioSpec;
-use pegmarl_nn::{MlpSpec, MlpWorkspace};
 use pegmarl_core::policy::write_weights;
 use pegmarl_core::rollout::Rollout;
+use pegmarl_nn::{MlpSpec, MlpWorkspace};
 use rand::Rng;
 
 /// The reward PPO trains on, for every rollout of the iteration: `N · T · E` values per rollout,
@@ -61,20 +61,33 @@ pub struct MappoStats {
 impl MappoStats {
     /// Mean of each statistic over agents.
     pub fn mean(&self) -> UpdateStats {
-        let n = self.per_agent.len().max(1) as f32;
         let mut m = UpdateStats::default();
         for s in &self.per_agent {
-            m.policy_loss += s.policy_loss / n;
-            m.value_loss += s.value_loss / n;
-            m.entropy += s.entropy / n;
-            m.approx_kl += s.approx_kl / n;
-            m.clip_fraction += s.clip_fraction / n;
-            m.policy_grad_norm += s.policy_grad_norm / n;
-            m.critic_grad_norm += s.critic_grad_norm / n;
-            m.explained_variance += s.explained_variance / n;
+            m.add(s);
         }
-        m
+        m.divided(self.per_agent.len().max(1) as f32)
     }
+}
+
+/// Appends `agent`'s rows of `rollout` (its observations, actions and log-probs, the global
+/// states, and the advantages and returns computed for them) to `b`.
+fn append_agent_rows(
+    b: &mut AgentBatch,
+    rollout: &Rollout,
+    agent: usize,
+    advantages: &[f32],
+    returns: &[f32],
+) {
+    let (n, o) = (rollout.num_agents, rollout.obs_dim);
+    for i in 0..rollout.rows() {
+        let k = i * n + agent;
+        b.obs.extend_from_slice(&rollout.obs[k * o..(k + 1) * o]);
+        b.actions.push(rollout.actions[k]);
+        b.log_probs.push(rollout.log_probs[k]);
+    }
+    b.global.extend_from_slice(&rollout.global_state);
+    b.advantages.extend_from_slice(advantages);
+    b.returns.extend_from_slice(returns);
 }
 
 /// One agent's rows gathered from every rollout of an iteration.
@@ -86,6 +99,18 @@ struct AgentBatch {
     log_probs: Vec<f32>,
     advantages: Vec<f32>,
     returns: Vec<f32>,
+}
+
+impl AgentBatch {
+    /// Empties every buffer, keeping its capacity.
+    fn clear(&mut self) {
+        self.obs.clear();
+        self.global.clear();
+        self.actions.clear();
+        self.log_probs.clear();
+        self.advantages.clear();
+        self.returns.clear();
+    }
 }
 
 /// All agents' networks and the buffers an iteration reuses.
@@ -198,6 +223,32 @@ impl Mappo {
         stats
     }
 
+    /// The critic's values of every state `rollout` visited, of the states where episodes
+    /// ended and of the states after the last step, into `self.values`, `self.terminal_values`
+    /// and `self.bootstrap_values`.
+    fn critic_values(&mut self, agent: usize, rollout: &Rollout) {
+        let critic = &self.agents[agent].critic;
+        let rows = rollout.rows();
+        self.values.clear();
+        self.values.extend_from_slice(critic.forward(
+            &rollout.global_state,
+            rows,
+            &mut self.critic_ws,
+        ));
+        self.terminal_values.clear();
+        self.terminal_values.extend_from_slice(critic.forward(
+            &rollout.terminal_global_state,
+            rows,
+            &mut self.critic_ws,
+        ));
+        self.bootstrap_values.clear();
+        self.bootstrap_values.extend_from_slice(critic.forward(
+            &rollout.bootstrap_global_state,
+            rollout.num_envs,
+            &mut self.critic_ws,
+        ));
+    }
+
     /// Fills `self.batch` with `agent`'s rows of every rollout, with GAE advantages.
     fn gather_agent(
         &mut self,
@@ -207,16 +258,9 @@ impl Mappo {
         params: GaeParams,
     ) {
         let (o, g) = (self.obs_dim, self.global_dim);
-        let b = &mut self.batch;
-        b.obs.clear();
-        b.global.clear();
-        b.actions.clear();
-        b.log_probs.clear();
-        b.advantages.clear();
-        b.returns.clear();
-        let critic = &self.agents[agent].critic;
+        self.batch.clear();
         for (r, rollout) in rollouts.iter().enumerate() {
-            let (rows, e_count, n) = (rollout.rows(), rollout.num_envs, rollout.num_agents);
+            let (rows, e_count) = (rollout.rows(), rollout.num_envs);
             assert!(
                 rollout.obs_dim == o && rollout.global_dim == g,
                 "rollout of another scenario"
@@ -227,41 +271,19 @@ impl Mappo {
                 num_envs: e_count,
             };
 
-            // Values of every state the rollout visited, of the states where episodes ended and
-            // of the states after the last step.
-            self.values.clear();
-            self.values.extend_from_slice(critic.forward(
-                &rollout.global_state,
-                rows,
-                &mut self.critic_ws,
-            ));
-            self.terminal_values.clear();
-            self.terminal_values.extend_from_slice(critic.forward(
-                &rollout.terminal_global_state,
-                rows,
-                &mut self.critic_ws,
-            ));
-            self.bootstrap_values.clear();
-            self.bootstrap_values.extend_from_slice(critic.forward(
-                &rollout.bootstrap_global_state,
-                e_count,
-                &mut self.critic_ws,
-            ));
+            self.critic_values(agent, rollout);
             self.done.clear();
             self.done.extend((0..rows).map(|i| rollout.done(i)));
-            self.next_values.clear();
-            for i in 0..rows {
-                let (t, e) = (i / e_count, i % e_count);
-                let v = if rollout.done(i) {
-                    // Terminated rows ignore it; truncated rows bootstrap from where they ended.
-                    self.terminal_values[i]
-                } else if t + 1 == rollout.steps {
-                    self.bootstrap_values[e]
-                } else {
-                    self.values[i + e_count]
-                };
-                self.next_values.push(v);
-            }
+            next_values(
+                shape,
+                CriticValues {
+                    values: &self.values,
+                    terminal_values: &self.terminal_values,
+                    bootstrap: &self.bootstrap_values,
+                },
+                &self.done,
+                &mut self.next_values,
+            );
             self.advantages.resize(rows, 0.0);
             self.returns.resize(rows, 0.0);
             // With `time_limit = terminal` every episode end stops the bootstrap.
@@ -282,15 +304,13 @@ impl Mappo {
                 &mut self.advantages,
                 &mut self.returns,
             );
-            for i in 0..rows {
-                let k = i * n + agent;
-                b.obs.extend_from_slice(&rollout.obs[k * o..(k + 1) * o]);
-                b.actions.push(rollout.actions[k]);
-                b.log_probs.push(rollout.log_probs[k]);
-            }
-            b.global.extend_from_slice(&rollout.global_state);
-            b.advantages.extend_from_slice(&self.advantages);
-            b.returns.extend_from_slice(&self.returns);
+            append_agent_rows(
+                &mut self.batch,
+                rollout,
+                agent,
+                &self.advantages,
+                &self.returns,
+            );
         }
     }
 }

@@ -4,11 +4,11 @@
 //! publish → checkpoint.
 
 use crate::collect::{ShareCollector, Shares};
+use crate::discriminator_client::{DiscriminatorClient, ShapingError};
 use crate::ingest::{IngestError, IngestOptions, IngestServer, IngestStartError};
 use crate::metrics::{IterationMetrics, MetricsError, MetricsWriter};
 use crate::report::{LearnerReport, LoopCounts};
 use crate::run_dir::RunDir;
-use crate::discriminator_client::{DiscriminatorClient, ShapingError};
 use crate::trainer::{Trainer, TrainerError};
 use pegmarl_core::config::{ConfigError, RunConfig};
 use pegmarl_core::env::{EnvError, scenario_spec_with};
@@ -202,7 +202,13 @@ fn run_blocking(
             break;
         };
         collector.used(&shares);
-        record(&mut metrics, &mut row, &shares, &config, options.progress_json)?;
+        record(
+            &mut metrics,
+            &mut row,
+            &shares,
+            &config,
+            options.progress_json,
+        )?;
         // After the last iteration no actor needs new weights: publishing them would only make
         // actors collect a share nobody trains on.
         if !trainer.finished() {
@@ -291,7 +297,8 @@ impl Links {
         let node = TransportNode::create(&config.transport, config.actors.count, "learner")?;
         let version = trainer.iteration();
         let weights_len = trainer.policy_weights().len();
-        let mut endpoint = LearnerEndpoint::create(&node, max_dims, version..=version, weights_len)?;
+        let mut endpoint =
+            LearnerEndpoint::create(&node, max_dims, version..=version, weights_len)?;
         let remote = match grpc {
             Some(listener) => Some(IngestServer::start(
                 handle,

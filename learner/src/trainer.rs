@@ -4,9 +4,9 @@
 //! The learner process feeds it rollouts received over iceoryx2; tests and experiments may feed
 //! it rollouts collected in-process — the training code is the same.
 
+use crate::discriminator_client::{DiscriminatorClient, DiscriminatorStats, ShapingError};
 use crate::mappo::{Mappo, TrainRewards};
 use crate::metrics::IterationMetrics;
-use crate::discriminator_client::{DiscriminatorClient, DiscriminatorStats, ShapingError};
 use pegmarl_core::checkpoint::{Checkpoint, CheckpointError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::{EnvError, ScenarioSpec, scenario_spec_with};

@@ -27,15 +27,15 @@ mod learner;
 mod node;
 mod policy;
 mod remote;
+pub mod rollout_chunk;
 mod trajectory;
 mod wake;
-pub mod rollout_chunk;
 
 pub use chunk::{
     CHUNK_HEADER_BYTES, CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader,
     ChunkLayout, ChunkRejected, ChunkSections, ChunkSectionsMut, ChunkView, Done, EpisodeSummary,
-    ExpectedChunks, LayoutError, MAX_CHUNK_ELEMENTS, MAX_NUM_ACTIONS, RejectKind, Section,
-    payload_from_le_bytes, payload_to_le_bytes, run_id_hash,
+    ExpectedChunks, LayoutError, MAX_CHUNK_ELEMENTS, MAX_NUM_ACTIONS, OutgoingChunk, RejectKind,
+    Section, payload_from_le_bytes, payload_to_le_bytes, run_id_hash,
 };
 pub use counters::{ActorCounters, PublisherCounters, ReceiverCounters};
 pub use error::TransportError;

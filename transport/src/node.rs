@@ -3,10 +3,10 @@
 use super::Ipc;
 use super::chunk::run_id_hash;
 use super::error::TransportError;
-use pegmarl_core::config::TransportConfig;
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::prelude::{FileName, NodeName, SemanticString, ServiceName, SignalHandlingMode};
+use pegmarl_core::config::TransportConfig;
 
 /// Names of the four services of one run (DESIGN §4).
 #[derive(Debug, Clone, PartialEq, Eq)]

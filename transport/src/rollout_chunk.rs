@@ -2,8 +2,8 @@
 //! (`docs/TRANSPORT.md`): the actor writes its rollout into a chunk payload, the learner reads a
 //! validated chunk back into a rollout.
 
-use pegmarl_core::rollout::{EpisodeStats, Rollout};
 use crate::{ChunkDims, ChunkLayout, ChunkView, Done, EpisodeSummary, LayoutError};
+use pegmarl_core::rollout::{EpisodeStats, Rollout};
 
 /// The header's episode summary of a rollout's ended episodes (counts saturate at `u32`).
 impl From<&EpisodeStats> for EpisodeSummary {

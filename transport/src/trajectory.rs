@@ -14,7 +14,7 @@
 use super::Ipc;
 use super::chunk::{
     ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected, ChunkView, EpisodeSummary,
-    ExpectedChunks, header_is_ours,
+    ExpectedChunks, OutgoingChunk, header_is_ours,
 };
 use super::counters::{PublisherCounters, ReceiverCounters};
 use super::error::TransportError;
@@ -190,25 +190,25 @@ impl TrajectoryPublisher {
         policy_version: u64,
         flags: ChunkFlags,
     ) -> Result<u64, TransportError> {
-        self.publish_with_summary(
+        self.publish_chunk(OutgoingChunk {
             steps_per_env,
             payload,
             policy_version,
             flags,
-            EpisodeSummary::default(),
-        )
+            summary: EpisodeSummary::default(),
+        })
     }
 
-    /// [`Self::publish`] with the outcomes of the episodes that ended inside the chunk in its
-    /// header.
-    pub fn publish_with_summary(
-        &mut self,
-        steps_per_env: u32,
-        payload: &[f32],
-        policy_version: u64,
-        flags: ChunkFlags,
-        summary: EpisodeSummary,
-    ) -> Result<u64, TransportError> {
+    /// [`Self::publish`] of a whole [`OutgoingChunk`], with the outcomes of the episodes that
+    /// ended inside it in its header.
+    pub fn publish_chunk(&mut self, chunk: OutgoingChunk<'_>) -> Result<u64, TransportError> {
+        let OutgoingChunk {
+            steps_per_env,
+            payload,
+            policy_version,
+            flags,
+            summary,
+        } = chunk;
         let layout = self.layout_for(steps_per_env)?;
         if payload.len() != layout.total_len() {
             return Err(TransportError::PayloadLength {

@@ -6,9 +6,9 @@ use clap::Args;
 use pegmarl_core::checkpoint::Checkpoint;
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::{scenario_spec, scenario_spec_with};
-use pegmarl_nn::Mlp;
 use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_core::rollout::{EpisodeStats, Rollout, RolloutWorker};
+use pegmarl_nn::Mlp;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `pegmarl eval`.

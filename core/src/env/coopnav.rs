@@ -18,8 +18,8 @@
 //!   `±env.coopnav.personal.start_noise` (0.2) per axis of the fixed start, drawn from the env's
 //!   seeded RNG (the joint scenario has no randomness: its seed has no effect).
 
-use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec};
 use super::output::{StepOutput, env_rngs};
+use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec};
 use crate::config::{CoopNavConfig, PersonalTask};
 use rand::Rng;
 use rand_xoshiro::Xoshiro256PlusPlus;

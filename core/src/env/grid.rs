@@ -16,8 +16,8 @@
 //! lava and door sets of a step are single `u128` bitmasks; moves come from a precomputed
 //! `cell × action → cell` table. Nothing is allocated per step.
 
-use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec};
 use super::output::{StepOutput, env_rngs};
+use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec};
 use rand::RngCore;
 use rand_xoshiro::Xoshiro256PlusPlus;
 

@@ -48,9 +48,9 @@ pub use expert::{
     ExpertRollout, GridExpert, IndependentExpertReport, evaluate_independent_experts,
     rollout_expert,
 };
+pub use output::StepOutput;
 pub use registry::{
     make_vec_env, make_vec_env_with, scenario_names, scenario_spec, scenario_spec_with,
 };
 pub use spec::{EnvError, ScenarioKind, ScenarioSpec};
-pub use output::StepOutput;
 pub use vec::{Snapshot, VecEnv};

@@ -10,8 +10,8 @@
 //!
 //! `next_values[t*E+e]` is `V(s_{t+1})` of the transition at row `(t, e)`: the next row's value
 //! inside an episode, the bootstrap value after the last step, or the value of the final state
-//! at a truncation (rows that terminated ignore it). [`next_values_within_rollout`] builds it
-//! when no final-state values are at hand.
+//! at a truncation (rows that terminated ignore it). [`next_values`] builds it; training and the
+//! tests go through that one function.
 
 /// Discount and GAE λ.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -96,32 +96,43 @@ pub fn gae(
     }
 }
 
-/// `next_values` for a rollout whose only extra values are the bootstrap values `V(s_T)` after the
-/// last step (one per env): inside the rollout the next row's value, after the last step the
-/// bootstrap. At a truncation inside the rollout the next row starts a new episode, so the
-/// truncated row falls back to its own value `V(s_t)` (a neutral bootstrap) — supply real
-/// final-state values instead where the caller has them.
-pub fn next_values_within_rollout(
+/// The values a rollout's critic gave, from which [`next_values`] picks `V(s_{t+1})` per row.
+#[derive(Debug, Clone, Copy)]
+pub struct CriticValues<'a> {
+    /// `V(s_t)` of every row.
+    pub values: &'a [f32],
+    /// `V` of the state reached where an episode ended in the row (before the reset); read only
+    /// where `done`.
+    pub terminal_values: &'a [f32],
+    /// `V(s_T)` after the last step, one per env.
+    pub bootstrap: &'a [f32],
+}
+
+/// `next_values` of every row, the rule training uses: where the episode ended in the row, the
+/// value of the state it reached (terminated rows ignore it; truncated rows bootstrap from it);
+/// else after the last step the bootstrap value; else the next row's value.
+pub fn next_values(
     shape: RolloutShape,
-    values: &[f32],
+    critic: CriticValues<'_>,
     done: &[bool],
-    bootstrap: &[f32],
-    next_values: &mut [f32],
+    next_values: &mut Vec<f32>,
 ) {
     let e_count = shape.num_envs;
-    assert_eq!(bootstrap.len(), e_count, "one bootstrap value per env");
-    for t in 0..shape.steps {
-        for e in 0..e_count {
-            let i = t * e_count + e;
-            next_values[i] = if t + 1 == shape.steps {
-                bootstrap[e]
-            } else if done[i] {
-                values[i]
-            } else {
-                values[i + e_count]
-            };
+    assert_eq!(
+        critic.bootstrap.len(),
+        e_count,
+        "one bootstrap value per env"
+    );
+    next_values.clear();
+    next_values.extend((0..shape.rows()).map(|i| {
+        if done[i] {
+            critic.terminal_values[i]
+        } else if i / e_count + 1 == shape.steps {
+            critic.bootstrap[i % e_count]
+        } else {
+            critic.values[i + e_count]
         }
-    }
+    }));
 }
 
 #[cfg(test)]
@@ -145,8 +156,13 @@ mod tests {
         };
         let values = [0.5, 1.0, 1.5];
         let done = [false, true, false];
-        let mut next_values = [0.0; 3];
-        next_values_within_rollout(shape, &values, &done, &[2.0], &mut next_values);
+        let mut next_values = Vec::new();
+        let critic = CriticValues {
+            values: &values,
+            terminal_values: &[0.0; 3],
+            bootstrap: &[2.0],
+        };
+        super::next_values(shape, critic, &done, &mut next_values);
         let (mut adv, mut ret) = ([0.0; 3], [0.0; 3]);
         gae(
             shape,
@@ -226,8 +242,13 @@ mod tests {
         let mut done = vec![false; steps];
         done[3] = true;
         let terminated = done.clone();
-        let mut next_values = vec![0.0; steps];
-        next_values_within_rollout(shape, &values, &done, &[0.4], &mut next_values);
+        let mut next_values = Vec::new();
+        let critic = CriticValues {
+            values: &values,
+            terminal_values: &values,
+            bootstrap: &[0.4],
+        };
+        super::next_values(shape, critic, &done, &mut next_values);
         let (mut adv, mut ret) = (vec![0.0; steps], vec![0.0; steps]);
         gae(
             shape,

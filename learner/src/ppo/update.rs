@@ -96,6 +96,38 @@ pub struct UpdateStats {
     pub explained_variance: f32,
 }
 
+impl UpdateStats {
+    /// Every statistic, in field order: the one list that sums and means go through.
+    fn fields_mut(&mut self) -> [&mut f32; 8] {
+        [
+            &mut self.policy_loss,
+            &mut self.value_loss,
+            &mut self.entropy,
+            &mut self.approx_kl,
+            &mut self.clip_fraction,
+            &mut self.policy_grad_norm,
+            &mut self.critic_grad_norm,
+            &mut self.explained_variance,
+        ]
+    }
+
+    /// Adds `other` field by field.
+    pub fn add(&mut self, other: &UpdateStats) {
+        let mut other = *other;
+        for (a, b) in self.fields_mut().into_iter().zip(other.fields_mut()) {
+            *a += *b;
+        }
+    }
+
+    /// Every field divided by `n` (a mean from a sum).
+    pub fn divided(mut self, n: f32) -> UpdateStats {
+        for v in self.fields_mut() {
+            *v /= n;
+        }
+        self
+    }
+}
+
 /// Reusable buffers of an update, so repeated iterations do not reallocate.
 #[derive(Debug, Default)]
 pub struct UpdateWorkspace {
@@ -171,8 +203,8 @@ pub fn ppo_update(
     ws.scratch.resize(k, 0.0);
     ws.policy_grads.resize(nets.policy.num_params(), 0.0);
     ws.critic_grads.resize(nets.critic.num_params(), 0.0);
+    let mut sum = UpdateStats::default();
     let mut steps = 0u32;
-
     for _epoch in 0..config.epochs {
         ws.order.shuffle(rng);
         for mb in 0..minibatches {
@@ -186,85 +218,88 @@ pub fn ppo_update(
             if config.normalize_advantages {
                 normalize_advantages(&mut ws.mb_advantages, 1e-8);
             }
-
-            // Actor: logits → clipped surrogate + entropy → backward.
-            ws.logits.clear();
-            ws.logits.extend_from_slice(nets.policy.forward(
-                &ws.mb_obs,
-                mb_rows,
-                &mut ws.policy_ws,
-            ));
-            ws.grad_logits.resize(mb_rows * k, 0.0);
-            let p = policy_loss(
-                PolicyBatch {
-                    logits: &ws.logits,
-                    num_actions: k,
-                    actions: &ws.mb_actions,
-                    old_log_probs: &ws.mb_old_log_probs,
-                    advantages: &ws.mb_advantages,
-                },
-                params,
-                &mut ws.grad_logits,
-                &mut ws.scratch,
-            );
-            ws.policy_grads.fill(0.0);
-            nets.policy.backward(
-                &mut ws.policy_ws,
-                &ws.grad_logits,
-                &mut ws.policy_grads,
-                None,
-            );
-
-            // Critic: value loss → backward.
-            ws.values.clear();
-            ws.values.extend_from_slice(nets.critic.forward(
-                &ws.mb_global,
-                mb_rows,
-                &mut ws.critic_ws,
-            ));
-            ws.grad_values.resize(mb_rows, 0.0);
-            let v = value_loss(
-                &ws.values,
-                &ws.mb_returns,
-                config.value_coef as f32,
-                &mut ws.grad_values,
-            );
-            ws.critic_grads.fill(0.0);
-            nets.critic.backward(
-                &mut ws.critic_ws,
-                &ws.grad_values,
-                &mut ws.critic_grads,
-                None,
-            );
-
-            // Clip each network's gradient to the global norm, then Adam.
-            let max_norm = config.max_grad_norm as f32;
-            let pn = clip_grad_norm(&mut [ws.policy_grads.as_mut_slice()], max_norm);
-            let cn = clip_grad_norm(&mut [ws.critic_grads.as_mut_slice()], max_norm);
-            nets.policy_opt
-                .step(nets.policy.params_mut(), &ws.policy_grads);
-            nets.critic_opt
-                .step(nets.critic.params_mut(), &ws.critic_grads);
-
-            stats.policy_loss += p.loss;
-            stats.entropy += p.entropy;
-            stats.approx_kl += p.approx_kl;
-            stats.clip_fraction += p.clip_fraction;
-            stats.value_loss += v;
-            stats.policy_grad_norm += pn;
-            stats.critic_grad_norm += cn;
+            sum.add(&minibatch_step(nets, ws, mb_rows, params, config));
             steps += 1;
         }
     }
-    let n = steps.max(1) as f32;
-    stats.policy_loss /= n;
-    stats.value_loss /= n;
-    stats.entropy /= n;
-    stats.approx_kl /= n;
-    stats.clip_fraction /= n;
-    stats.policy_grad_norm /= n;
-    stats.critic_grad_norm /= n;
+    let explained_variance = stats.explained_variance;
+    stats = sum.divided(steps.max(1) as f32);
+    stats.explained_variance = explained_variance;
     stats
+}
+
+/// One PPO step on the gathered minibatch: actor (logits → clipped surrogate + entropy →
+/// backward), critic (value loss → backward), each gradient clipped to the global norm, then
+/// Adam. Returns the step's statistics (explained variance left at 0).
+fn minibatch_step(
+    nets: &mut AgentNets,
+    ws: &mut UpdateWorkspace,
+    mb_rows: usize,
+    params: PolicyLossParams,
+    config: &PpoConfig,
+) -> UpdateStats {
+    let k = nets.policy.output_dim();
+    ws.logits.clear();
+    ws.logits
+        .extend_from_slice(nets.policy.forward(&ws.mb_obs, mb_rows, &mut ws.policy_ws));
+    ws.grad_logits.resize(mb_rows * k, 0.0);
+    let p = policy_loss(
+        PolicyBatch {
+            logits: &ws.logits,
+            num_actions: k,
+            actions: &ws.mb_actions,
+            old_log_probs: &ws.mb_old_log_probs,
+            advantages: &ws.mb_advantages,
+        },
+        params,
+        &mut ws.grad_logits,
+        &mut ws.scratch,
+    );
+    ws.policy_grads.fill(0.0);
+    nets.policy.backward(
+        &mut ws.policy_ws,
+        &ws.grad_logits,
+        &mut ws.policy_grads,
+        None,
+    );
+
+    ws.values.clear();
+    ws.values.extend_from_slice(
+        nets.critic
+            .forward(&ws.mb_global, mb_rows, &mut ws.critic_ws),
+    );
+    ws.grad_values.resize(mb_rows, 0.0);
+    let v = value_loss(
+        &ws.values,
+        &ws.mb_returns,
+        config.value_coef as f32,
+        &mut ws.grad_values,
+    );
+    ws.critic_grads.fill(0.0);
+    nets.critic.backward(
+        &mut ws.critic_ws,
+        &ws.grad_values,
+        &mut ws.critic_grads,
+        None,
+    );
+
+    let max_norm = config.max_grad_norm as f32;
+    let pn = clip_grad_norm(&mut [ws.policy_grads.as_mut_slice()], max_norm);
+    let cn = clip_grad_norm(&mut [ws.critic_grads.as_mut_slice()], max_norm);
+    nets.policy_opt
+        .step(nets.policy.params_mut(), &ws.policy_grads);
+    nets.critic_opt
+        .step(nets.critic.params_mut(), &ws.critic_grads);
+    UpdateStats {
+        policy_loss: p.loss,
+        value_loss: v,
+        entropy: p.entropy,
+        approx_kl: p.approx_kl,
+        clip_fraction: p.clip_fraction,
+        policy_grad_norm: pn,
+        critic_grad_norm: cn,
+        explained_variance: 0.0,
+    }
 }
 
 fn gather_minibatch(

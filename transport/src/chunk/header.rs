@@ -265,3 +265,20 @@ pub fn run_id_hash(run_id: &str) -> u64 {
         .bytes()
         .fold(OFFSET, |h, b| (h ^ u64::from(b)).wrapping_mul(PRIME))
 }
+
+/// One chunk as an actor sends it, on either route (iceoryx2 or gRPC): the payload laid out for
+/// `steps_per_env` steps, the policy version it was collected with, its flags and the episode
+/// summary its header carries.
+#[derive(Debug, Clone, Copy)]
+pub struct OutgoingChunk<'a> {
+    /// Steps per env the payload is laid out for.
+    pub steps_per_env: u32,
+    /// The payload, in wire order.
+    pub payload: &'a [f32],
+    /// Version of the weights the chunk was collected with.
+    pub policy_version: u64,
+    /// Header flags.
+    pub flags: ChunkFlags,
+    /// Outcomes of the episodes that ended inside the chunk.
+    pub summary: EpisodeSummary,
+}

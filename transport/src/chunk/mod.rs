@@ -14,9 +14,9 @@
 
 mod header;
 mod layout;
-mod validate;
 #[cfg(test)]
 mod tests;
+mod validate;
 
 pub use header::*;
 pub use layout::*;

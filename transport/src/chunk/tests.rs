@@ -1,7 +1,7 @@
 //! Golden offsets, round trips and every rejection of the chunk format.
 
-use super::*;
 use super::validate::all_finite;
+use super::*;
 use std::mem::{offset_of, size_of};
 
 /// lava-4: 4 agents, global state = all positions (8), policy obs = global state,

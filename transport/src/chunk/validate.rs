@@ -17,7 +17,6 @@ pub struct ExpectedChunks {
     pub policy_versions: RangeInclusive<u64>,
 }
 
-
 /// The kind of a [`ChunkRejected`], for counting.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum RejectKind {

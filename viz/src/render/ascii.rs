@@ -5,7 +5,9 @@
 //! square `[-1.2, 1.2]²` on a 48 × 24 character raster, `#` wall, `*` landmark, digits agents.
 
 use super::scene::COOPNAV_EXTENT;
-use pegmarl_core::env::coopnav::{CoopNavSnapshot, LANDMARKS, WALL_CENTER, WALL_HEIGHT, WALL_WIDTH};
+use pegmarl_core::env::coopnav::{
+    CoopNavSnapshot, LANDMARKS, WALL_CENTER, WALL_HEIGHT, WALL_WIDTH,
+};
 use pegmarl_core::env::grid::{GridLayout, GridSnapshot};
 use std::fmt::Write;
 

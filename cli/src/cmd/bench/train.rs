@@ -31,12 +31,12 @@ use pegmarl_actor::grpc::GrpcLink;
 use pegmarl_core::config::{RunConfig, TransportConfig};
 use pegmarl_core::env::scenario_spec;
 use pegmarl_core::mode::Mode;
-use pegmarl_transport::{
-    CHUNK_HEADER_BYTES, ChunkDims, ChunkFlags, ChunkLayout, EpisodeSummary, LearnerEndpoint,
-    TrajectoryPublisher, TransportNode,
-};
 use pegmarl_learner::ingest::{IngestOptions, IngestServer};
 use pegmarl_learner::metrics::IterationMetrics;
+use pegmarl_transport::{
+    CHUNK_HEADER_BYTES, ChunkDims, ChunkFlags, ChunkLayout, EpisodeSummary, LearnerEndpoint,
+    OutgoingChunk, TrajectoryPublisher, TransportNode,
+};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::hint::black_box;
@@ -310,13 +310,7 @@ fn iceoryx2_deliveries(
     let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
     let mut actor = TrajectoryPublisher::create(&node, 0, dims)?;
     let times = time_deliveries(&mut learner, deliveries, "iceoryx2", || {
-        actor.publish_with_summary(
-            dims.steps_per_env,
-            payload,
-            0,
-            ChunkFlags::END_OF_SHARE,
-            EpisodeSummary::default(),
-        )?;
+        actor.publish_chunk(end_of_share(dims, payload))?;
         Ok(())
     })?;
     let c = learner.trajectories().counters();
@@ -355,13 +349,7 @@ fn grpc_deliveries(
     let url = format!("http://{}", server.local_addr());
     let mut link = GrpcLink::connect(runtime.handle(), &config, &url, 0, dims, 1)?;
     let times = time_deliveries(&mut learner, deliveries, "grpc", || {
-        link.publish(
-            dims.steps_per_env,
-            payload,
-            0,
-            ChunkFlags::END_OF_SHARE,
-            EpisodeSummary::default(),
-        )?;
+        link.publish(end_of_share(dims, payload))?;
         Ok(())
     })?;
     let forwarded = link.close();
@@ -374,6 +362,17 @@ fn grpc_deliveries(
         c.accepted
     );
     Ok(times)
+}
+
+/// A whole share of policy version 0, as the benchmarked actors send it.
+fn end_of_share(dims: ChunkDims, payload: &[f32]) -> OutgoingChunk<'_> {
+    OutgoingChunk {
+        steps_per_env: dims.steps_per_env,
+        payload,
+        policy_version: 0,
+        flags: ChunkFlags::END_OF_SHARE,
+        summary: EpisodeSummary::default(),
+    }
 }
 
 #[cfg(test)]

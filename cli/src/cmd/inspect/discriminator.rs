@@ -5,9 +5,9 @@ use anyhow::Context;
 use clap::Args;
 use pegmarl_core::env::grid::{ACTION_NAMES, GridLayout};
 use pegmarl_core::mode::Mode;
+use pegmarl_discriminator::inspect::{AgentMaps, CellMaps, RunDiscriminators};
 use pegmarl_viz::render::figure::{ColourBar, Figure, Panel};
 use pegmarl_viz::render::heatmap::grid_panel;
-use pegmarl_discriminator::inspect::{AgentMaps, CellMaps, RunDiscriminators};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 

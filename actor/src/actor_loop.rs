@@ -1,0 +1,225 @@
+//! One actor's state across iterations and the steps of its loop: wait for newer weights →
+//! collect a share → deliver it as one chunk (retrying while no learner takes it) → record.
+
+use crate::link::{Link, LinkError};
+use crate::{ActorError, ActorReport};
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::env::{ScenarioSpec, scenario_spec_with};
+use pegmarl_core::policy::{ActionSelection, PolicySet};
+use pegmarl_core::rollout::{Rollout, RolloutWorker};
+use pegmarl_nn::MlpSpec;
+use pegmarl_transport::{
+    ChunkFlags, EpisodeSummary, OutgoingChunk, PolicyStamp, TransportError, rollout_chunk,
+};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long one wait for new weights blocks before the stop flag is checked again.
+const STOP_CHECK: Duration = Duration::from_millis(200);
+
+/// Shortest wait for weights after which an actor subscribes again.
+const RESUBSCRIBE_MIN: Duration = Duration::from_secs(1);
+
+/// How a share's delivery ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Delivery {
+    /// A learner took the chunk.
+    Taken,
+    /// The actor was stopped while no learner took it.
+    Stopped,
+}
+
+/// An actor between iterations: its environments, rollout buffer, policies and link.
+pub(crate) struct ActorLoop<'a> {
+    config: &'a RunConfig,
+    actor_id: u32,
+    spec: ScenarioSpec,
+    mlp: MlpSpec,
+    worker: RolloutWorker,
+    rollout: Rollout,
+    link: Link,
+    policies: Option<PolicySet>,
+    payload: Vec<f32>,
+    /// The weights the last share was collected with: the actor collects again for newer ones,
+    /// or for any from a restarted learner (which waits for a share of its checkpoint's
+    /// version, possibly one this actor already delivered to its predecessor).
+    last_used: Option<PolicyStamp>,
+    /// A subscriber that joined while the learner was being created can miss its hand-over of
+    /// the weights; one that has waited this long without any re-subscribes (a new join
+    /// announcement the learner answers).
+    resubscribe_after: Duration,
+    waiting_since: Instant,
+    pub(crate) report: ActorReport,
+}
+
+impl<'a> ActorLoop<'a> {
+    /// Validates the config and actor id, builds the envs (seeded per actor) and opens the link.
+    pub(crate) fn start(
+        config: &'a RunConfig,
+        actor_id: u32,
+        runtime: Option<&tokio::runtime::Handle>,
+    ) -> Result<Self, ActorError> {
+        config.validate()?;
+        if actor_id >= config.actors.count {
+            return Err(ActorError::ActorId {
+                id: actor_id,
+                count: config.actors.count,
+            });
+        }
+        let spec = scenario_spec_with(&config.scenario, &config.env)?;
+        let envs = config.actors.envs_per_actor as usize;
+        let steps = config.share_steps_per_env();
+        // Every actor explores differently; a restarted actor continues with fresh episodes.
+        let seed = config
+            .seed
+            .wrapping_mul(0x9e37_79b9)
+            .wrapping_add(u64::from(actor_id));
+        let worker = RolloutWorker::with_env(&config.scenario, &config.env, envs, seed)?;
+        let rollout = Rollout::new(&spec, envs, steps);
+        let mlp = config.ppo.policy_spec(spec.obs_dim, spec.num_actions);
+        let num_params = spec.num_agents * mlp.num_params();
+        let max_dims = rollout_chunk::dims_of(&rollout, spec.num_actions);
+        let link = Link::open(config, actor_id, max_dims, num_params, runtime)?;
+        tracing::info!(actor_id, scenario = %config.scenario, envs, steps_per_env = steps, route = link.route(), "actor started");
+        Ok(ActorLoop {
+            config,
+            actor_id,
+            spec,
+            mlp,
+            worker,
+            rollout,
+            link,
+            policies: None,
+            payload: Vec::new(),
+            last_used: None,
+            resubscribe_after: Duration::from_millis(config.transport.actor_timeout_ms)
+                .max(RESUBSCRIBE_MIN),
+            waiting_since: Instant::now(),
+            report: ActorReport::default(),
+        })
+    }
+
+    /// Waits up to [`STOP_CHECK`] for weights newer than the last share's and loads them into
+    /// the policies; `None` when none came (after re-subscribing if the wait grew too long).
+    pub(crate) fn wait_for_weights(&mut self) -> Result<Option<PolicyStamp>, ActorError> {
+        let Some((stamp, weights)) = self
+            .link
+            .wait_for_newer(self.last_used.as_ref(), STOP_CHECK)?
+        else {
+            self.resubscribe_if_waited_too_long()?;
+            return Ok(None);
+        };
+        match self.policies.as_mut() {
+            Some(p) => p.set_weights(weights)?,
+            None => {
+                self.policies = Some(PolicySet::from_weights(
+                    &self.mlp,
+                    self.spec.num_agents,
+                    weights,
+                )?)
+            }
+        }
+        Ok(Some(stamp))
+    }
+
+    /// Before the first weights the learner answers within a second; afterwards an iteration
+    /// may legitimately take up to the actor timeout.
+    fn resubscribe_if_waited_too_long(&mut self) -> Result<(), ActorError> {
+        let patience = if self.policies.is_none() {
+            RESUBSCRIBE_MIN
+        } else {
+            self.resubscribe_after
+        };
+        if self.waiting_since.elapsed() >= patience {
+            if self.link.resubscribe()? {
+                // The run id and scenario say which services it listens to: an actor started
+                // with another run's config waits here forever.
+                tracing::warn!(
+                    actor_id = self.actor_id,
+                    run_id = %self.config.transport.run_id,
+                    scenario = %self.config.scenario,
+                    last_policy_version = self.last_used.map(|s| s.version),
+                    "no weights for a while, subscribed again"
+                );
+            }
+            self.waiting_since = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Collects one share with the loaded policies into the chunk payload.
+    pub(crate) fn collect(&mut self) -> Result<(), ActorError> {
+        let policies = self
+            .policies
+            .as_mut()
+            .expect("weights loaded before collect");
+        self.worker
+            .collect(policies, ActionSelection::Sample, &mut self.rollout)?;
+        rollout_chunk::write_payload(
+            &self.rollout,
+            self.spec.num_actions,
+            self.worker.current_obs(),
+            &mut self.payload,
+        )?;
+        Ok(())
+    }
+
+    /// Publishes the share as one chunk; retries while no learner listens (it may be
+    /// restarting) and gives up only on stop.
+    pub(crate) fn deliver(
+        &mut self,
+        version: u64,
+        stop: &AtomicBool,
+    ) -> Result<Delivery, ActorError> {
+        let chunk = OutgoingChunk {
+            steps_per_env: self.config.share_steps_per_env() as u32,
+            payload: &self.payload,
+            policy_version: version,
+            flags: ChunkFlags::END_OF_SHARE,
+            summary: EpisodeSummary::from(&self.rollout.episodes),
+        };
+        let mut warned = false;
+        loop {
+            match self.link.publish(chunk) {
+                Ok(_) => return Ok(Delivery::Taken),
+                Err(err) if err.is_retryable() && !stop.load(Ordering::Relaxed) => {
+                    if !warned {
+                        tracing::warn!(actor_id = self.actor_id, policy_version = version, error = %err, "chunk not delivered, retrying until a learner takes it");
+                        warned = true;
+                    }
+                    if matches!(
+                        err,
+                        LinkError::Transport(TransportError::NotDelivered { .. })
+                    ) {
+                        // No learner at all: block until one publishes (a restarted learner
+                        // does so right after subscribing) instead of spinning on `send`.
+                        self.link.wait_for_learner(STOP_CHECK)?;
+                    }
+                }
+                Err(err) if err.is_retryable() => return Ok(Delivery::Stopped),
+                Err(err) => return Err(err.into()),
+            }
+        }
+    }
+
+    /// Records a delivered share collected with `stamp`'s weights.
+    pub(crate) fn delivered(&mut self, stamp: PolicyStamp) {
+        self.report.chunks_published = self.link.published();
+        self.report.env_steps += self.rollout.rows() as u64;
+        self.report.last_policy_version = Some(stamp.version);
+        self.last_used = Some(stamp);
+        self.waiting_since = Instant::now();
+    }
+
+    /// Closes the link; the actor's report.
+    pub(crate) fn finish(self) -> ActorReport {
+        self.link.close();
+        tracing::info!(
+            actor_id = self.actor_id,
+            chunks_published = self.report.chunks_published,
+            env_steps = self.report.env_steps,
+            "actor stopped"
+        );
+        self.report
+    }
+}
