@@ -1,0 +1,156 @@
+//! The run's child processes: spawning this executable with a subcommand and a log file,
+//! stopping it with SIGINT and a grace period, and reading what it announces on stdout (the
+//! discriminator's address, the learner's gRPC URL) or quoting its log in an error.
+
+use anyhow::{Context, bail};
+use std::path::Path;
+use std::process::Stdio;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+
+/// A spawned child process with a name for messages.
+pub(super) struct Proc {
+    pub(super) name: String,
+    pub(super) child: Child,
+}
+
+impl Proc {
+    pub(super) fn interrupt(&self) {
+        if let Some(pid) = self.child.id() {
+            // SAFETY: kill(2) with a pid we spawned and a valid signal number.
+            unsafe {
+                libc::kill(pid as libc::pid_t, libc::SIGINT);
+            }
+        }
+    }
+
+    pub(super) async fn stop(mut self, grace: Duration) -> anyhow::Result<String> {
+        self.interrupt();
+        match tokio::time::timeout(grace, self.child.wait()).await {
+            Ok(status) => {
+                let status = status.with_context(|| format!("waiting for {}", self.name))?;
+                if !status.success() {
+                    bail!("{} exited with {status}", self.name);
+                }
+            }
+            Err(_) => {
+                self.child.kill().await.ok();
+                bail!(
+                    "{} did not stop within {grace:?} after SIGINT and was killed",
+                    self.name
+                );
+            }
+        }
+        let mut out = String::new();
+        if let Some(mut stdout) = self.child.stdout.take() {
+            use tokio::io::AsyncReadExt;
+            stdout.read_to_string(&mut out).await.ok();
+        }
+        Ok(out)
+    }
+}
+
+pub(super) fn spawn(
+    exe: &Path,
+    name: &str,
+    args: &[String],
+    logs: &Path,
+    stdout: bool,
+) -> anyhow::Result<Proc> {
+    let log = std::fs::File::create(logs.join(format!("{name}.log")))
+        .with_context(|| format!("creating log file for {name} in {}", logs.display()))?;
+    let child = Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(if stdout {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        })
+        .stderr(Stdio::from(log))
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| format!("starting {name}"))?;
+    Ok(Proc {
+        name: name.to_owned(),
+        child,
+    })
+}
+
+/// What to quote from a child's log in an error: its `Error:` report (without the
+/// backtrace a `RUST_BACKTRACE` environment adds), or else its last lines.
+pub(super) fn log_tail(logs: &Path, name: &str) -> String {
+    let path = logs.join(format!("{name}.log"));
+    let text = std::fs::read_to_string(&path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    let quoted = match lines.iter().rposition(|l| l.starts_with("Error: ")) {
+        Some(start) => lines[start..]
+            .iter()
+            .take_while(|l| !l.starts_with("Stack backtrace"))
+            .copied()
+            .collect::<Vec<_>>()
+            .join("\n"),
+        None => lines[lines.len().saturating_sub(5)..].join("\n"),
+    };
+    format!("{name} ({}):\n{}", path.display(), quoted.trim_end())
+}
+
+/// Reads the discriminator's bound address from the first line of its stdout (it prints it
+/// once listening, `--print-addr`).
+pub(super) async fn read_address(
+    discriminator: &mut Proc,
+    logs: &Path,
+    patience: Duration,
+) -> anyhow::Result<String> {
+    let stdout = discriminator
+        .child
+        .stdout
+        .take()
+        .context("discriminator stdout")?;
+    let mut lines = BufReader::new(stdout).lines();
+    match tokio::time::timeout(patience, lines.next_line()).await {
+        Ok(Ok(Some(line))) if !line.trim().is_empty() => Ok(line.trim().to_owned()),
+        Ok(_) => {
+            let _ = discriminator.child.wait().await;
+            bail!(
+                "the discriminator service exited before listening: {}",
+                log_tail(logs, "discriminator")
+            )
+        }
+        Err(_) => bail!(
+            "the discriminator service did not listen within {patience:?}: {}",
+            log_tail(logs, "discriminator")
+        ),
+    }
+}
+
+/// Reads the learner's stdout until its `{"grpc_addr": ...}` line; the URL actors connect to.
+pub(super) async fn read_grpc_url(
+    lines: &mut tokio::io::Lines<BufReader<tokio::process::ChildStdout>>,
+    logs: &Path,
+    patience: Duration,
+) -> anyhow::Result<String> {
+    let read = async {
+        while let Some(line) = lines.next_line().await? {
+            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
+                && let Some(addr) = v["grpc_addr"].as_str()
+            {
+                return Ok(Some(format!("http://{addr}")));
+            }
+        }
+        Ok::<_, std::io::Error>(None)
+    };
+    match tokio::time::timeout(patience, read).await {
+        Ok(Ok(Some(url))) => Ok(url),
+        Ok(Ok(None)) => bail!(
+            "the learner exited before serving grpc: {}",
+            log_tail(logs, "learner")
+        ),
+        Ok(Err(e)) => Err(e).context("reading the learner's output"),
+        Err(_) => bail!(
+            "the learner did not serve grpc within {patience:?}: {}",
+            log_tail(logs, "learner")
+        ),
+    }
+}

@@ -1,0 +1,293 @@
+//! One training run as local processes, step by step: write the run's config → start the
+//! discriminator service (not for mappo) → the learner → the actors → follow the learner's
+//! progress lines until it exits or Ctrl-C → stop the actors and the service → write
+//! `summary.json`.
+
+use super::children::{Proc, log_tail, read_address, read_grpc_url, spawn};
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use pegmarl_core::config::RunConfig;
+use pegmarl_learner::metrics::IterationMetrics;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, BufReader, Lines};
+use tokio::process::ChildStdout;
+
+/// How long a child may take to announce its address.
+const ANNOUNCE_PATIENCE: Duration = Duration::from_secs(60);
+
+/// How long a child may take to stop after SIGINT before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(30);
+
+/// What every child of the run is started with: this executable, the run's config file and
+/// the directory of their logs.
+struct RunFiles {
+    exe: PathBuf,
+    config: String,
+    logs: PathBuf,
+}
+
+impl RunFiles {
+    /// Creates `run_dir/logs/` and writes the run's `config.toml`.
+    fn prepare(config: &RunConfig, run_dir: &Path) -> anyhow::Result<RunFiles> {
+        let logs = run_dir.join("logs");
+        std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+        let config_path = run_dir.join("config.toml");
+        config
+            .write_toml(&config_path)
+            .with_context(|| format!("writing {}", config_path.display()))?;
+        Ok(RunFiles {
+            exe: std::env::current_exe().context("locating the pegmarl executable")?,
+            config: config_path.display().to_string(),
+            logs,
+        })
+    }
+
+    /// Spawns `subcommand --config <config.toml> <args>` with its stdout piped and stderr in
+    /// `logs/<name>.log`.
+    fn spawn(&self, name: &str, subcommand: &str, args: Vec<String>) -> anyhow::Result<Proc> {
+        let mut all = vec![subcommand.to_owned(), "--config".into(), self.config.clone()];
+        all.extend(args);
+        spawn(&self.exe, name, &all, &self.logs, true)
+    }
+}
+
+/// Starts the discriminator service (unless mode = mappo), the learner and
+/// `config.actors.count` actors as processes of this executable on `config` (already resolved:
+/// its run id and iceoryx2 prefix are the run's own), follows the learner's progress until it
+/// is done or Ctrl-C, stops everything and writes `summary.json` into `run_dir`. Returns the
+/// summary (learner and actor reports). `pegmarl train` and `pegmarl bench train` both launch
+/// runs through here. The last `grpc_actors` actors reach the learner over its gRPC ingest
+/// service on loopback instead of shared memory (the route of actors on other hosts).
+pub async fn launch(
+    config: &RunConfig,
+    run_dir: &Path,
+    resume: bool,
+    show_progress: bool,
+    grpc_actors: u32,
+) -> anyhow::Result<serde_json::Value> {
+    if grpc_actors > config.actors.count {
+        bail!(
+            "--grpc-actors {grpc_actors} exceeds actors.count = {}",
+            config.actors.count
+        );
+    }
+    let files = RunFiles::prepare(config, run_dir)?;
+    let discriminator = start_discriminator(&files, config, run_dir).await?;
+    let endpoint = discriminator.as_ref().map(|(_, e)| e.clone());
+    let (mut learner, mut lines) =
+        start_learner(&files, run_dir, endpoint, resume, grpc_actors > 0)?;
+    // The learner announces its gRPC address before it publishes the first weights.
+    let learner_grpc = if grpc_actors > 0 {
+        Some(read_grpc_url(&mut lines, &files.logs, ANNOUNCE_PATIENCE).await?)
+    } else {
+        None
+    };
+    let actors = start_actors(&files, config, learner_grpc.as_deref(), grpc_actors)?;
+    tracing::info!(run_dir = %run_dir.display(), scenario = %config.scenario, mode = %config.mode, actors = config.actors.count, "training started");
+
+    let progress = follow_progress(&mut learner, &mut lines, config, show_progress).await?;
+    let status = learner
+        .child
+        .wait()
+        .await
+        .context("waiting for the learner")?;
+    let actor_reports = stop_actors(actors).await;
+    if let Some((d, _)) = discriminator {
+        d.stop(STOP_GRACE).await?;
+    }
+    if !status.success() {
+        bail!(
+            "the learner exited with {status}: {}",
+            log_tail(&files.logs, "learner")
+        );
+    }
+    write_summary(run_dir, progress, actor_reports)
+}
+
+/// The discriminator service on an ephemeral loopback port, with its checkpoints in the run
+/// directory, and the endpoint the learner connects to; `None` for mappo.
+async fn start_discriminator(
+    files: &RunFiles,
+    config: &RunConfig,
+    run_dir: &Path,
+) -> anyhow::Result<Option<(Proc, String)>> {
+    if !config.mode.uses_discriminator() {
+        return Ok(None);
+    }
+    let mut args = vec![
+        "--bind".to_owned(),
+        "127.0.0.1:0".into(),
+        "--print-addr".into(),
+        "--checkpoint-dir".into(),
+        pegmarl_discriminator::persist::run_checkpoint_dir(run_dir)
+            .display()
+            .to_string(),
+    ];
+    match &config.demos {
+        Some(d) => args.extend(["--demos".to_owned(), d.display().to_string()]),
+        None => args.extend(["--bfs-demos".to_owned(), config.scenario.clone()]),
+    }
+    let mut p = files.spawn("discriminator", "discriminator", args)?;
+    let addr = read_address(&mut p, &files.logs, ANNOUNCE_PATIENCE).await?;
+    Ok(Some((p, format!("http://{addr}"))))
+}
+
+/// The learner, printing its metrics rows and final report as JSON lines (read by
+/// [`follow_progress`]); with `grpc`, serving its ingest on an ephemeral loopback port.
+fn start_learner(
+    files: &RunFiles,
+    run_dir: &Path,
+    endpoint: Option<String>,
+    resume: bool,
+    grpc: bool,
+) -> anyhow::Result<(Proc, Lines<BufReader<ChildStdout>>)> {
+    let mut args = vec![
+        "--run-dir".to_owned(),
+        run_dir.display().to_string(),
+        "--progress-json".into(),
+        "--report-json".into(),
+    ];
+    if let Some(e) = endpoint {
+        args.extend(["--discriminator".to_owned(), e]);
+    }
+    if resume {
+        args.push("--resume".into());
+    }
+    if grpc {
+        args.extend(["--grpc-bind".to_owned(), "127.0.0.1:0".into()]);
+    }
+    let mut learner = files.spawn("learner", "learner", args)?;
+    let stdout = learner.child.stdout.take().context("learner stdout")?;
+    Ok((learner, BufReader::new(stdout).lines()))
+}
+
+/// The actors `0..actors.count` (they wait for the learner's first weights); the last
+/// `grpc_actors` ids take the gRPC route to `learner_grpc`.
+fn start_actors(
+    files: &RunFiles,
+    config: &RunConfig,
+    learner_grpc: Option<&str>,
+    grpc_actors: u32,
+) -> anyhow::Result<Vec<Proc>> {
+    (0..config.actors.count)
+        .map(|id| {
+            let mut args = vec![
+                "--actor-id".to_owned(),
+                id.to_string(),
+                "--report-json".into(),
+            ];
+            if let Some(url) = learner_grpc
+                && id >= config.actors.count - grpc_actors
+            {
+                args.extend(["--learner-grpc".to_owned(), url.to_owned()]);
+            }
+            files.spawn(&format!("actor-{id}"), "actor", args)
+        })
+        .collect()
+}
+
+/// How following the learner ended.
+struct Progress {
+    /// The learner's `--report-json` line, if it printed one.
+    report: Option<String>,
+    /// Ctrl-C was pressed.
+    interrupted: bool,
+}
+
+/// Shows the learner's metrics rows on a progress bar until its stdout closes; Ctrl-C stops
+/// the learner (it writes a checkpoint), after which the others are stopped.
+async fn follow_progress(
+    learner: &mut Proc,
+    lines: &mut Lines<BufReader<ChildStdout>>,
+    config: &RunConfig,
+    show_progress: bool,
+) -> anyhow::Result<Progress> {
+    let bar = progress_bar(config.total_env_steps, show_progress);
+    let mut progress = Progress {
+        report: None,
+        interrupted: false,
+    };
+    let ctrl_c = pegmarl_core::process::shutdown_signal();
+    tokio::pin!(ctrl_c);
+    loop {
+        tokio::select! {
+            line = lines.next_line() => match line? {
+                Some(line) => {
+                    if let Ok(row) = serde_json::from_str::<IterationMetrics>(&line) {
+                        bar.set_position(row.env_steps);
+                        bar.set_message(format!(
+                            "return {:.2}  success {:.2}  {:.0} steps/s",
+                            row.mean_return, row.success_rate, row.env_steps_per_s
+                        ));
+                    } else if line.contains("\"report\":\"learner\"") {
+                        progress.report = Some(line);
+                    }
+                }
+                None => break,
+            },
+            () = &mut ctrl_c, if !progress.interrupted => {
+                progress.interrupted = true;
+                bar.println("interrupted: stopping the learner (it writes a checkpoint), then actors and service");
+                learner.interrupt();
+            }
+        }
+    }
+    bar.finish();
+    Ok(progress)
+}
+
+/// A bar over the run's step budget (hidden with `--no-progress`).
+fn progress_bar(total_env_steps: u64, show: bool) -> ProgressBar {
+    let bar = if show {
+        ProgressBar::new(total_env_steps)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+/// Stops every actor (SIGINT, then a kill after the grace period); their JSON reports.
+async fn stop_actors(actors: Vec<Proc>) -> Vec<serde_json::Value> {
+    let mut reports = Vec::new();
+    for a in actors {
+        let name = a.name.clone();
+        match a.stop(STOP_GRACE).await {
+            Ok(out) => reports.extend(
+                out.lines()
+                    .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()),
+            ),
+            Err(e) => tracing::warn!(actor = %name, error = %e, "actor did not stop cleanly"),
+        }
+    }
+    reports
+}
+
+/// `summary.json`: the learner's and the actors' reports and whether Ctrl-C stopped the run.
+fn write_summary(
+    run_dir: &Path,
+    progress: Progress,
+    actor_reports: Vec<serde_json::Value>,
+) -> anyhow::Result<serde_json::Value> {
+    let learner_report: serde_json::Value = progress
+        .report
+        .as_deref()
+        .map(serde_json::from_str)
+        .transpose()?
+        .unwrap_or(serde_json::Value::Null);
+    let summary = serde_json::json!({
+        "learner": learner_report,
+        "actors": actor_reports,
+        "interrupted": progress.interrupted,
+    });
+    std::fs::write(
+        run_dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    Ok(summary)
+}

@@ -1,0 +1,128 @@
+//! `pegmarl train`: launches the discriminator service, the learner and N actors as local
+//! processes (this same executable, with the `discriminator`, `learner` and `actor`
+//! subcommands), shows progress, stops everything cleanly on Ctrl-C or when the learner is
+//! done, and leaves a complete run directory.
+
+mod children;
+mod launch;
+
+pub use launch::launch;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::mode::Mode;
+use std::path::PathBuf;
+
+/// Arguments of `pegmarl train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Scenario, e.g. lava-2, lava-4, door-easy, door-hard, coopnav-wall (ignored with --config).
+    #[arg(long, default_value = "lava-2")]
+    scenario: String,
+    /// Algorithm: mappo, magail, dm2 or pegmarl (ignored with --config).
+    #[arg(long, default_value = "pegmarl")]
+    mode: Mode,
+    /// Run configuration (TOML); the flags below override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Number of actor processes.
+    #[arg(long)]
+    actors: Option<u32>,
+    /// Demonstration directory; without it gridworld scenarios use BFS-expert demonstrations
+    /// generated on the fly.
+    #[arg(long)]
+    demos: Option<PathBuf>,
+    /// Total environment steps.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Master seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override one config field, `KEY=VALUE` with a dotted key and a TOML value (repeatable;
+    /// applied after the file or preset and the flags above, then validated), e.g.
+    /// `--set discriminator.eta=0.02 --set discriminator.reward_form=logit`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// Run directory (created); holds config.toml, metrics.csv, checkpoints/, logs/, plots.
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// Continue a run from its checkpoints (same run directory).
+    #[arg(long)]
+    resume: bool,
+    /// No progress bar (e.g. in scripts); progress is still logged.
+    #[arg(long)]
+    no_progress: bool,
+    /// Of the actors, how many reach the learner over its gRPC ingest service (on loopback)
+    /// instead of shared memory, as actors on other hosts do.
+    #[arg(long, default_value_t = 0)]
+    grpc_actors: u32,
+}
+
+/// The run's resolved config: file or preset, then the command-line overrides, with a run id
+/// and iceoryx2 prefix of its own so concurrent runs never share shared memory.
+fn resolve_config(args: &TrainArgs) -> anyhow::Result<RunConfig> {
+    let mut config = match &args.config {
+        Some(path) => RunConfig::load(path)?,
+        None => RunConfig::preset(&args.scenario, args.mode),
+    };
+    if let Some(a) = args.actors {
+        config.actors.count = a;
+    }
+    if let Some(s) = args.steps {
+        config.total_env_steps = s;
+    }
+    if let Some(s) = args.seed {
+        config.seed = s;
+    }
+    if let Some(d) = &args.demos {
+        config.demos = Some(d.clone());
+    }
+    for assignment in &args.overrides {
+        config.set(assignment)?;
+    }
+    if config.transport.run_id == "default" {
+        let stem: String = args
+            .run_dir
+            .file_name()
+            .map(|n| {
+                n.to_string_lossy()
+                    .chars()
+                    .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+                    .take(40)
+                    .collect()
+            })
+            .unwrap_or_default();
+        config.transport.run_id = format!(
+            "{}-{}",
+            if stem.is_empty() { "run" } else { &stem },
+            std::process::id()
+        );
+    }
+    config.validate().context("resolved run configuration")?;
+    pegmarl_core::env::scenario_spec(&config.scenario)?;
+    Ok(config)
+}
+
+/// Runs `pegmarl train`.
+pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&args)?;
+    let run_dir = &args.run_dir;
+    if !args.resume && run_dir.join("metrics.csv").exists() {
+        bail!(
+            "run directory {} already holds a run (metrics.csv); pass --resume to continue it or choose a new directory",
+            run_dir.display()
+        );
+    }
+    let summary = launch(
+        &config,
+        run_dir,
+        args.resume,
+        !args.no_progress,
+        args.grpc_actors,
+    )
+    .await?;
+    crate::cmd::plot::plot_run(run_dir, &config)?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}
