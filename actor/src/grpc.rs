@@ -335,49 +335,8 @@ impl GrpcLink {
     /// needed; returns its sequence number. After a retryable error call it again with the
     /// same data. Call from outside the runtime.
     pub fn publish(&mut self, chunk: OutgoingChunk<'_>) -> Result<u64, GrpcLinkError> {
-        let OutgoingChunk {
-            steps_per_env,
-            payload,
-            policy_version,
-            flags,
-            summary,
-        } = chunk;
-        if steps_per_env > self.max_dims.steps_per_env {
-            return Err(GrpcLinkError::ChunkTooLarge {
-                steps: steps_per_env,
-                max_steps: self.max_dims.steps_per_env,
-            });
-        }
-        let layout = ChunkLayout::new(self.max_dims.with_steps(steps_per_env))?;
-        if payload.len() != layout.total_len() {
-            return Err(GrpcLinkError::PayloadLength {
-                expected: layout.total_len(),
-                got: payload.len(),
-            });
-        }
         let sequence = self.counters.published;
-        let header = ChunkHeader::for_chunk(
-            self.run_id_hash,
-            self.actor_id,
-            sequence,
-            policy_version,
-            flags,
-            &layout,
-            summary,
-        );
-        let mut bytes = Vec::with_capacity(payload.len() * 4);
-        payload_to_le_bytes(payload, &mut bytes);
-        let message = pb::TrajectoryChunk {
-            header: Bytes::copy_from_slice(&header.to_le_bytes()),
-            payload: Bytes::from(bytes),
-        };
-        let size = message.header.len() + message.payload.len();
-        if size > self.max_message_bytes {
-            return Err(GrpcLinkError::MessageTooLarge {
-                bytes: size,
-                limit: self.max_message_bytes,
-            });
-        }
+        let message = self.encode(sequence, chunk)?;
         self.check_refused()?;
         let tx = self.push_stream();
         let send_timeout = self.send_timeout;
@@ -414,6 +373,58 @@ impl GrpcLink {
                 })
             }
         }
+    }
+
+    /// The wire message of `chunk` with sequence number `sequence`, checked against the link's
+    /// dims and message limit.
+    fn encode(
+        &self,
+        sequence: u64,
+        chunk: OutgoingChunk<'_>,
+    ) -> Result<pb::TrajectoryChunk, GrpcLinkError> {
+        let OutgoingChunk {
+            steps_per_env,
+            payload,
+            policy_version,
+            flags,
+            summary,
+        } = chunk;
+        if steps_per_env > self.max_dims.steps_per_env {
+            return Err(GrpcLinkError::ChunkTooLarge {
+                steps: steps_per_env,
+                max_steps: self.max_dims.steps_per_env,
+            });
+        }
+        let layout = ChunkLayout::new(self.max_dims.with_steps(steps_per_env))?;
+        if payload.len() != layout.total_len() {
+            return Err(GrpcLinkError::PayloadLength {
+                expected: layout.total_len(),
+                got: payload.len(),
+            });
+        }
+        let header = ChunkHeader::for_chunk(
+            self.run_id_hash,
+            self.actor_id,
+            sequence,
+            policy_version,
+            flags,
+            &layout,
+            summary,
+        );
+        let mut bytes = Vec::with_capacity(payload.len() * 4);
+        payload_to_le_bytes(payload, &mut bytes);
+        let message = pb::TrajectoryChunk {
+            header: Bytes::copy_from_slice(&header.to_le_bytes()),
+            payload: Bytes::from(bytes),
+        };
+        let size = message.header.len() + message.payload.len();
+        if size > self.max_message_bytes {
+            return Err(GrpcLinkError::MessageTooLarge {
+                bytes: size,
+                limit: self.max_message_bytes,
+            });
+        }
+        Ok(message)
     }
 
     /// The sender of the open push stream, opening one first if there is none.

@@ -14,7 +14,7 @@ use crate::error::ServiceError;
 use crate::model::{AgentLayout, DiscriminatorPair, InputEncoding, Rows, Scorer};
 use crate::persist::{self, Restored};
 use crate::reward::{RewardParams, ShapedRows, eta_at, shape_batch};
-use crate::service::ServiceSettings;
+use crate::settings::ServiceSettings;
 use pegmarl_core::config::{ConfigError, RunConfig};
 use pegmarl_core::env::grid::GridLayout;
 use pegmarl_core::env::registry::grid_layout;

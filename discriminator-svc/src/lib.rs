@@ -11,6 +11,7 @@
 //! - [`state`]: versioned immutable snapshots for readers, the writer's training state;
 //! - [`validate`]: request validation naming field and row;
 //! - [`service`]: the tonic service;
+//! - [`settings`]: what the service is configured with (the service's part of a run config);
 //! - [`persist`]: checkpoint files;
 //! - [`inspect`]: a gridworld run's discriminators as maps over the grid, from its checkpoint;
 //! - [`metrics`]: per-RPC counters and their periodic log line;
@@ -30,11 +31,13 @@ pub mod model;
 pub mod persist;
 pub mod reward;
 pub mod service;
+pub mod settings;
 pub mod state;
 pub mod validate;
 
 pub use error::ServiceError;
-pub use service::{Discriminator, ServiceSettings};
+pub use service::Discriminator;
+pub use settings::ServiceSettings;
 
 use pegmarl_core::config::ServiceConfig;
 use pegmarl_core::demo::DemoSet;

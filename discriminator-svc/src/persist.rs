@@ -10,7 +10,7 @@
 
 use crate::error::ServiceError;
 use crate::model::{AgentLayout, AgentTrainer, DiscriminatorPair, NetTrainer};
-use crate::service::ServiceSettings;
+use crate::settings::ServiceSettings;
 use crate::state::Training;
 use pegmarl_core::checkpoint::{Checkpoint, CheckpointError};
 use serde::{Deserialize, Serialize};

@@ -11,9 +11,9 @@ use crate::model::{
 };
 use crate::persist;
 use crate::reward::{RewardParams, ShapedRows, eta_at, shape_batch};
+use crate::settings::ServiceSettings;
 use crate::state::{Snapshot, SnapshotCell, Training};
 use crate::validate::{self, CheckedShaped, Limits};
-use pegmarl_core::config::{DiscriminatorConfig, RunConfig, ServiceConfig};
 use pegmarl_core::demo::{AgentDemos, DemoSet, read_agent, with_goal_holds};
 use pegmarl_core::mode::{Mode, RewardForm};
 use pegmarl_proto::discriminator::v1 as pb;
@@ -29,34 +29,6 @@ use tracing::{Instrument, field};
 /// Salts that separate the random streams derived from the run seed.
 const INIT_STREAM: u64 = 0xd15c_0000_0000_0001;
 const UPDATE_STREAM: u64 = 0xd15c_0000_0000_0002;
-
-/// Everything the service is configured with.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ServiceSettings {
-    /// Scenario the demonstrations belong to.
-    pub scenario: String,
-    /// Algorithm mode: which shaped reward `ShapedReward` returns.
-    pub mode: Mode,
-    /// Master seed: network init and demonstration sampling derive from it.
-    pub seed: u64,
-    /// Networks, training and reward shaping.
-    pub discriminator: DiscriminatorConfig,
-    /// Network settings and limits.
-    pub service: ServiceConfig,
-}
-
-impl ServiceSettings {
-    /// The service's part of a run config.
-    pub fn from_run_config(c: &RunConfig) -> Self {
-        ServiceSettings {
-            scenario: c.scenario.clone(),
-            mode: c.mode,
-            seed: c.seed,
-            discriminator: c.discriminator.clone(),
-            service: c.service.clone(),
-        }
-    }
-}
 
 /// A seeded generator for stream `stream`, step `k` and agent `agent`: every update draws its
 /// demonstration rows from a generator that depends only on (seed, iteration, agent), so a

@@ -37,17 +37,60 @@ pub fn check_batch(
     next_required: bool,
 ) -> Result<CheckedBatch, ServiceError> {
     let agent = batch.agent as usize;
-    let Some(layout) = layouts.get(agent) else {
-        return Err(ServiceError::invalid(
+    let layout = agent_layout(layouts, agent, field)?;
+    let rows = check_row_count(batch.actions.len(), field, limits)?;
+    let has_next = !batch.next_states.is_empty();
+    let expected = rows * layout.personal_dim;
+    for (name, values, present) in [
+        ("states", &batch.states, true),
+        ("next_states", &batch.next_states, has_next || next_required),
+    ] {
+        if present && values.len() != expected {
+            return Err(ServiceError::invalid(
+                format!("{field}.{name}"),
+                None,
+                format!(
+                    "{} values, expected rows × personal_dim = {rows} × {} = {expected} (agent {agent})",
+                    values.len(),
+                    layout.personal_dim
+                ),
+            ));
+        }
+    }
+    check_actions(&batch.actions, field, agent, layout.num_actions)?;
+    for (name, values) in [
+        ("states", &batch.states),
+        ("next_states", &batch.next_states),
+    ] {
+        check_finite(values, &format!("{field}.{name}"), layout.personal_dim)?;
+    }
+    Ok(CheckedBatch {
+        agent,
+        rows,
+        has_next,
+    })
+}
+
+/// The layout of `agent`, or an error naming `field.agent`.
+fn agent_layout<'a>(
+    layouts: &'a [AgentLayout],
+    agent: usize,
+    field: &str,
+) -> Result<&'a AgentLayout, ServiceError> {
+    layouts.get(agent).ok_or_else(|| {
+        ServiceError::invalid(
             format!("{field}.agent"),
             None,
             format!(
                 "unknown agent {agent}, the service has agents 0..{}",
                 layouts.len()
             ),
-        ));
-    };
-    let rows = batch.actions.len();
+        )
+    })
+}
+
+/// A batch has at least one row and at most `limits.max_rows`.
+fn check_row_count(rows: usize, field: &str, limits: Limits) -> Result<usize, ServiceError> {
     if rows == 0 {
         return Err(ServiceError::invalid(
             format!("{field}.actions"),
@@ -65,55 +108,39 @@ pub fn check_batch(
             ),
         ));
     }
-    let p = layout.personal_dim;
-    let expected = rows * p;
-    let has_next = !batch.next_states.is_empty();
-    for (name, values, present) in [
-        ("states", &batch.states, true),
-        ("next_states", &batch.next_states, has_next || next_required),
-    ] {
-        if present && values.len() != expected {
-            return Err(ServiceError::invalid(
-                format!("{field}.{name}"),
-                None,
-                format!(
-                    "{} values, expected rows × personal_dim = {rows} × {p} = {expected} (agent {agent})",
-                    values.len()
-                ),
-            ));
-        }
-    }
-    if let Some(row) = batch
-        .actions
-        .iter()
-        .position(|&a| a as usize >= layout.num_actions)
-    {
-        return Err(ServiceError::invalid(
+    Ok(rows)
+}
+
+/// Every action is below `num_actions`; the error names the first row that is not.
+fn check_actions(
+    actions: &[u32],
+    field: &str,
+    agent: usize,
+    num_actions: usize,
+) -> Result<(), ServiceError> {
+    match actions.iter().position(|&a| a as usize >= num_actions) {
+        Some(row) => Err(ServiceError::invalid(
             format!("{field}.actions"),
             Some(row),
             format!(
-                "action {} out of range, agent {agent} has {} actions",
-                batch.actions[row], layout.num_actions
+                "action {} out of range, agent {agent} has {num_actions} actions",
+                actions[row]
             ),
-        ));
+        )),
+        None => Ok(()),
     }
-    for (name, values) in [
-        ("states", &batch.states),
-        ("next_states", &batch.next_states),
-    ] {
-        if let Some(i) = first_non_finite(values) {
-            return Err(ServiceError::invalid(
-                format!("{field}.{name}"),
-                Some(i / p),
-                format!("value {} (column {}) is not finite", values[i], i % p),
-            ));
-        }
+}
+
+/// Every value of a row-major `[rows][dim]` array is finite; the error names row and column.
+fn check_finite(values: &[f32], field: &str, dim: usize) -> Result<(), ServiceError> {
+    match first_non_finite(values) {
+        Some(i) => Err(ServiceError::invalid(
+            field.to_owned(),
+            Some(i / dim),
+            format!("value {} (column {}) is not finite", values[i], i % dim),
+        )),
+        None => Ok(()),
     }
-    Ok(CheckedBatch {
-        agent,
-        rows,
-        has_next,
-    })
 }
 
 /// A `ShapedReward` request that passed [`check_shaped_request`].

@@ -232,6 +232,28 @@ pub(crate) struct Checks {
     pub(crate) episodes: u32,
 }
 
+/// The trainer of a PPO run in the personalized MDP `permdp` (refused for a joint scenario)
+/// with at most `max_env_steps` steps.
+fn permdp_trainer(
+    permdp: &str,
+    config: &DemosConfig,
+    seed: u64,
+    max_env_steps: u64,
+) -> Result<Trainer, PerMdpError> {
+    let spec = scenario_spec_with(permdp, &config.env)?;
+    if !spec.is_personalized() {
+        return Err(EnvError::NotPersonalized {
+            scenario: permdp.to_owned(),
+            what: "personalized PPO",
+        }
+        .into());
+    }
+    let mut run = run_config(permdp, config, seed);
+    run.total_env_steps = max_env_steps;
+    run.validate()?;
+    Ok(Trainer::new(run, None)?)
+}
+
 /// A PPO run in the personalized MDP `permdp` with seed `seed` for at most
 /// `checks.max_env_steps` (metrics into `run_dir`), its policy evaluated in fresh envs every `checks.every` iterations, and once more when the
 /// budget ends between two checks. Stops as soon as `judge` says so (it sees the trainer with
@@ -244,19 +266,7 @@ pub(crate) async fn train_evaluated(
     checks: Checks,
     mut judge: impl FnMut(&Trainer, &Evaluation) -> bool,
 ) -> Result<(Trainer, Vec<Evaluation>), PerMdpError> {
-    // 1. The trainer, the evaluation plan and the metrics directory.
-    let spec = scenario_spec_with(permdp, &config.env)?;
-    if !spec.is_personalized() {
-        return Err(EnvError::NotPersonalized {
-            scenario: permdp.to_owned(),
-            what: "personalized PPO",
-        }
-        .into());
-    }
-    let mut run = run_config(permdp, config, seed);
-    run.total_env_steps = checks.max_env_steps;
-    run.validate()?;
-    let mut trainer = Trainer::new(run, None)?;
+    let mut trainer = permdp_trainer(permdp, config, seed, checks.max_env_steps)?;
     let selection = if config.solve.greedy {
         ActionSelection::Greedy
     } else {

@@ -11,7 +11,7 @@ use crate::report::{LearnerReport, LoopCounts};
 use crate::run_dir::RunDir;
 use crate::trainer::{Trainer, TrainerError};
 use pegmarl_core::config::{ConfigError, RunConfig};
-use pegmarl_core::env::{EnvError, scenario_spec_with};
+use pegmarl_core::env::scenario_spec_with;
 use pegmarl_core::rollout::Rollout;
 use pegmarl_transport::{
     ChunkLayout, LearnerEndpoint, ReceiverCounters, TransportError, TransportNode, rollout_chunk,
@@ -29,9 +29,6 @@ pub enum LearnerError {
     /// The configuration was rejected.
     #[error(transparent)]
     Config(#[from] ConfigError),
-    /// The scenario is unknown.
-    #[error(transparent)]
-    Env(#[from] EnvError),
     /// The discriminator service failed or does not fit the run.
     #[error(transparent)]
     Shaping(#[from] ShapingError),
@@ -129,7 +126,8 @@ pub async fn run_with_listener(
     shutdown: impl Future<Output = ()>,
 ) -> Result<LearnerReport, LearnerError> {
     config.validate()?;
-    let spec = scenario_spec_with(&config.scenario, &config.env)?;
+    // An unknown scenario is reported as the trainer reports it (one error path per cause).
+    let spec = scenario_spec_with(&config.scenario, &config.env).map_err(TrainerError::from)?;
     let stop = Arc::new(AtomicBool::new(false));
     let client = match (&options.discriminator, config.mode.uses_discriminator()) {
         (Some(endpoint), true) => Some(

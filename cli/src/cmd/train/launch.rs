@@ -46,7 +46,11 @@ impl RunFiles {
     /// Spawns `subcommand --config <config.toml> <args>` with its stdout piped and stderr in
     /// `logs/<name>.log`.
     fn spawn(&self, name: &str, subcommand: &str, args: Vec<String>) -> anyhow::Result<Proc> {
-        let mut all = vec![subcommand.to_owned(), "--config".into(), self.config.clone()];
+        let mut all = vec![
+            subcommand.to_owned(),
+            "--config".into(),
+            self.config.clone(),
+        ];
         all.extend(args);
         spawn(&self.exe, name, &all, &self.logs, true)
     }
