@@ -2,9 +2,9 @@
 //! share per actor id for the current policy version, from every present actor, with actors
 //! silent past `transport.actor_timeout_ms` left out until they send again ([`ActorPresence`]).
 
+use crate::error::LearnerError;
 use crate::presence::ActorPresence;
 use crate::report::UnusedChunks;
-use crate::run::LearnerError;
 use crate::trainer::RolloutTimings;
 use pegmarl_core::env::ScenarioSpec;
 use pegmarl_core::rollout::{EpisodeStats, Rollout};

@@ -11,7 +11,7 @@
 //!   [`run_dir`] (prepare, resume, checkpoint) → [`collect`] (one iteration's shares, with
 //!   [`presence`] deciding whom to wait for) → [`trainer`] (shaped rewards and MAPPO, metrics and
 //!   checkpoints, independent of where rollouts come from) → [`metrics`] (metrics.csv/jsonl) →
-//!   publish → [`report`] (what the learner did);
+//!   publish → [`report`] (what the learner did), with [`error`] for why it stopped;
 //! - [`discriminator_client`]: the gRPC client of the discriminator service (Update and
 //!   ShapedReward of an iteration); the shaping math lives in the service;
 //! - [`mappo`] (all agents, an iteration) and [`ppo`] (GAE, losses, the per-agent update);
@@ -27,6 +27,7 @@
 pub mod cli;
 pub mod collect;
 pub mod discriminator_client;
+pub mod error;
 pub mod in_process;
 pub mod ingest;
 pub mod mappo;
@@ -40,5 +41,6 @@ pub mod run_dir;
 pub mod suboptimal;
 pub mod trainer;
 
+pub use error::LearnerError;
 pub use report::LearnerReport;
 pub use run::{LearnerOptions, run, run_with_listener};

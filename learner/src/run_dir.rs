@@ -2,8 +2,8 @@
 //! `checkpoints/learner.ckpt`, prepared once at start and, on `--resume`, brought back to the
 //! checkpoint the run continues from.
 
+use crate::error::LearnerError;
 use crate::metrics::MetricsWriter;
-use crate::run::LearnerError;
 use crate::trainer::Trainer;
 use std::path::{Path, PathBuf};
 

@@ -47,9 +47,7 @@ use crate::env::{EnvError, ScenarioKind, ScenarioSpec, scenario_spec_with};
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 
-/// Default largest difference per value between a row and the replayed state (coopnav files
-/// written by other simulators differ in the last float digits; gridworld states are exact).
-pub const DEFAULT_TOLERANCE: f32 = 1e-4;
+pub use super::replay::DEFAULT_TOLERANCE;
 
 /// How imported states are read.
 enum StateFormat {

@@ -9,9 +9,12 @@
 //! column says.
 
 use super::AgentDemos;
-use super::plain::DEFAULT_TOLERANCE;
 use crate::config::EnvConfig;
 use crate::env::{EnvError, ScenarioSpec, StepOutput, VecEnv, make_vec_env_with};
+
+/// Default largest difference per value between a row and the replayed state (coopnav files
+/// written by other simulators differ in the last float digits; gridworld states are exact).
+pub const DEFAULT_TOLERANCE: f32 = 1e-4;
 
 /// One env of a personalized MDP, stepped one action at a time.
 #[derive(Debug)]

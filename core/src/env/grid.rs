@@ -21,16 +21,7 @@ use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec}
 use rand::RngCore;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-/// Action id: move left, `j − 1`.
-pub const LEFT: u8 = 0;
-/// Action id: move right, `j + 1`.
-pub const RIGHT: u8 = 1;
-/// Action id: move up, `i + 1`.
-pub const UP: u8 = 2;
-/// Action id: move down, `i − 1`.
-pub const DOWN: u8 = 3;
-/// Action id: stay.
-pub const STAY: u8 = 4;
+pub use super::spec::{DOWN, LEFT, RIGHT, STAY, UP};
 /// Name of each action id, for figures and reports.
 pub const ACTION_NAMES: [&str; NUM_ACTIONS] = ["left", "right", "up", "down", "stay"];
 

@@ -4,6 +4,18 @@
 /// coopnav: no-op, +x, −x, +y, −y).
 pub const NUM_ACTIONS: usize = 5;
 
+/// Gridworld action id: move left, `j − 1`.
+pub const LEFT: u8 = 0;
+/// Gridworld action id: move right, `j + 1`.
+pub const RIGHT: u8 = 1;
+/// Gridworld action id: move up, `i + 1`.
+pub const UP: u8 = 2;
+/// Gridworld action id: move down, `i − 1`.
+pub const DOWN: u8 = 3;
+/// Gridworld action id: stay. The action ids live here, not in `grid` (which re-exports
+/// them), so that [`ScenarioSpec::stay_action`] needs nothing from the mechanics.
+pub const STAY: u8 = 4;
+
 /// Most agents any scenario has (lava-4); fixed-size per-env arrays use it.
 pub const MAX_AGENTS: usize = 4;
 
@@ -59,7 +71,7 @@ impl ScenarioSpec {
     /// `stay`); the continuous world's no-op keeps the velocity, so it has none.
     pub fn stay_action(&self) -> Option<u32> {
         match self.kind {
-            ScenarioKind::Grid { .. } => Some(u32::from(super::grid::STAY)),
+            ScenarioKind::Grid { .. } => Some(u32::from(STAY)),
             ScenarioKind::Continuous => None,
         }
     }

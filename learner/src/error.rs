@@ -1,0 +1,64 @@
+//! Why the learner process stopped with an error.
+
+use crate::discriminator_client::ShapingError;
+use crate::ingest::{IngestError, IngestStartError};
+use crate::metrics::MetricsError;
+use crate::trainer::TrainerError;
+use pegmarl_core::config::ConfigError;
+use pegmarl_transport::TransportError;
+use std::path::PathBuf;
+
+/// Why the learner stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// The configuration was rejected.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The discriminator service failed or does not fit the run.
+    #[error(transparent)]
+    Shaping(#[from] ShapingError),
+    /// Training failed.
+    #[error(transparent)]
+    Trainer(#[from] TrainerError),
+    /// Shared memory failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// Metrics could not be written.
+    #[error(transparent)]
+    Metrics(#[from] MetricsError),
+    /// The run directory could not be prepared.
+    #[error("cannot prepare run directory {}: {source}", path.display())]
+    RunDir {
+        /// The directory.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The run directory holds an earlier run and `--resume` was not given.
+    #[error(
+        "run directory {} already holds a run (metrics.csv); pass --resume to continue it or choose a new directory",
+        path.display()
+    )]
+    RunDirInUse {
+        /// The directory.
+        path: PathBuf,
+    },
+    /// The gRPC ingest address could not be bound.
+    #[error("cannot bind the learner's grpc ingest: transport.grpc_bind = {addr}: {source}")]
+    GrpcBind {
+        /// The configured address.
+        addr: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The gRPC ingest cannot start: its message limit cannot carry this run's chunks or
+    /// weights, or its TLS files cannot be used.
+    #[error(transparent)]
+    IngestStart(#[from] IngestStartError),
+    /// The gRPC ingest server failed.
+    #[error(transparent)]
+    Ingest(#[from] IngestError),
+    /// The blocking worker thread panicked.
+    #[error("learner worker thread failed: {0}")]
+    Worker(String),
+}
