@@ -382,13 +382,7 @@ impl GrpcLink {
         sequence: u64,
         chunk: OutgoingChunk<'_>,
     ) -> Result<pb::TrajectoryChunk, GrpcLinkError> {
-        let OutgoingChunk {
-            steps_per_env,
-            payload,
-            policy_version,
-            flags,
-            summary,
-        } = chunk;
+        let steps_per_env = chunk.steps_per_env;
         if steps_per_env > self.max_dims.steps_per_env {
             return Err(GrpcLinkError::ChunkTooLarge {
                 steps: steps_per_env,
@@ -396,23 +390,23 @@ impl GrpcLink {
             });
         }
         let layout = ChunkLayout::new(self.max_dims.with_steps(steps_per_env))?;
-        if payload.len() != layout.total_len() {
+        if chunk.payload.len() != layout.total_len() {
             return Err(GrpcLinkError::PayloadLength {
                 expected: layout.total_len(),
-                got: payload.len(),
+                got: chunk.payload.len(),
             });
         }
         let header = ChunkHeader::for_chunk(
             self.run_id_hash,
             self.actor_id,
             sequence,
-            policy_version,
-            flags,
+            chunk.policy_version,
+            chunk.flags,
             &layout,
-            summary,
+            chunk.summary,
         );
-        let mut bytes = Vec::with_capacity(payload.len() * 4);
-        payload_to_le_bytes(payload, &mut bytes);
+        let mut bytes = Vec::with_capacity(chunk.payload.len() * 4);
+        payload_to_le_bytes(chunk.payload, &mut bytes);
         let message = pb::TrajectoryChunk {
             header: Bytes::copy_from_slice(&header.to_le_bytes()),
             payload: Bytes::from(bytes),

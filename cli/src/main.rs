@@ -62,16 +62,13 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     pegmarl_core::process::init_tracing(cli.log_json);
     let runtime = || tokio::runtime::Runtime::new().map_err(anyhow::Error::from);
-    let shutdown = pegmarl_core::process::shutdown_signal;
     match cli.command {
         Command::Train(a) => runtime()?.block_on(cmd::train::run(a)),
         Command::Plot(a) => cmd::plot::run(a),
         Command::Eval(a) => cmd::eval::run(a),
-        Command::Learner(a) => runtime()?.block_on(pegmarl_learner::cli::run_cli(a, shutdown())),
-        Command::Actor(a) => runtime()?.block_on(pegmarl_actor::cli::run_cli(a, shutdown())),
-        Command::Discriminator(a) => {
-            runtime()?.block_on(pegmarl_discriminator::cli::run_cli(a, shutdown()))
-        }
+        Command::Learner(a) => serve(|stop| pegmarl_learner::cli::run_cli(a, stop)),
+        Command::Actor(a) => serve(|stop| pegmarl_actor::cli::run_cli(a, stop)),
+        Command::Discriminator(a) => serve(|stop| pegmarl_discriminator::cli::run_cli(a, stop)),
         Command::Bench(c) => cmd::bench::run(c),
         Command::Config(c) => cmd::config::run(c),
         Command::Demos(c) => cmd::demos::run(c),
@@ -80,4 +77,19 @@ fn main() -> anyhow::Result<()> {
         Command::Render(a) => cmd::render::run(a),
         Command::Tls(c) => cmd::tls::run(c),
     }
+}
+
+/// Runs a process subcommand on a new runtime, with its SIGINT/SIGTERM handlers installed
+/// before it starts (a signal sent right after it announced itself stops it cleanly).
+fn serve<F, Fut>(run: F) -> anyhow::Result<()>
+where
+    F: FnOnce(std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>>) -> Fut,
+    Fut: std::future::Future<Output = anyhow::Result<()>>,
+{
+    let runtime = tokio::runtime::Runtime::new()?;
+    let stop = {
+        let _inside = runtime.enter();
+        Box::pin(pegmarl_core::process::shutdown_signal())
+    };
+    runtime.block_on(run(stop))
 }
