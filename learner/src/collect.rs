@@ -109,11 +109,10 @@ impl ShareCollector {
                 deadline = Some(Instant::now() + self.timeout);
             }
             match received {
-                Some(chunk) => {
-                    if self.take(&chunk, version, &mut shares) {
-                        deadline.get_or_insert_with(|| Instant::now() + self.timeout);
-                    }
+                Some(chunk) if self.take(&chunk, version, &mut shares) => {
+                    deadline.get_or_insert_with(|| Instant::now() + self.timeout);
                 }
+                Some(_) => {}
                 None if deadline.is_some_and(|d| Instant::now() >= d) => {
                     self.drop_silent(endpoint, &shares.actors, version);
                 }

@@ -189,7 +189,7 @@ fn module_graph(src: &Path) -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
     let resolve = |path: &[String]| -> Vec<String> {
         let mut best: Vec<String> = Vec::new();
         for len in (0..=path.len()).rev() {
-            if modules.contains(&path[..len].to_vec()) {
+            if modules.contains(&path[..len]) {
                 best = path[..len].to_vec();
                 break;
             }
