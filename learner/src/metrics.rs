@@ -12,124 +12,190 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-/// One row of `metrics.csv`. Quantities that a mode does not produce (discriminator numbers in
-/// mappo) are `NaN`, written as an empty CSV cell and `null` in JSON lines, and read back from
-/// `null` as `NaN` (the launcher parses the learner's progress lines into this type).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct IterationMetrics {
+/// The one column table of a metrics row: each entry is a field of [`IterationMetrics`] (with its
+/// doc and serde attributes), a CSV column of that name in this order, and its kind — `U` a
+/// count, `F` a float (`NaN` when not produced), `O` an optional count, `Ids` actor ids. The
+/// struct, [`IterationMetrics::COLUMNS`], [`IterationMetrics::empty`] and the CSV cells are all
+/// generated from it, so a column is added in one place.
+macro_rules! metrics_columns {
+    ($( $(#[$meta:meta])* $name:ident : $ty:ty = $kind:ident ),* $(,)?) => {
+        /// One row of `metrics.csv`. Quantities that a mode does not produce (discriminator numbers in
+        /// mappo) are `NaN`, written as an empty CSV cell and `null` in JSON lines, and read back from
+        /// `null` as `NaN` (the launcher parses the learner's progress lines into this type).
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        pub struct IterationMetrics {
+            $( $(#[$meta])* pub $name: $ty, )*
+        }
+
+        impl IterationMetrics {
+            /// The CSV header, in field order.
+            pub const COLUMNS: &'static [&'static str] = &[$(stringify!($name)),*];
+
+            /// A row with every float `NaN` and every count 0, to be filled in.
+            pub fn empty(iteration: u64) -> Self {
+                IterationMetrics {
+                    $( $name: empty_cell!($kind), )*
+                }
+                .with_iteration(iteration)
+            }
+
+            /// Cells in [`Self::COLUMNS`] order.
+            fn cells(&self) -> Vec<Cell<'_>> {
+                vec![$( cell!($kind, self.$name) ),*]
+            }
+        }
+    };
+}
+
+macro_rules! empty_cell {
+    (U) => {
+        0
+    };
+    (F) => {
+        f64::NAN
+    };
+    (O) => {
+        None
+    };
+    (Ids) => {
+        Vec::new()
+    };
+}
+
+macro_rules! cell {
+    (U, $v:expr) => {
+        Cell::U($v)
+    };
+    (F, $v:expr) => {
+        Cell::F($v)
+    };
+    (O, $v:expr) => {
+        Cell::O($v)
+    };
+    (Ids, $v:expr) => {
+        Cell::Ids(&$v)
+    };
+}
+
+metrics_columns! {
     /// Iteration number, from 1.
-    pub iteration: u64,
+    iteration: u64 = U,
     /// Environment steps consumed so far (all actors, all envs).
-    pub env_steps: u64,
+    env_steps: u64 = U,
     /// Seconds since the run started (resumed runs continue the count).
     #[serde(deserialize_with = "nan_if_null")]
-    pub wall_s: f64,
+    wall_s: f64 = F,
     /// Mean undiscounted team return of the episodes that ended in this iteration.
     #[serde(deserialize_with = "nan_if_null")]
-    pub mean_return: f64,
+    mean_return: f64 = F,
     /// Fraction of those episodes that succeeded.
     #[serde(deserialize_with = "nan_if_null")]
-    pub success_rate: f64,
+    success_rate: f64 = F,
     /// Mean number of collision steps per ended episode.
     #[serde(deserialize_with = "nan_if_null")]
-    pub collisions_per_episode: f64,
+    collisions_per_episode: f64 = F,
     /// Episodes that ended in this iteration.
-    pub episodes: u64,
+    episodes: u64 = U,
     /// Environment steps per second over this iteration.
     #[serde(deserialize_with = "nan_if_null")]
-    pub env_steps_per_s: f64,
+    env_steps_per_s: f64 = F,
     /// PPO policy loss.
     #[serde(deserialize_with = "nan_if_null")]
-    pub policy_loss: f64,
+    policy_loss: f64 = F,
     /// PPO value loss.
     #[serde(deserialize_with = "nan_if_null")]
-    pub value_loss: f64,
+    value_loss: f64 = F,
     /// Policy entropy.
     #[serde(deserialize_with = "nan_if_null")]
-    pub entropy: f64,
+    entropy: f64 = F,
     /// Approximate KL between behaviour and updated policy.
     #[serde(deserialize_with = "nan_if_null")]
-    pub approx_kl: f64,
+    approx_kl: f64 = F,
     /// Fraction of clipped ratios.
     #[serde(deserialize_with = "nan_if_null")]
-    pub clip_fraction: f64,
+    clip_fraction: f64 = F,
     /// Critic explained variance before the update.
     #[serde(deserialize_with = "nan_if_null")]
-    pub explained_variance: f64,
+    explained_variance: f64 = F,
     /// Policy gradient norm before clipping.
     #[serde(deserialize_with = "nan_if_null")]
-    pub policy_grad_norm: f64,
+    policy_grad_norm: f64 = F,
     /// Mean reward PPO optimised (shaped or environment reward).
     #[serde(deserialize_with = "nan_if_null")]
-    pub train_reward_mean: f64,
+    train_reward_mean: f64 = F,
     /// Behavior-discriminator BCE loss.
     #[serde(deserialize_with = "nan_if_null")]
-    pub disc_behavior_loss: f64,
+    disc_behavior_loss: f64 = F,
     /// Transition-discriminator BCE loss.
     #[serde(deserialize_with = "nan_if_null")]
-    pub disc_transition_loss: f64,
+    disc_transition_loss: f64 = F,
     /// Behavior discriminator: accuracy on policy rows.
     #[serde(deserialize_with = "nan_if_null")]
-    pub disc_behavior_acc_policy: f64,
+    disc_behavior_acc_policy: f64 = F,
     /// Behavior discriminator: accuracy on demonstration rows.
     #[serde(deserialize_with = "nan_if_null")]
-    pub disc_behavior_acc_expert: f64,
+    disc_behavior_acc_expert: f64 = F,
     /// Transition discriminator: accuracy on policy rows.
     #[serde(deserialize_with = "nan_if_null")]
-    pub disc_transition_acc_policy: f64,
+    disc_transition_acc_policy: f64 = F,
     /// Transition discriminator: accuracy on demonstration rows.
     #[serde(deserialize_with = "nan_if_null")]
-    pub disc_transition_acc_expert: f64,
+    disc_transition_acc_expert: f64 = F,
     /// Mean `D_φ` on the iteration's policy rows.
     #[serde(deserialize_with = "nan_if_null")]
-    pub d_behavior_mean: f64,
+    d_behavior_mean: f64 = F,
     /// Mean `D_φ̄` on the iteration's policy rows.
     #[serde(deserialize_with = "nan_if_null")]
-    pub d_transition_mean: f64,
+    d_transition_mean: f64 = F,
     /// Agent 0: fraction of the iteration's policy rows with `D_φ̄ < 0.5` (pegmarl; the rows
     /// whose behavior reward the transition discriminator cuts by more than half).
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
-    pub d_transition_below_half_agent0: f64,
+    d_transition_below_half_agent0: f64 = F,
     /// Agent 1: as for agent 0 (`NaN` where the scenario has no such agent).
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
-    pub d_transition_below_half_agent1: f64,
+    d_transition_below_half_agent1: f64 = F,
     /// Agent 2: as for agent 0.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
-    pub d_transition_below_half_agent2: f64,
+    d_transition_below_half_agent2: f64 = F,
     /// Agent 3: as for agent 0.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
-    pub d_transition_below_half_agent3: f64,
+    d_transition_below_half_agent3: f64 = F,
     /// Seconds spent waiting for / collecting rollouts.
     #[serde(deserialize_with = "nan_if_null")]
-    pub rollout_s: f64,
+    rollout_s: f64 = F,
     /// Seconds spent receiving and validating chunks.
     #[serde(deserialize_with = "nan_if_null")]
-    pub transport_s: f64,
+    transport_s: f64 = F,
     /// Seconds spent in discriminator Update + ShapedReward calls.
     #[serde(deserialize_with = "nan_if_null")]
-    pub discriminator_s: f64,
+    discriminator_s: f64 = F,
     /// Seconds spent in GAE + PPO.
     #[serde(deserialize_with = "nan_if_null")]
-    pub ppo_s: f64,
+    ppo_s: f64 = F,
     /// Chunks accepted in this iteration.
-    pub chunks_accepted: u64,
+    chunks_accepted: u64 = U,
     /// Chunks rejected in this iteration (any reason).
-    pub chunks_rejected: u64,
+    chunks_rejected: u64 = U,
     /// Configured actors whose share is not in this iteration (killed, hung, not started, or
     /// silent past `transport.actor_timeout_ms`).
     #[serde(default)]
-    pub actors_missing: u64,
+    actors_missing: u64 = U,
     /// Ids of the actors whose shares this iteration trained on, ascending; one CSV cell with
     /// the ids separated by spaces (`0 1`).
     #[serde(default)]
-    pub actor_ids: Vec<u32>,
+    actor_ids: Vec<u32> = Ids,
     /// Discriminator model version the shaped rewards came from (after this iteration's
     /// Update); empty in mappo. Continues across a restart of the service from its checkpoint.
     #[serde(default)]
-    pub disc_model_version: Option<u64>,
+    disc_model_version: Option<u64> = O,
 }
 
 impl IterationMetrics {
+    fn with_iteration(mut self, iteration: u64) -> Self {
+        self.iteration = iteration;
+        self
+    }
+
     /// Sets the per-agent fractions of policy rows with `D_φ̄ < 0.5` (`NaN` beyond the given
     /// agents).
     pub fn set_transition_below_half(&mut self, per_agent: &[f64]) {
@@ -140,133 +206,29 @@ impl IterationMetrics {
         self.d_transition_below_half_agent3 = at(3);
     }
 
-    /// The CSV header, in field order.
-    pub const COLUMNS: [&'static str; 37] = [
-        "iteration",
-        "env_steps",
-        "wall_s",
-        "mean_return",
-        "success_rate",
-        "collisions_per_episode",
-        "episodes",
-        "env_steps_per_s",
-        "policy_loss",
-        "value_loss",
-        "entropy",
-        "approx_kl",
-        "clip_fraction",
-        "explained_variance",
-        "policy_grad_norm",
-        "train_reward_mean",
-        "disc_behavior_loss",
-        "disc_transition_loss",
-        "disc_behavior_acc_policy",
-        "disc_behavior_acc_expert",
-        "disc_transition_acc_policy",
-        "disc_transition_acc_expert",
-        "d_behavior_mean",
-        "d_transition_mean",
-        "d_transition_below_half_agent0",
-        "d_transition_below_half_agent1",
-        "d_transition_below_half_agent2",
-        "d_transition_below_half_agent3",
-        "rollout_s",
-        "transport_s",
-        "discriminator_s",
-        "ppo_s",
-        "chunks_accepted",
-        "chunks_rejected",
-        "actors_missing",
-        "actor_ids",
-        "disc_model_version",
-    ];
-
-    /// A row with every float `NaN` and every count 0, to be filled in.
-    pub fn empty(iteration: u64) -> Self {
-        let nan = f64::NAN;
-        IterationMetrics {
-            iteration,
-            env_steps: 0,
-            wall_s: nan,
-            mean_return: nan,
-            success_rate: nan,
-            collisions_per_episode: nan,
-            episodes: 0,
-            env_steps_per_s: nan,
-            policy_loss: nan,
-            value_loss: nan,
-            entropy: nan,
-            approx_kl: nan,
-            clip_fraction: nan,
-            explained_variance: nan,
-            policy_grad_norm: nan,
-            train_reward_mean: nan,
-            disc_behavior_loss: nan,
-            disc_transition_loss: nan,
-            disc_behavior_acc_policy: nan,
-            disc_behavior_acc_expert: nan,
-            disc_transition_acc_policy: nan,
-            disc_transition_acc_expert: nan,
-            d_behavior_mean: nan,
-            d_transition_mean: nan,
-            d_transition_below_half_agent0: nan,
-            d_transition_below_half_agent1: nan,
-            d_transition_below_half_agent2: nan,
-            d_transition_below_half_agent3: nan,
-            rollout_s: nan,
-            transport_s: nan,
-            discriminator_s: nan,
-            ppo_s: nan,
-            chunks_accepted: 0,
-            chunks_rejected: 0,
-            actors_missing: 0,
-            actor_ids: Vec::new(),
-            disc_model_version: None,
-        }
+    /// Sets the PPO health columns from an update's statistics (means over agents).
+    pub fn set_ppo(&mut self, stats: &crate::ppo::update::UpdateStats) {
+        self.policy_loss = f64::from(stats.policy_loss);
+        self.value_loss = f64::from(stats.value_loss);
+        self.entropy = f64::from(stats.entropy);
+        self.approx_kl = f64::from(stats.approx_kl);
+        self.clip_fraction = f64::from(stats.clip_fraction);
+        self.explained_variance = f64::from(stats.explained_variance);
+        self.policy_grad_norm = f64::from(stats.policy_grad_norm);
     }
 
-    /// Cells in [`Self::COLUMNS`] order.
-    fn cells(&self) -> [Cell<'_>; 37] {
-        use Cell::{F, Ids, O, U};
-        [
-            U(self.iteration),
-            U(self.env_steps),
-            F(self.wall_s),
-            F(self.mean_return),
-            F(self.success_rate),
-            F(self.collisions_per_episode),
-            U(self.episodes),
-            F(self.env_steps_per_s),
-            F(self.policy_loss),
-            F(self.value_loss),
-            F(self.entropy),
-            F(self.approx_kl),
-            F(self.clip_fraction),
-            F(self.explained_variance),
-            F(self.policy_grad_norm),
-            F(self.train_reward_mean),
-            F(self.disc_behavior_loss),
-            F(self.disc_transition_loss),
-            F(self.disc_behavior_acc_policy),
-            F(self.disc_behavior_acc_expert),
-            F(self.disc_transition_acc_policy),
-            F(self.disc_transition_acc_expert),
-            F(self.d_behavior_mean),
-            F(self.d_transition_mean),
-            F(self.d_transition_below_half_agent0),
-            F(self.d_transition_below_half_agent1),
-            F(self.d_transition_below_half_agent2),
-            F(self.d_transition_below_half_agent3),
-            F(self.rollout_s),
-            F(self.transport_s),
-            F(self.discriminator_s),
-            F(self.ppo_s),
-            U(self.chunks_accepted),
-            U(self.chunks_rejected),
-            U(self.actors_missing),
-            Ids(&self.actor_ids),
-            O(self.disc_model_version),
-        ]
+    /// Sets the discriminator health columns from an iteration's service statistics.
+    pub fn set_discriminator(&mut self, d: &crate::discriminator_client::DiscriminatorStats) {
+        self.disc_behavior_loss = d.behavior_loss;
+        self.disc_transition_loss = d.transition_loss;
+        self.disc_behavior_acc_policy = d.behavior_acc_policy;
+        self.disc_behavior_acc_expert = d.behavior_acc_expert;
+        self.disc_transition_acc_policy = d.transition_acc_policy;
+        self.disc_transition_acc_expert = d.transition_acc_expert;
+        self.d_behavior_mean = d.d_behavior_mean;
+        self.d_transition_mean = d.d_transition_mean;
+        self.set_transition_below_half(&d.d_transition_below_half);
+        self.disc_model_version = Some(d.model_version);
     }
 
     /// One CSV line (no newline).

@@ -4,7 +4,7 @@
 //! The learner process feeds it rollouts received over iceoryx2; tests and experiments may feed
 //! it rollouts collected in-process — the training code is the same.
 
-use crate::discriminator_client::{DiscriminatorClient, DiscriminatorStats, ShapingError};
+use crate::discriminator_client::{DiscriminatorClient, ShapingError};
 use crate::mappo::{Mappo, TrainRewards};
 use crate::metrics::IterationMetrics;
 use pegmarl_core::checkpoint::{Checkpoint, CheckpointError};
@@ -191,16 +191,10 @@ impl Trainer {
         m.collisions_per_episode = episodes.collisions_per_episode();
         m.episodes = episodes.count;
         m.env_steps_per_s = steps as f64 / iteration_s.max(1e-9);
-        m.policy_loss = f64::from(stats.policy_loss);
-        m.value_loss = f64::from(stats.value_loss);
-        m.entropy = f64::from(stats.entropy);
-        m.approx_kl = f64::from(stats.approx_kl);
-        m.clip_fraction = f64::from(stats.clip_fraction);
-        m.explained_variance = f64::from(stats.explained_variance);
-        m.policy_grad_norm = f64::from(stats.policy_grad_norm);
+        m.set_ppo(&stats);
         m.train_reward_mean = rewards.mean();
         if let Some(d) = disc {
-            fill_discriminator(&mut m, &d);
+            m.set_discriminator(&d);
         }
         m.rollout_s = timings.rollout_s;
         m.transport_s = timings.transport_s;
@@ -321,17 +315,4 @@ impl Trainer {
         self.mappo.write_policy_weights(&mut self.weights);
         Ok(())
     }
-}
-
-fn fill_discriminator(m: &mut IterationMetrics, d: &DiscriminatorStats) {
-    m.disc_behavior_loss = d.behavior_loss;
-    m.disc_transition_loss = d.transition_loss;
-    m.disc_behavior_acc_policy = d.behavior_acc_policy;
-    m.disc_behavior_acc_expert = d.behavior_acc_expert;
-    m.disc_transition_acc_policy = d.transition_acc_policy;
-    m.disc_transition_acc_expert = d.transition_acc_expert;
-    m.d_behavior_mean = d.d_behavior_mean;
-    m.d_transition_mean = d.d_transition_mean;
-    m.set_transition_below_half(&d.d_transition_below_half);
-    m.disc_model_version = Some(d.model_version);
 }
