@@ -15,7 +15,8 @@
 //! - [`persist`]: checkpoint files;
 //! - [`inspect`]: a gridworld run's discriminators as maps over the grid, from its checkpoint;
 //! - [`metrics`]: per-RPC counters and their periodic log line;
-//! - [`error`]: the error type and its mapping to `tonic::Status`.
+//! - [`error`]: the error type and its mapping to `tonic::Status`;
+//! - `test_util` (feature `test-util`): the service in a test's own process on a loopback port.
 //!
 //! [`serve`] runs the gRPC server (with health and reflection) on a bound listener until the
 //! shutdown future resolves, then writes a checkpoint if a checkpoint directory is configured.
@@ -33,6 +34,8 @@ pub mod reward;
 pub mod service;
 pub mod settings;
 pub mod state;
+#[cfg(feature = "test-util")]
+pub mod test_util;
 pub mod validate;
 
 pub use error::ServiceError;

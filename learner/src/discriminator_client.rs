@@ -558,45 +558,13 @@ fn slice_batch(batch: &pb::TransitionBatch, start: usize, end: usize) -> pb::Tra
 mod tests {
     use super::*;
     use pegmarl_core::config::{RunConfig, TlsConfig};
-    use pegmarl_core::demo::bfs_demo_set;
-    use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
-
-    /// A discriminator service for `config` (BFS demonstrations) on `addr`.
-    struct Service {
-        endpoint: String,
-        stop: tokio::sync::oneshot::Sender<()>,
-        task: tokio::task::JoinHandle<Result<(), pegmarl_discriminator::ServiceError>>,
-    }
-
-    impl Service {
-        async fn start(config: &RunConfig, addr: &str) -> Service {
-            let demos = bfs_demo_set(&config.scenario, 2, 1).unwrap();
-            let discriminator =
-                Discriminator::new(ServiceSettings::from_run_config(config), demos).unwrap();
-            let listener = tokio::net::TcpListener::bind(addr).await.unwrap();
-            let endpoint = format!("http://{}", listener.local_addr().unwrap());
-            let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-            let task = tokio::spawn(serve(discriminator, listener, async {
-                let _ = stopped.await;
-            }));
-            Service {
-                endpoint,
-                stop,
-                task,
-            }
-        }
-
-        async fn stop(self) {
-            let _ = self.stop.send(());
-            self.task.await.unwrap().unwrap();
-        }
-    }
+    use pegmarl_discriminator::test_util::LocalService;
 
     #[tokio::test]
     async fn after_a_reconnect_a_different_service_on_the_address_is_a_mismatch() {
         let config = RunConfig::default();
-        let first = Service::start(&config, "127.0.0.1:0").await;
-        let endpoint = first.endpoint.clone();
+        let first = LocalService::bfs(&config, 2, "127.0.0.1:0").await;
+        let endpoint = first.endpoint();
         let addr = endpoint.trim_start_matches("http://").to_owned();
         let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
         let mut client =
@@ -606,7 +574,7 @@ mod tests {
         first.stop().await;
 
         // The same run's service restarted on the address: accepted again.
-        let same = Service::start(&config, &addr).await;
+        let same = LocalService::bfs(&config, 2, &addr).await;
         client.verify().await.unwrap();
         same.stop().await;
 
@@ -615,7 +583,7 @@ mod tests {
             scenario: "lava-3".into(),
             ..RunConfig::default()
         };
-        let other = Service::start(&other_config, &addr).await;
+        let other = LocalService::bfs(&other_config, 2, &addr).await;
         match client.verify().await {
             Err(ShapingError::Mismatch(what)) => assert!(what.contains("agent"), "{what}"),
             other => panic!("expected a mismatch, got {other:?}"),
@@ -627,8 +595,8 @@ mod tests {
     async fn the_client_sends_the_configured_token_and_a_wrong_one_is_refused_at_connect() {
         let mut config = RunConfig::default();
         config.service.token = Some("s3cret".into());
-        let service = Service::start(&config, "127.0.0.1:0").await;
-        let endpoint = service.endpoint.clone();
+        let service = LocalService::bfs(&config, 2, "127.0.0.1:0").await;
+        let endpoint = service.endpoint();
         let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
         let connect = async |token: Option<&str>| {
             let service = ServiceConfig {
@@ -670,9 +638,9 @@ mod tests {
         let mut config = RunConfig::default();
         config.service.tls.cert = Some(write("service.pem", &pair.cert_pem));
         config.service.tls.key = Some(write("service.key", &pair.key_pem));
-        let service = Service::start(&config, "127.0.0.1:0").await;
+        let service = LocalService::bfs(&config, 2, "127.0.0.1:0").await;
         // The launcher's `http://` URL: the TLS settings decide how it is dialled.
-        let endpoint = service.endpoint.clone();
+        let endpoint = service.endpoint();
         let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
         let connect = async |service: &ServiceConfig| {
             DiscriminatorClient::connect(&endpoint, service, &spec, config.mode).await

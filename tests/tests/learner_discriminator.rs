@@ -1,41 +1,20 @@
 //! The learner's discriminator client against a real in-process service on 127.0.0.1:0.
 
 use pegmarl_core::config::{RunConfig, ServiceConfig};
-use pegmarl_core::demo::expert::bfs_demo_set;
 use pegmarl_core::env::scenario_spec;
 use pegmarl_core::mode::Mode;
 use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_core::rollout::{Rollout, RolloutWorker};
-use pegmarl_discriminator::{Discriminator, ServiceSettings, serve};
+use pegmarl_discriminator::test_util::LocalService;
 use pegmarl_learner::discriminator_client::{DiscriminatorClient, ShapingError, agent_batch};
 use pegmarl_nn::{Activation, Mlp, MlpSpec};
 use pegmarl_proto::discriminator::v1 as pb;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
-use tokio::net::TcpListener;
-use tokio::sync::oneshot;
 
-/// Starts a service for `scenario` in `mode` with BFS demonstrations; returns its endpoint and
-/// the sender that stops it.
-async fn start_service(
-    scenario: &str,
-    mode: Mode,
-) -> (String, oneshot::Sender<()>, tokio::task::JoinHandle<()>) {
-    let config = RunConfig::preset(scenario, mode);
-    let demos = bfs_demo_set(scenario, 20, 1).unwrap();
-    let discriminator =
-        Discriminator::new(ServiceSettings::from_run_config(&config), demos).unwrap();
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (tx, rx) = oneshot::channel::<()>();
-    let handle = tokio::spawn(async move {
-        serve(discriminator, listener, async {
-            let _ = rx.await;
-        })
-        .await
-        .unwrap();
-    });
-    (format!("http://{addr}"), tx, handle)
+/// A service for `scenario` in `mode` with 20 BFS episodes per agent.
+async fn start_service(scenario: &str, mode: Mode) -> LocalService {
+    LocalService::bfs(&RunConfig::preset(scenario, mode), 20, "127.0.0.1:0").await
 }
 
 fn rollout(scenario: &str, num_envs: usize, steps: usize) -> Rollout {
@@ -62,7 +41,8 @@ fn rollout(scenario: &str, num_envs: usize, steps: usize) -> Rollout {
 
 #[tokio::test]
 async fn update_and_shape_returns_a_reward_per_agent_and_row() {
-    let (endpoint, stop, handle) = start_service("lava-2", Mode::Pegmarl).await;
+    let service = start_service("lava-2", Mode::Pegmarl).await;
+    let endpoint = service.endpoint();
     let spec = scenario_spec("lava-2").unwrap();
     let mut client =
         DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &spec, Mode::Pegmarl)
@@ -123,13 +103,13 @@ async fn update_and_shape_returns_a_reward_per_agent_and_row() {
             "agent {agent}"
         );
     }
-    stop.send(()).unwrap();
-    handle.await.unwrap();
+    service.stop().await;
 }
 
 #[tokio::test]
 async fn a_service_for_other_dimensions_or_mode_is_refused_at_connect() {
-    let (endpoint, stop, handle) = start_service("lava-2", Mode::Pegmarl).await;
+    let service = start_service("lava-2", Mode::Pegmarl).await;
+    let endpoint = service.endpoint();
     let lava3 = scenario_spec("lava-3").unwrap();
     let err =
         DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &lava3, Mode::Pegmarl)
@@ -156,8 +136,7 @@ async fn a_service_for_other_dimensions_or_mode_is_refused_at_connect() {
         matches!(&err, ShapingError::Mismatch(m) if m.contains("mode")),
         "{err}"
     );
-    stop.send(()).unwrap();
-    handle.await.unwrap();
+    service.stop().await;
 }
 
 #[tokio::test]
@@ -165,15 +144,15 @@ async fn an_unreachable_service_is_retried_until_the_timeout_or_a_stop() {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::time::Duration;
-    let (endpoint, stop_service, handle) = start_service("lava-2", Mode::Pegmarl).await;
+    let service = start_service("lava-2", Mode::Pegmarl).await;
+    let endpoint = service.endpoint();
     let spec = scenario_spec("lava-2").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let client =
         DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &spec, Mode::Pegmarl)
             .await
             .unwrap();
-    stop_service.send(()).unwrap();
-    handle.await.unwrap();
+    service.stop().await;
     let r = rollout("lava-2", 2, 10);
 
     // Retried for the timeout, then the transport error itself.

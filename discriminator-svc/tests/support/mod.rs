@@ -5,10 +5,10 @@
 use pb::discriminator_service_client::DiscriminatorServiceClient;
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::demo::{DemoSet, bfs_demo_set};
-use pegmarl_discriminator::{Discriminator, ServiceError, ServiceSettings, serve};
+use pegmarl_discriminator::ServiceSettings;
+use pegmarl_discriminator::test_util::LocalService;
 use pegmarl_proto::discriminator::v1 as pb;
 use std::net::SocketAddr;
-use tokio::task::JoinHandle;
 use tonic::transport::Channel;
 
 pub type Client = DiscriminatorServiceClient<Channel>;
@@ -17,22 +17,13 @@ pub struct Harness {
     pub addr: SocketAddr,
     pub client: Client,
     pub channel: Channel,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    task: Option<JoinHandle<Result<(), ServiceError>>>,
+    service: LocalService,
 }
 
 impl Harness {
     pub async fn start(settings: ServiceSettings, demos: DemoSet) -> Harness {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let discriminator = Discriminator::new(settings, demos).unwrap();
-        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let task = tokio::spawn(serve(discriminator, listener, async {
-            let _ = rx.await;
-        }));
-        // The listener is bound before the server task runs, so the connection is accepted as
-        // soon as the server polls it: no retry or sleep needed.
-        let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
+        let service = LocalService::start(settings, demos).await;
+        let channel = tonic::transport::Endpoint::from_shared(service.endpoint())
             .unwrap()
             .connect()
             .await
@@ -41,18 +32,16 @@ impl Harness {
             .max_decoding_message_size(64 << 20)
             .max_encoding_message_size(64 << 20);
         Harness {
-            addr,
+            addr: service.addr,
             client,
             channel,
-            stop: Some(tx),
-            task: Some(task),
+            service,
         }
     }
 
     /// Stops the server gracefully and waits for it (including its shutdown checkpoint).
-    pub async fn stop(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        self.task.take().unwrap().await.unwrap().unwrap();
+    pub async fn stop(self) {
+        self.service.stop().await;
     }
 }
 
