@@ -17,6 +17,12 @@ fn position_range(spec: &ScenarioSpec, demos: &AgentDemos) -> std::ops::Range<us
         (ScenarioKind::Grid { .. }, DemoView::Observation) => 2 * agent..2 * agent + 2,
         // Own velocity, then own position: the same in the personal view and the observation.
         (ScenarioKind::Continuous, _) => 2..4,
+        // SMAX: the own features (health, x/32, y/32, ...) end the observation.
+        (ScenarioKind::Combat, DemoView::Personal) => 1..3,
+        (ScenarioKind::Combat, DemoView::Observation) => {
+            let own = spec.obs_dim - spec.personal_dim;
+            own + 1..own + 3
+        }
     }
 }
 
@@ -57,6 +63,11 @@ pub fn visitation_heatmap(set: &DemoSet) -> Result<Canvas, RenderError> {
             }
             Ok(coopnav_heatmap(&visits))
         }
+        Scenario::Smax { .. } => Err(pegmarl_core::env::EnvError::NotGrid {
+            scenario: set.scenario.clone(),
+            what: "a visitation heatmap (drawn for gridworlds and coopnav only)",
+        }
+        .into()),
     }
 }
 

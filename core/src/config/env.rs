@@ -12,6 +12,44 @@ use serde::{Deserialize, Serialize};
 pub struct EnvConfig {
     /// coopnav-wall and its personalized MDPs `coopnav-wall:agent<i>`.
     pub coopnav: CoopNavConfig,
+    /// The SMAX combat scenarios `smax-5m_vs_6m` and `smax-3s_vs_4z`.
+    pub smax: SmaxConfig,
+}
+
+/// Which team reward an SMAX scenario pays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmaxReward {
+    /// SMAC's (the paper's): damage dealt + 10 per enemy killed + 200 for a win, scaled so an
+    /// episode's return is at most 20 (SMAC's `reward_scale`, `reward_only_positive`).
+    Smac,
+    /// SMAX's own: the enemies' normalised health decrease averaged over the enemies, + 1 for
+    /// a win (JaxMARL's `compute_reward`).
+    Smax,
+}
+
+/// SMAX combat scenarios (`[env.smax]`); the rules and unit stats are SMAX's and fixed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SmaxConfig {
+    /// The team reward. Default `"smac"` (the paper's SMAC reward).
+    pub reward: SmaxReward,
+    /// SMAX's `max_steps`. SMAX checks the limit against the step counter before the step, so
+    /// an undecided battle ends after `max_steps + 1` env steps; this port does the same.
+    /// Default `100` (SMAX's).
+    pub max_steps: u32,
+    /// A unit touching the map's edge dies (SMAX's `walls_cause_death`). Default `true`.
+    pub walls_cause_death: bool,
+}
+
+impl Default for SmaxConfig {
+    fn default() -> Self {
+        SmaxConfig {
+            reward: SmaxReward::Smac,
+            max_steps: 100,
+            walls_cause_death: true,
+        }
+    }
 }
 
 /// coopnav-wall (`[env.coopnav]`).
@@ -104,6 +142,7 @@ impl EnvConfig {
             );
         };
         steps(v, c.episode_steps, "env.coopnav.episode_steps");
+        steps(v, self.smax.max_steps, "env.smax.max_steps");
         let p = &c.personal;
         steps(v, p.episode_steps, "env.coopnav.personal.episode_steps");
         v.check(
@@ -148,6 +187,14 @@ mod tests {
         assert_eq!((p.episode_steps, p.start_noise), (25, 0.2));
         assert_eq!(c.coopnav.episode_steps, 50);
         assert!(!c.coopnav.self_collision);
+        assert_eq!(
+            c.smax,
+            SmaxConfig {
+                reward: SmaxReward::Smac,
+                max_steps: 100,
+                walls_cause_death: true
+            }
+        );
         let text = toml::to_string(&c).unwrap();
         assert!(text.contains("task = \"own-landmark\""), "{text}");
         assert_eq!(toml::from_str::<EnvConfig>(&text).unwrap(), c);
@@ -183,6 +230,9 @@ mod tests {
             field_of(&c).as_deref(),
             Some("env.coopnav.personal.episode_steps")
         );
+        let mut c = EnvConfig::default();
+        c.smax.max_steps = 0;
+        assert_eq!(field_of(&c).as_deref(), Some("env.smax.max_steps"));
         let mut c = EnvConfig::default();
         c.coopnav.episode_steps = 20_000;
         assert_eq!(field_of(&c).as_deref(), Some("env.coopnav.episode_steps"));

@@ -19,7 +19,9 @@ mod transport;
 pub use actor::ActorConfig;
 pub use demos::{DemosConfig, SolveConfig, SuboptimalConfig};
 pub use discriminator::{DiscriminatorConfig, EtaSchedule, TransitionInput};
-pub use env::{CoopNavConfig, CoopNavPersonalConfig, EnvConfig, PersonalTask};
+pub use env::{
+    CoopNavConfig, CoopNavPersonalConfig, EnvConfig, PersonalTask, SmaxConfig, SmaxReward,
+};
 pub use error::ConfigError;
 pub use ppo::{AdamSettings, PpoConfig, TimeLimit};
 pub use service::ServiceConfig;

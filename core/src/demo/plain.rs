@@ -227,6 +227,12 @@ impl PlainImport {
                 });
             }
             (Some(n), ScenarioKind::Continuous) => env.coopnav.personal.episode_steps = n,
+            (Some(_), ScenarioKind::Combat) => {
+                return Err(EnvError::Setting {
+                    field: "episode_steps",
+                    reason: format!("{} has no personalized MDPs to import into", spec.name),
+                });
+            }
         }
         Ok(env)
     }
@@ -267,6 +273,7 @@ pub fn import_plain(
     let format = match resolve_with(&permdp, &env)? {
         Scenario::Grid { layout, .. } => StateFormat::Cells(layout),
         Scenario::CoopNav { .. } => StateFormat::Raw(spec.personal_dim),
+        Scenario::Smax { layout, .. } => return Err(layout.no_personalized_mdp(&permdp).into()),
     };
     let states = parse_states(states_path, &format)?;
     let actions = parse_actions(actions_path, spec.num_actions)?;
@@ -368,7 +375,7 @@ fn replay_rows(
     // a continuous start region is a box, so there episodes split by length only.
     let fixed_start = match replayer.spec().kind {
         ScenarioKind::Grid { .. } => Some(replayer.state().to_vec()),
-        ScenarioKind::Continuous => None,
+        ScenarioKind::Continuous | ScenarioKind::Combat => None,
     };
     let mut previous: Option<Replayed> = None;
     let mut max_deviation = 0.0f32;
@@ -454,6 +461,7 @@ pub fn write_plain(
     let layout = match resolve_with(&permdp, &EnvConfig::default())? {
         Scenario::Grid { layout, .. } => Some(layout),
         Scenario::CoopNav { .. } => None,
+        Scenario::Smax { layout, .. } => return Err(layout.no_personalized_mdp(&permdp).into()),
     };
     let p = demos.personal_dim;
     let mut lines = Vec::with_capacity(demos.rows());

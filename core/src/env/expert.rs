@@ -76,7 +76,7 @@ impl GridExpert {
     pub fn for_scenario(name: &str) -> Result<Self, EnvError> {
         match resolve(name)? {
             Scenario::Grid { layout, .. } => Ok(GridExpert::new(&layout)),
-            Scenario::CoopNav { .. } => Err(EnvError::NotGrid {
+            Scenario::CoopNav { .. } | Scenario::Smax { .. } => Err(EnvError::NotGrid {
                 scenario: name.to_string(),
                 what: "a BFS expert",
             }),

@@ -652,14 +652,14 @@ mod tests {
     fn positions(env: &VecEnv, e: usize) -> Vec<(usize, usize)> {
         match env.snapshot(e) {
             crate::env::vec::Snapshot::Grid(g) => g.positions,
-            crate::env::vec::Snapshot::CoopNav(_) => unreachable!(),
+            _ => unreachable!("not a gridworld"),
         }
     }
 
     fn door_open(env: &VecEnv, e: usize) -> bool {
         match env.snapshot(e) {
             crate::env::vec::Snapshot::Grid(g) => g.door_open,
-            crate::env::vec::Snapshot::CoopNav(_) => unreachable!(),
+            _ => unreachable!("not a gridworld"),
         }
     }
 
@@ -926,7 +926,7 @@ mod tests {
         assert!(!out.done(0));
         match env.snapshot(0) {
             crate::env::vec::Snapshot::Grid(g) => assert_eq!(g.t, 1),
-            crate::env::vec::Snapshot::CoopNav(_) => unreachable!(),
+            _ => unreachable!("not a gridworld"),
         }
     }
 
@@ -982,7 +982,7 @@ mod tests {
                 let before: Vec<GridSnapshot> = (0..20)
                     .map(|e| match env.snapshot(e) {
                         crate::env::vec::Snapshot::Grid(g) => g,
-                        crate::env::vec::Snapshot::CoopNav(_) => unreachable!(),
+                        _ => unreachable!("not a gridworld"),
                     })
                     .collect();
                 for a in &mut actions {

@@ -3,7 +3,8 @@
 //! Scenarios (DESIGN §2): the gridworlds `lava-2`, `lava-3`, `lava-4`, `door-easy`, `door-hard`
 //! and the continuous `coopnav-wall`, plus the personalized single-agent MDP of every agent of
 //! every scenario, named `<scenario>:agent<i>` with `i` counted from 0 (`lava-4:agent2`,
-//! `door-hard:agent1`). [`registry`] resolves names; [`make_vec_env`] builds a batch.
+//! `door-hard:agent1`), and the SMAX combat scenarios `smax-5m_vs_6m` and `smax-3s_vs_4z`
+//! (joint only, [`smax`]). [`registry`] resolves names; [`make_vec_env`] builds a batch.
 //!
 //! ```
 //! use pegmarl_core::env::{StepOutput, make_vec_env};
@@ -26,6 +27,7 @@
 //! - [`grid`]: gridworld mechanics shared by lava and door (moves, collisions, rewards);
 //! - [`lava`], [`door`]: the gridworld maps;
 //! - [`coopnav`]: the continuous particle world with a wall;
+//! - [`smax`]: the port of JaxMARL's SMAX (StarCraft-style combat, heuristic enemy);
 //! - [`output`]: [`StepOutput`], the caller-owned buffers a step writes into, and the per-env RNGs;
 //! - [`vec`](mod@vec): [`VecEnv`], the batched reset/step API writing into a [`StepOutput`];
 //! - [`registry`]: scenario names, `<scenario>:agent<i>` parsing, construction;
@@ -41,6 +43,7 @@ pub mod lava;
 pub mod oracle;
 pub mod output;
 pub mod registry;
+pub mod smax;
 pub mod spec;
 pub mod vec;
 

@@ -2,7 +2,8 @@
 //! streams every scenario family seeds from ([`env_rngs`]).
 //!
 //! Layouts are env-major: observations `[env][agent][obs_dim]`, personal states
-//! `[env][agent][personal_dim]`, global states `[env][global_dim]`.
+//! `[env][agent][personal_dim]`, global states `[env][global_dim]`, available actions
+//! `[env][agent][num_actions]`.
 
 use super::spec::{EnvError, ScenarioSpec};
 use rand::SeedableRng;
@@ -33,7 +34,11 @@ pub(crate) fn env_rngs(seed: u64, num_envs: usize) -> Vec<Xoshiro256PlusPlus> {
 /// - `terminal_global_state`, `terminal_obs`, `episode_return`, `episode_length` and
 ///   `episode_collisions` are written only where the episode ended (the last global state, e.g.
 ///   to bootstrap a truncated episode, every agent's last observation, and the episode's
-///   statistics); elsewhere they keep older values.
+///   statistics); elsewhere they keep older values;
+/// - `avail_actions` holds which actions each agent may take in the *current* state (1 =
+///   available), like `obs`: the SMAX scenarios write SMAX's masks (a dead unit can only stop,
+///   an attack only on a live enemy in range); every action of the gridworlds and coopnav is
+///   always available, so their buffer stays all ones.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepOutput {
     /// Envs in the batch.
@@ -46,6 +51,8 @@ pub struct StepOutput {
     pub obs_dim: usize,
     /// Personal state length per agent.
     pub personal_dim: usize,
+    /// Discrete actions per agent.
+    pub num_actions: usize,
     /// Current global state, `num_envs × global_dim`.
     pub global_state: Vec<f32>,
     /// Current observation of every agent, `num_envs × num_agents × obs_dim`.
@@ -59,6 +66,9 @@ pub struct StepOutput {
     /// Every agent's observation reached by the step where the episode ended (before the
     /// reset), same layout as `obs`.
     pub terminal_obs: Vec<f32>,
+    /// Actions available in the current state, `num_envs × num_agents × num_actions`, 1 where
+    /// available and 0 where not.
+    pub avail_actions: Vec<u8>,
     /// Team reward of the step, per env.
     pub reward: Vec<f32>,
     /// The episode ended by a terminal event (success, lava).
@@ -87,12 +97,14 @@ impl StepOutput {
             global_dim: spec.global_state_dim,
             obs_dim: spec.obs_dim,
             personal_dim: spec.personal_dim,
+            num_actions: spec.num_actions,
             global_state: vec![0.0; num_envs * spec.global_state_dim],
             obs: vec![0.0; num_envs * n * spec.obs_dim],
             personal: vec![0.0; num_envs * n * spec.personal_dim],
             next_personal: vec![0.0; num_envs * n * spec.personal_dim],
             terminal_global_state: vec![0.0; num_envs * spec.global_state_dim],
             terminal_obs: vec![0.0; num_envs * n * spec.obs_dim],
+            avail_actions: vec![1; num_envs * n * spec.num_actions],
             reward: vec![0.0; num_envs],
             terminated: vec![false; num_envs],
             truncated: vec![false; num_envs],
@@ -125,6 +137,12 @@ impl StepOutput {
     pub fn next_personal_of(&self, e: usize, agent: usize) -> &[f32] {
         let k = (e * self.num_agents + agent) * self.personal_dim;
         &self.next_personal[k..k + self.personal_dim]
+    }
+
+    /// Available actions of `agent` in env `e` (1 = available), in the current state.
+    pub fn avail_actions_of(&self, e: usize, agent: usize) -> &[u8] {
+        let k = (e * self.num_agents + agent) * self.num_actions;
+        &self.avail_actions[k..k + self.num_actions]
     }
 
     /// Clears the per-step fields of env `e` (after a reset).
@@ -177,6 +195,12 @@ impl StepOutput {
             "terminal_obs",
             self.terminal_obs.len(),
             num_envs * n * spec.obs_dim,
+        )?;
+        expect("num_actions", self.num_actions, spec.num_actions)?;
+        expect(
+            "avail_actions",
+            self.avail_actions.len(),
+            num_envs * n * spec.num_actions,
         )?;
         expect("reward", self.reward.len(), num_envs)?;
         expect("terminated", self.terminated.len(), num_envs)?;

@@ -2,15 +2,19 @@
 //!
 //! Syntax: `<scenario>` for a joint scenario (`lava-2`, `lava-3`, `lava-4`, `door-easy`,
 //! `door-hard`, `coopnav-wall`) and `<scenario>:agent<i>` for the personalized MDP of agent `i`
-//! (counted from 0) of that scenario, e.g. `lava-4:agent2` or `door-hard:agent1`.
+//! (counted from 0) of that scenario, e.g. `lava-4:agent2` or `door-hard:agent1`. The SMAX
+//! combat scenarios `smax-5m_vs_6m` and `smax-3s_vs_4z` are joint only: their `:agent<i>`
+//! names are refused ([`EnvError::NoPersonalizedMdp`]).
 //!
 //! The `*_with` functions take the environment settings ([`EnvConfig`]: coopnav-wall's episode
-//! lengths, self-collision and personalized tasks); the others use the defaults.
+//! lengths, self-collision and personalized tasks; SMAX's reward, time limit and walls); the
+//! others use the defaults.
 
 use super::coopnav::{AGENT_STARTS, COOPNAV_SCENARIO, CoopNavBatch, CoopNavLayout};
 use super::door::{DOOR_SCENARIOS, door_layout};
 use super::grid::{GridBatch, GridLayout};
 use super::lava::{LAVA_SCENARIOS, lava_layout};
+use super::smax::{SMAX_MAPS, SmaxBatch, SmaxLayout};
 use super::spec::{EnvError, ScenarioSpec};
 use super::vec::VecEnv;
 use crate::config::EnvConfig;
@@ -25,7 +29,12 @@ pub const JOINT_SCENARIOS: [&str; 6] = [
     COOPNAV_SCENARIO,
 ];
 
+/// The SMAX combat scenarios (joint only).
+pub const SMAX_SCENARIOS: [&str; 2] = [SMAX_MAPS[0].name, SMAX_MAPS[1].name];
+
 /// What a name resolves to.
+// Resolved once per batch or run; boxing the larger layouts would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Scenario {
     /// A gridworld (joint or personalized).
@@ -42,18 +51,28 @@ pub enum Scenario {
         /// The spec.
         spec: ScenarioSpec,
     },
+    /// An SMAX combat scenario (joint only).
+    Smax {
+        /// The rules and reward.
+        layout: SmaxLayout,
+        /// The spec.
+        spec: ScenarioSpec,
+    },
 }
 
 impl Scenario {
     /// The spec.
     pub fn spec(&self) -> &ScenarioSpec {
         match self {
-            Scenario::Grid { spec, .. } | Scenario::CoopNav { spec, .. } => spec,
+            Scenario::Grid { spec, .. }
+            | Scenario::CoopNav { spec, .. }
+            | Scenario::Smax { spec, .. } => spec,
         }
     }
 }
 
-/// Every valid name: each joint scenario followed by its personalized MDPs.
+/// Every valid name: each joint scenario followed by its personalized MDPs, then the SMAX
+/// scenarios (which have none).
 pub fn scenario_names() -> Vec<String> {
     let mut names = Vec::new();
     for base in JOINT_SCENARIOS {
@@ -62,6 +81,7 @@ pub fn scenario_names() -> Vec<String> {
             names.push(format!("{base}:agent{a}"));
         }
     }
+    names.extend(SMAX_SCENARIOS.iter().map(|s| s.to_string()));
     names
 }
 
@@ -88,13 +108,22 @@ pub fn resolve_with(name: &str, env: &EnvConfig) -> Result<Scenario, EnvError> {
         Some((b, s)) => (b, Some(s)),
         None => (name, None),
     };
+    if let Some(layout) = SmaxLayout::new(base, &env.smax) {
+        if suffix.is_some() {
+            return Err(layout.no_personalized_mdp(name));
+        }
+        let spec = layout.spec();
+        return Ok(Scenario::Smax { layout, spec });
+    }
     let known = LAVA_SCENARIOS.contains(&base)
         || DOOR_SCENARIOS.contains(&base)
         || base == COOPNAV_SCENARIO;
     if !known {
         return Err(EnvError::UnknownScenario {
             name: name.to_string(),
-            valid: JOINT_SCENARIOS.join(", ") + " (and `<scenario>:agent<i>`)",
+            valid: JOINT_SCENARIOS.join(", ")
+                + " (and `<scenario>:agent<i>`), "
+                + &SMAX_SCENARIOS.join(", "),
         });
     }
     let num_agents = joint_num_agents(base);
@@ -151,11 +180,11 @@ pub fn scenario_spec_with(name: &str, env: &EnvConfig) -> Result<ScenarioSpec, E
     resolve_with(name, env).map(|s| s.spec().clone())
 }
 
-/// The gridworld map of a scenario name (`NotGrid` for coopnav).
+/// The gridworld map of a scenario name (`NotGrid` for coopnav and SMAX).
 pub fn grid_layout(name: &str) -> Result<GridLayout, EnvError> {
     match resolve(name)? {
         Scenario::Grid { layout, .. } => Ok(layout),
-        Scenario::CoopNav { .. } => Err(EnvError::NotGrid {
+        Scenario::CoopNav { .. } | Scenario::Smax { .. } => Err(EnvError::NotGrid {
             scenario: name.to_string(),
             what: "a grid layout",
         }),
@@ -186,6 +215,9 @@ pub fn make_vec_env_with(
         Scenario::CoopNav { layout, spec } => {
             VecEnv::from_coopnav(spec, CoopNavBatch::new(layout, num_envs, seed))
         }
+        Scenario::Smax { layout, spec } => {
+            VecEnv::from_smax(spec, SmaxBatch::new(layout, num_envs, seed))
+        }
     })
 }
 
@@ -196,8 +228,8 @@ mod tests {
     #[test]
     fn every_listed_name_resolves_with_consistent_dims() {
         let names = scenario_names();
-        assert_eq!(names.len(), 6 + 2 + 3 + 4 + 2 + 2 + 2);
-        for name in &names {
+        assert_eq!(names.len(), 6 + 2 + 3 + 4 + 2 + 2 + 2 + 2);
+        for name in names.iter().filter(|n| !n.starts_with("smax-")) {
             let spec = scenario_spec(name).unwrap();
             assert_eq!(&spec.name, name);
             assert_eq!(spec.num_actions, 5);
@@ -246,6 +278,42 @@ mod tests {
         assert!(
             e.to_string().contains("env.coopnav.personal.targets"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn smax_scenarios_resolve_with_smax_dims_and_refuse_personalized_mdps() {
+        let s = scenario_spec("smax-5m_vs_6m").unwrap();
+        assert_eq!(
+            (
+                s.num_agents,
+                s.num_actions,
+                s.obs_dim,
+                s.global_state_dim,
+                s.personal_dim
+            ),
+            (5, 11, 140, 132, 10)
+        );
+        assert_eq!(s.episode_limit, 101);
+        assert_eq!(s.personal_range(2), 130..140);
+        let s = scenario_spec("smax-3s_vs_4z").unwrap();
+        assert_eq!((s.num_agents, s.num_actions, s.obs_dim), (3, 9, 88));
+        let e = scenario_spec("smax-3s_vs_4z:agent0").unwrap_err();
+        assert!(matches!(e, EnvError::NoPersonalizedMdp { .. }), "{e}");
+        assert!(e.to_string().contains("joint demonstrations"), "{e}");
+        let mut env = EnvConfig::default();
+        env.smax.max_steps = 30;
+        assert_eq!(
+            scenario_spec_with("smax-5m_vs_6m", &env)
+                .unwrap()
+                .episode_limit,
+            31
+        );
+        assert!(
+            scenario_spec("lava-9")
+                .unwrap_err()
+                .to_string()
+                .contains("smax-3s_vs_4z")
         );
     }
 

@@ -1,7 +1,8 @@
 //! What a learner needs to know about a scenario, and the errors of the environment API.
 
-/// Number of discrete actions of every scenario (grid: left, right, up, down, stay;
-/// coopnav: no-op, +x, −x, +y, −y).
+/// Number of discrete actions of the gridworlds and coopnav (grid: left, right, up, down, stay;
+/// coopnav: no-op, +x, −x, +y, −y). The SMAX scenarios have more (5 moves + one attack per
+/// enemy): code that serves every scenario reads [`ScenarioSpec::num_actions`].
 pub const NUM_ACTIONS: usize = 5;
 
 /// Gridworld action id: move left, `j − 1`.
@@ -16,7 +17,12 @@ pub const DOWN: u8 = 3;
 /// them), so that [`ScenarioSpec::stay_action`] needs nothing from the mechanics.
 pub const STAY: u8 = 4;
 
-/// Most agents any scenario has (lava-4); fixed-size per-env arrays use it.
+/// SMAX action id: stop (movement actions 0–3 are up, right, down, left; attacks follow). Here
+/// for the same reason as [`STAY`]; `smax::units::STOP` is this value.
+pub const SMAX_STOP: u8 = 4;
+
+/// Most agents a gridworld or coopnav scenario has (lava-4); their fixed-size per-env arrays use
+/// it. The SMAX scenarios size theirs with `smax::units::MAX_UNITS` (5m_vs_6m has 5 agents).
 pub const MAX_AGENTS: usize = 4;
 
 /// Family of a scenario, with what a renderer or expert needs to know about its geometry.
@@ -32,6 +38,8 @@ pub enum ScenarioKind {
     },
     /// The continuous particle world (coopnav-wall).
     Continuous,
+    /// An SMAX combat map (a 32 × 32 continuous battlefield, units as discs).
+    Combat,
 }
 
 /// Dimensions and limits of one scenario (joint or personalized), as a learner sees them.
@@ -68,21 +76,25 @@ impl ScenarioSpec {
     }
 
     /// The action that leaves an agent where it is, where the scenario has one (the gridworlds'
-    /// `stay`); the continuous world's no-op keeps the velocity, so it has none.
+    /// `stay`, SMAX's `stop`); the continuous world's no-op keeps the velocity, so it has none.
     pub fn stay_action(&self) -> Option<u32> {
         match self.kind {
             ScenarioKind::Grid { .. } => Some(u32::from(STAY)),
             ScenarioKind::Continuous => None,
+            ScenarioKind::Combat => Some(u32::from(SMAX_STOP)),
         }
     }
 
     /// The personal projection, declared per scenario: the range of `agent`'s observation that
     /// is its personal state `s_i` (gridworld: its own `(i, j)` inside the global state;
-    /// coopnav: the first 8 dims). `StepOutput::personal` holds exactly these values.
+    /// coopnav: the first 8 dims; SMAX: the last 10, the unit's own features — health, position,
+    /// cooldown, type). `StepOutput::personal` holds exactly these values. Joint demonstration
+    /// sets use the full observation (`0..obs_dim`) instead.
     pub fn personal_range(&self, agent: usize) -> std::ops::Range<usize> {
         match self.kind {
             ScenarioKind::Grid { .. } => 2 * agent..2 * agent + 2,
             ScenarioKind::Continuous => 0..self.personal_dim,
+            ScenarioKind::Combat => self.obs_dim - self.personal_dim..self.obs_dim,
         }
     }
 }
@@ -97,6 +109,16 @@ pub enum EnvError {
         name: String,
         /// Comma-separated valid names.
         valid: String,
+    },
+    /// The scenario has no personalized single-agent MDPs (`<scenario>:agent<i>`).
+    #[error("scenario `{scenario}` has no personalized MDP `{name}`: {reason}")]
+    NoPersonalizedMdp {
+        /// The joint scenario.
+        scenario: String,
+        /// The name asked for.
+        name: String,
+        /// Why not.
+        reason: &'static str,
     },
     /// The `:agent<i>` suffix does not name an agent of the scenario.
     #[error("unknown agent `{suffix}` for scenario `{scenario}`; valid: {valid}")]

@@ -8,6 +8,7 @@
 use super::coopnav::{CoopNavBatch, CoopNavSnapshot};
 use super::grid::{GridBatch, GridSnapshot};
 use super::output::StepOutput;
+use super::smax::{SmaxBatch, SmaxSnapshot, SmaxState};
 use super::spec::{EnvError, ScenarioSpec};
 
 /// The envs of a batch, by scenario family.
@@ -18,15 +19,21 @@ use super::spec::{EnvError, ScenarioSpec};
 enum Batch {
     Grid(GridBatch),
     CoopNav(CoopNavBatch),
+    Smax(SmaxBatch),
 }
 
 /// State of one env, for rendering and tests.
+// Taken once per rendered frame; an SMAX battle's fixed-size arrays make that variant the
+// largest, which costs nothing there.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Snapshot {
     /// A gridworld env.
     Grid(GridSnapshot),
     /// A coopnav env.
     CoopNav(CoopNavSnapshot),
+    /// An SMAX battle.
+    Smax(SmaxSnapshot),
 }
 
 /// A batch of `num_envs` envs of one scenario, seeded and reproducible: the same seed and the
@@ -59,6 +66,16 @@ impl VecEnv {
         }
     }
 
+    /// Wraps an SMAX batch.
+    pub(crate) fn from_smax(spec: ScenarioSpec, batch: SmaxBatch) -> Self {
+        let num_envs = batch.num_envs();
+        VecEnv {
+            spec,
+            batch: Batch::Smax(batch),
+            num_envs,
+        }
+    }
+
     /// The scenario's dimensions.
     pub fn spec(&self) -> &ScenarioSpec {
         &self.spec
@@ -81,6 +98,7 @@ impl VecEnv {
         match &mut self.batch {
             Batch::Grid(b) => b.reset(out),
             Batch::CoopNav(b) => b.reset(out),
+            Batch::Smax(b) => b.reset(out),
         }
         Ok(())
     }
@@ -94,6 +112,7 @@ impl VecEnv {
         match &mut self.batch {
             Batch::Grid(b) => b.step(actions, out),
             Batch::CoopNav(b) => b.step(actions, out),
+            Batch::Smax(b) => b.step(actions, out),
         }
         Ok(())
     }
@@ -139,6 +158,7 @@ impl VecEnv {
         match &self.batch {
             Batch::Grid(b) => b.current_personal(out),
             Batch::CoopNav(b) => b.current_personal(out),
+            Batch::Smax(b) => b.current_personal(out),
         }
         Ok(())
     }
@@ -148,6 +168,7 @@ impl VecEnv {
         match &self.batch {
             Batch::Grid(b) => Snapshot::Grid(b.snapshot(env)),
             Batch::CoopNav(b) => Snapshot::CoopNav(b.snapshot(env)),
+            Batch::Smax(b) => Snapshot::Smax(b.snapshot(env)),
         }
     }
 
@@ -175,6 +196,9 @@ impl VecEnv {
         }
         match &mut self.batch {
             Batch::CoopNav(b) => b.start_at(env, personal, tolerance, out).map_err(refuse),
+            Batch::Smax(_) => Err(refuse(
+                "an SMAX battle starts from unit positions: use start_smax_battle".to_owned(),
+            )),
             Batch::Grid(b) => {
                 let layout = b.layout();
                 let start: Vec<f32> = layout
@@ -198,11 +222,36 @@ impl VecEnv {
         }
     }
 
+    /// Starts a new episode in SMAX env `env` from `state` (e.g. a reset state recorded from
+    /// SMAX) and refreshes that env's current-state buffers in `out`.
+    pub fn start_smax_battle(
+        &mut self,
+        env: usize,
+        state: SmaxState,
+        out: &mut StepOutput,
+    ) -> Result<(), EnvError> {
+        out.check(&self.spec, self.num_envs)?;
+        let invalid = |reason: String| EnvError::InvalidPlacement { env, reason };
+        if env >= self.num_envs {
+            return Err(invalid(format!("the batch has {} envs", self.num_envs)));
+        }
+        match &mut self.batch {
+            Batch::Smax(b) => {
+                b.start_at(env, state, out);
+                Ok(())
+            }
+            _ => Err(invalid(format!(
+                "scenario `{}` is not SMAX",
+                self.spec.name
+            ))),
+        }
+    }
+
     /// The gridworld map, if this is a gridworld.
     pub fn grid_layout(&self) -> Option<&super::grid::GridLayout> {
         match &self.batch {
             Batch::Grid(b) => Some(b.layout()),
-            Batch::CoopNav(_) => None,
+            Batch::CoopNav(_) | Batch::Smax(_) => None,
         }
     }
 
@@ -225,7 +274,7 @@ impl VecEnv {
                 b.refresh(env, out);
                 Ok(())
             }
-            Batch::CoopNav(_) => Err(invalid(format!(
+            Batch::CoopNav(_) | Batch::Smax(_) => Err(invalid(format!(
                 "scenario `{}` is not a gridworld",
                 self.spec.name
             ))),

@@ -106,6 +106,17 @@ fn missing_layout(spec: &ScenarioSpec) -> RenderError {
     }
 }
 
+/// An SMAX battle frame: not drawn by this renderer (issue 13 leaves the SMAX renderer for
+/// after the render code moves to its own crate).
+fn no_smax_renderer(spec: &ScenarioSpec) -> RenderError {
+    RenderError::Frames {
+        reason: format!(
+            "`{}` is an SMAX battle; render draws gridworlds and coopnav only",
+            spec.name
+        ),
+    }
+}
+
 /// A frame as an image.
 pub fn frame_canvas(
     spec: &ScenarioSpec,
@@ -116,6 +127,7 @@ pub fn frame_canvas(
     match (frame, layout) {
         (Snapshot::Grid(g), Some(l)) => Ok(draw_grid(l, g, &slots)),
         (Snapshot::CoopNav(c), _) => Ok(draw_coopnav(c, &slots)),
+        (Snapshot::Smax(_), _) => Err(no_smax_renderer(spec)),
         (Snapshot::Grid(_), None) => Err(missing_layout(spec)),
     }
 }
@@ -130,6 +142,7 @@ pub fn frame_ascii(
     match (frame, layout) {
         (Snapshot::Grid(g), Some(l)) => Ok(grid_ascii(l, g, &slots)),
         (Snapshot::CoopNav(c), _) => Ok(coopnav_ascii(c, &slots)),
+        (Snapshot::Smax(_), _) => Err(no_smax_renderer(spec)),
         (Snapshot::Grid(_), None) => Err(missing_layout(spec)),
     }
 }
