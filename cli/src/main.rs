@@ -33,6 +33,9 @@ enum Command {
     /// Make demonstration sets.
     #[command(subcommand)]
     Demos(cmd::demos::DemosCommand),
+    /// Environment tools: replay recorded SMAX episodes (the cross-check with JaxMARL).
+    #[command(subcommand)]
+    Env(cmd::env::EnvCommand),
     /// Look inside a trained run (discriminator maps).
     #[command(subcommand)]
     Inspect(cmd::inspect::InspectCommand),
@@ -72,6 +75,7 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(c) => cmd::bench::run(c),
         Command::Config(c) => cmd::config::run(c),
         Command::Demos(c) => cmd::demos::run(c),
+        Command::Env(c) => cmd::env::run(c),
         Command::EvalExperts(a) => cmd::eval_experts::run(a),
         Command::Inspect(c) => cmd::inspect::run(c),
         Command::Render(a) => cmd::render::run(a),

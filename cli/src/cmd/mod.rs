@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod config;
 pub mod demos;
+pub mod env;
 pub mod eval;
 pub mod eval_experts;
 pub mod inspect;

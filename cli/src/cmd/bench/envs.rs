@@ -1,9 +1,12 @@
-//! `pegmarl bench envs`: env steps per second of lava-4, door-hard and coopnav-wall with
-//! random actions, for a batch of envs and for a single env, on the calling thread.
+//! `pegmarl bench envs`: env steps per second of lava-4, door-hard, coopnav-wall and
+//! smax-5m_vs_6m with random actions, for a batch of envs and for a single env, on the calling
+//! thread.
 //!
-//! An "env step" is one step of one env (all its agents move). Random actions are drawn before
-//! the clock starts (a pool of 64 joint actions per env, cycled) so the figure measures the
-//! environments, not the action sampler.
+//! An "env step" is one step of one env (all its agents move; in SMAX the heuristic enemies
+//! choose and the world runs its 8 world steps). Random actions are drawn uniformly over every
+//! action id before the clock starts (a pool of 64 joint actions per env, cycled) so the figure
+//! measures the environments, not the action sampler; an SMAX attack that its mask would forbid
+//! is a no-op, as in SMAX.
 //!
 //! Two clocks, as in the other benchmarks: `<scenario>_steps_per_s` divides by wall-clock time,
 //! `<scenario>_steps_per_cpu_s` by the measuring thread's CPU time (what the code costs on one
@@ -16,10 +19,11 @@ use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// Scenarios measured, with the JSON key prefix of each.
-const SCENARIOS: [(&str, &str); 3] = [
+const SCENARIOS: [(&str, &str); 4] = [
     ("lava-4", "lava_4"),
     ("door-hard", "door_hard"),
     ("coopnav-wall", "coopnav_wall"),
+    ("smax-5m_vs_6m", "smax_5m_vs_6m"),
 ];
 
 /// Steps of random actions generated per env before timing (cycled during the run).
@@ -132,7 +136,7 @@ pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::Value::Object(report));
     } else {
         println!(
-            "{:<14} {:>24} {:>24} {:>18} {:>18}",
+            "{:<16} {:>24} {:>24} {:>18} {:>18}",
             "scenario",
             format!("{} envs (steps/wall-s)", args.envs),
             format!("{} envs (steps/cpu-s)", args.envs),
@@ -141,7 +145,7 @@ pub fn run(args: EnvsArgs) -> anyhow::Result<()> {
         );
         for (scenario, batched, single) in rows {
             println!(
-                "{scenario:<14} {:>24.0} {:>24.0} {:>18.0} {:>18.0}",
+                "{scenario:<16} {:>24.0} {:>24.0} {:>18.0} {:>18.0}",
                 batched.wall, batched.cpu, single.wall, single.cpu
             );
         }
@@ -162,7 +166,7 @@ mod tests {
             seed: 0,
         };
         let (report, rows) = measure_all(&args).unwrap();
-        assert_eq!(rows.len(), 3);
+        assert_eq!(rows.len(), 4);
         for key in [
             "lava_4_steps_per_cpu_s",
             "coopnav_wall_b1_steps_per_cpu_s",
@@ -172,6 +176,8 @@ mod tests {
             "lava_4_b1_steps_per_s",
             "door_hard_b1_steps_per_s",
             "coopnav_wall_b1_steps_per_s",
+            "smax_5m_vs_6m_steps_per_s",
+            "smax_5m_vs_6m_b1_steps_per_s",
         ] {
             let v = report[key].as_f64().unwrap();
             assert!(v > 0.0, "{key} = {v}");

@@ -84,7 +84,7 @@ fn enemy_action(
     let no_target = (MAP_WIDTH * MAP_WIDTH + MAP_HEIGHT * MAP_HEIGHT).sqrt();
     for m in 0..n {
         (rel[m], visible[m]) = observed_ally(rules, s, u, m);
-        let d = (rel[m][0] * rel[m][0] + rel[m][1] * rel[m][1]).sqrt();
+        let d = super::world::norm(rel[m]);
         shootable[m] = visible[m] && d < rules.stats[u].attack_range;
         dist[m] = if shootable[m] { d } else { no_target };
     }

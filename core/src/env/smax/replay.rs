@@ -27,6 +27,10 @@ pub struct RecordedStart {
     /// The step counter (0 after a reset; larger to test the time limit).
     #[serde(default)]
     pub step: u32,
+    /// Every unit's health, if not full (a unit with 0 starts dead; e.g. to let the allies
+    /// win some recorded battles).
+    #[serde(default)]
+    pub health: Option<Vec<f32>>,
 }
 
 /// The draws and ally actions of one recorded step.
@@ -192,6 +196,21 @@ fn start_state(
     }
     let mut s = SmaxState::at_positions(rules, &start.positions);
     s.step = start.step;
+    if let Some(health) = &start.health {
+        let fits = health.len() == rules.num_units
+            && (0..rules.num_units).all(|u| (0.0..=rules.stats[u].health).contains(&health[u]));
+        if !fits {
+            let reason = format!(
+                "must hold {} values in [0, max health], got {health:?}",
+                rules.num_units
+            );
+            return Err(invalid(e, 0, "health", reason));
+        }
+        for u in 0..rules.num_units {
+            s.health[u] = health[u];
+            s.alive[u] = health[u] > 0.0;
+        }
+    }
     Ok(s)
 }
 
@@ -342,7 +361,11 @@ mod tests {
                 }
             })
             .collect();
-        RecordedStart { positions, step: 0 }
+        RecordedStart {
+            positions,
+            step: 0,
+            health: None,
+        }
     }
 
     fn stop_step() -> RecordedStep {
@@ -377,6 +400,10 @@ mod tests {
         off_map.positions[4] = [33.0, 1.0];
         let e = replay(&layout, &[off_map], std::slice::from_ref(&episode)).unwrap_err();
         assert!(e.to_string().contains("unit 4"), "{e}");
+        let mut hurt = start();
+        hurt.health = Some(vec![160.0, 160.0, 160.0, 150.0, 151.0, 0.0, 0.0]);
+        let e = replay(&layout, &[hurt], std::slice::from_ref(&episode)).unwrap_err();
+        assert!(e.to_string().contains("`health`"), "{e}");
         let e = replay(&layout, &[start(), start()], &[episode]).unwrap_err();
         assert_eq!(
             e,

@@ -2,8 +2,11 @@
 //! (8 world steps of movement, attacks with weapon cooldowns, deaths at the walls, and
 //! pushing overlapping units apart), as `SMAX.step_env_no_decode` runs them.
 //!
-//! Arithmetic follows SMAX's `float32` expressions operation by operation (e.g. the cooldown
-//! is set as `old + (new − old)`), so the cross-check can hold them to 1e-4.
+//! Arithmetic follows SMAX's `float32` expressions operation by operation as XLA compiles them
+//! on CPU (e.g. the cooldown is set as `old + (new − old)`; XLA contracts `a·b + c` into one
+//! fused multiply-add, so norms, moves and the push sums use [`fused_mul_add`] here). Pushing units
+//! apart amplifies differences of one rounding, so this matters: with plain `a·b + c` the
+//! positions of 3s_vs_4z's zealot clumps drifted 1e-2 from SMAX's within an episode.
 
 use super::draws::SmaxDraws;
 use super::units::{
@@ -160,11 +163,26 @@ pub fn spawn(rules: &SmaxRules, rng: &mut impl Rng) -> SmaxState {
     s
 }
 
-/// Distance between two points (`jnp.linalg.norm` of the difference).
+/// `a·b + c` rounded once, as XLA's fused multiply-add: the product of two `f32` is exact in
+/// `f64`, so only the sum rounds — to `f64`, then to `f32`. That double rounding differs from a
+/// true fused `f32` multiply-add only when the `f64` sum lies exactly halfway between two `f32`
+/// values (about one operation in 2^29); it avoids libm's `fmaf` call, which `f32::mul_add`
+/// becomes on x86-64 builds without the `fma` target feature and which halved the step rate.
+#[inline]
+pub fn fused_mul_add(a: f32, b: f32, c: f32) -> f32 {
+    (f64::from(a) * f64::from(b) + f64::from(c)) as f32
+}
+
+/// Length of `d` as XLA computes `jnp.linalg.norm` on CPU: `sqrt(fma(d0, d0, d1·d1))`.
+#[inline]
+pub fn norm(d: [f32; 2]) -> f32 {
+    fused_mul_add(d[0], d[0], d[1] * d[1]).sqrt()
+}
+
+/// Distance between two points (`jnp.linalg.norm(a − b)`).
 #[inline]
 pub fn distance(a: [f32; 2], b: [f32; 2]) -> f32 {
-    let d = [a[0] - b[0], a[1] - b[1]];
-    (d[0] * d[0] + d[1] * d[1]).sqrt()
+    norm([a[0] - b[0], a[1] - b[1]])
 }
 
 /// Runs one env step of `s` with one action per unit (allies' then enemies' action ids,
@@ -214,7 +232,7 @@ fn move_and_attack(
         if s.alive[u] {
             for k in 0..2 {
                 let limit = if k == 0 { MAP_WIDTH } else { MAP_HEIGHT };
-                let p = old_pos[u][k] + moves[u][k] * stats.velocity * TIME_PER_STEP;
+                let p = fused_mul_add(moves[u][k] * stats.velocity, TIME_PER_STEP, old_pos[u][k]);
                 s.pos[u][k] = p.min(limit).max(0.0);
             }
         }
@@ -254,23 +272,39 @@ fn kill_units_at_walls(rules: &SmaxRules, s: &mut SmaxState) {
 
 /// Pushes overlapping live units apart (SMAX's `_push_units_away`, firmness 1): unit `i`
 /// moves by `Σ_j (p_i − p_j) · relu((r_i + r_j) / (|p_i − p_j| + 1e-6) − 1) / 2` over the
-/// other live units `j`, all from the positions before the push. Dead units stay put.
+/// other live units `j` in index order, all from the positions before the push. Dead units stay
+/// put. A pair at least `r_i + r_j` apart along an axis contributes exactly zero (its relu
+/// argument is ≤ 0), so it is skipped before the square root.
 pub fn push_units_apart(rules: &SmaxRules, s: &mut SmaxState) {
+    let n = rules.num_units;
     let old = s.pos;
-    for i in 0..rules.num_units {
+    let mut overlap = [[0.0f32; MAX_UNITS]; MAX_UNITS];
+    let mut any = false;
+    for i in 0..n {
+        for j in i + 1..n {
+            let reach = rules.stats[i].radius + rules.stats[j].radius;
+            let delta = [old[i][0] - old[j][0], old[i][1] - old[j][1]];
+            if !(s.alive[i] && s.alive[j]) || delta[0].abs() >= reach || delta[1].abs() >= reach {
+                continue;
+            }
+            let o = (reach / (norm(delta) + 1e-6) - 1.0).max(0.0);
+            overlap[i][j] = o;
+            overlap[j][i] = o;
+            any |= o > 0.0;
+        }
+    }
+    if !any {
+        return;
+    }
+    for i in 0..n {
         if !s.alive[i] {
             continue;
         }
         let mut shift = [0.0f32; 2];
-        for j in 0..rules.num_units {
-            if j == i || !s.alive[j] {
-                continue;
+        for j in (0..n).filter(|&j| overlap[i][j] > 0.0) {
+            for k in 0..2 {
+                shift[k] = fused_mul_add(old[i][k] - old[j][k], overlap[i][j], shift[k]);
             }
-            let delta = [old[i][0] - old[j][0], old[i][1] - old[j][1]];
-            let dist = distance(old[i], old[j]) + 1e-6;
-            let overlap = ((rules.stats[i].radius + rules.stats[j].radius) / dist - 1.0).max(0.0);
-            shift[0] += delta[0] * overlap;
-            shift[1] += delta[1] * overlap;
         }
         s.pos[i] = [old[i][0] + shift[0] / 2.0, old[i][1] + shift[1] / 2.0];
     }
@@ -307,6 +341,17 @@ pub(crate) mod tests {
 
     fn stop_all(rules: &SmaxRules) -> Vec<u8> {
         vec![4; rules.num_units]
+    }
+
+    #[test]
+    fn fused_mul_add_rounds_once() {
+        // 1 + 2^-12 squared is 1 + 2^-11 + 2^-24: the last term is lost when the product is
+        // rounded to f32 before subtracting 1 + 2^-11, kept when fused.
+        let a = 1.0 + 2f32.powi(-12);
+        let c = -(1.0 + 2f32.powi(-11));
+        assert_eq!(a * a + c, 0.0);
+        assert_eq!(fused_mul_add(a, a, c), 2f32.powi(-24));
+        assert_eq!(fused_mul_add(a, a, c), a.mul_add(a, c));
     }
 
     #[test]
