@@ -308,13 +308,18 @@ def bench(name, num_envs, seconds):
         return state
 
     step = jax.jit(jax.vmap(random_step))
+    next_keys = jax.jit(jax.vmap(lambda k: jax.random.split(k)[0]))
     keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
     _, state = jax.jit(jax.vmap(env.reset))(keys)
-    state = step(keys, state)  # compile
+    # Two warm-up calls: the state returned by a step has other weak types than the reset's,
+    # so the second call compiles again.
+    for _ in range(2):
+        keys = next_keys(keys)
+        state = step(keys, state)
     jax.block_until_ready(state)
     calls, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
+        keys = next_keys(keys)
         state = step(keys, state)
         jax.block_until_ready(state)
         calls += 1
