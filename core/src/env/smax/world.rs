@@ -274,39 +274,39 @@ fn kill_units_at_walls(rules: &SmaxRules, s: &mut SmaxState) {
 /// moves by `Σ_j (p_i − p_j) · relu((r_i + r_j) / (|p_i − p_j| + 1e-6) − 1) / 2` over the
 /// other live units `j` in index order, all from the positions before the push. Dead units stay
 /// put. A pair at least `r_i + r_j` apart along an axis contributes exactly zero (its relu
-/// argument is ≤ 0), so it is skipped before the square root.
+/// argument is ≤ 0), so it is skipped before the square root; the overlapping pairs are listed
+/// in `(i, j)` order, which adds every unit's terms in its partners' index order, as SMAX's sum.
 pub fn push_units_apart(rules: &SmaxRules, s: &mut SmaxState) {
     let n = rules.num_units;
     let old = s.pos;
-    let mut overlap = [[0.0f32; MAX_UNITS]; MAX_UNITS];
-    let mut any = false;
-    for i in 0..n {
-        for j in i + 1..n {
+    let mut pairs = [(0usize, 0usize, 0.0f32); MAX_UNITS * (MAX_UNITS - 1) / 2];
+    let mut count = 0;
+    for i in (0..n).filter(|&i| s.alive[i]) {
+        for j in (i + 1..n).filter(|&j| s.alive[j]) {
             let reach = rules.stats[i].radius + rules.stats[j].radius;
             let delta = [old[i][0] - old[j][0], old[i][1] - old[j][1]];
-            if !(s.alive[i] && s.alive[j]) || delta[0].abs() >= reach || delta[1].abs() >= reach {
+            if delta[0].abs() >= reach || delta[1].abs() >= reach {
                 continue;
             }
-            let o = (reach / (norm(delta) + 1e-6) - 1.0).max(0.0);
-            overlap[i][j] = o;
-            overlap[j][i] = o;
-            any |= o > 0.0;
-        }
-    }
-    if !any {
-        return;
-    }
-    for i in 0..n {
-        if !s.alive[i] {
-            continue;
-        }
-        let mut shift = [0.0f32; 2];
-        for j in (0..n).filter(|&j| overlap[i][j] > 0.0) {
-            for k in 0..2 {
-                shift[k] = fused_mul_add(old[i][k] - old[j][k], overlap[i][j], shift[k]);
+            let overlap = (reach / (norm(delta) + 1e-6) - 1.0).max(0.0);
+            if overlap > 0.0 {
+                pairs[count] = (i, j, overlap);
+                count += 1;
             }
         }
-        s.pos[i] = [old[i][0] + shift[0] / 2.0, old[i][1] + shift[1] / 2.0];
+    }
+    let mut shift = [[0.0f32; 2]; MAX_UNITS];
+    for &(i, j, overlap) in &pairs[..count] {
+        for k in 0..2 {
+            let d = old[i][k] - old[j][k];
+            shift[i][k] = fused_mul_add(d, overlap, shift[i][k]);
+            shift[j][k] = fused_mul_add(-d, overlap, shift[j][k]);
+        }
+    }
+    for &(i, j, _) in &pairs[..count] {
+        for u in [i, j] {
+            s.pos[u] = [old[u][0] + shift[u][0] / 2.0, old[u][1] + shift[u][1] / 2.0];
+        }
     }
 }
 
