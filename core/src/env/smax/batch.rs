@@ -277,6 +277,29 @@ mod tests {
     }
 
     #[test]
+    fn a_battle_starts_from_a_given_state_and_other_families_refuse() {
+        use super::super::world::tests::lined_up;
+        let mut env = make_vec_env("smax-5m_vs_6m", 2, 0).unwrap();
+        let mut out = env.new_output();
+        env.reset(&mut out).unwrap();
+        let (_, mut state) = lined_up();
+        state.pos[5] = [14.0, 4.0]; // enemy 0 in range of ally 0
+        env.start_smax_battle(1, state.clone(), &mut out).unwrap();
+        let Snapshot::Smax(snap) = env.snapshot(1) else {
+            panic!("not smax")
+        };
+        assert_eq!(snap.state, state);
+        // Ally 0's own features and its mask come from the given state.
+        assert_eq!(&out.personal_of(1, 0)[..3], &[1.0, 10.0 / 32.0, 4.0 / 32.0]);
+        assert_eq!(out.avail_actions_of(1, 0)[5], 1);
+        assert!(env.start_smax_battle(2, state.clone(), &mut out).is_err());
+        let mut grid = make_vec_env("lava-2", 1, 0).unwrap();
+        let mut grid_out = grid.new_output();
+        let e = grid.start_smax_battle(0, state, &mut grid_out).unwrap_err();
+        assert!(e.to_string().contains("not SMAX"), "{e}");
+    }
+
+    #[test]
     fn gridworlds_and_coopnav_have_every_action_available() {
         for name in ["lava-4", "coopnav-wall", "door-easy:agent0"] {
             let mut env = make_vec_env(name, 3, 0).unwrap();
