@@ -4,17 +4,22 @@
 # 1. the Rust test suite of every crate: `cargo test --workspace`;
 # 2. the client examples against a real running discriminator service (Python grpcio client and
 #    `buf curl`), when examples/check_clients.sh exists. That script installs what it needs itself
-#    (a Python venv under .venv/, buf from the npm registry under .tools/).
+#    (a Python venv under .venv/, buf from the npm registry under .tools/);
+# 3. the deployment files as a user runs them (scripts/deploy_checks.sh: deploy/check.sh and a
+#    short deploy/local/launch.sh run that must exit with every process gone).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 cargo test --workspace --locked
 
+# The binaries the test run above built (the discriminator's and the CLI's tests need them).
+TARGET_DIR="$(cargo metadata --format-version 1 --no-deps |
+    python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"
+
 if [[ -x examples/check_clients.sh ]]; then
-    # The binaries the test run above built (the discriminator's and the CLI's tests need them).
-    TARGET_DIR="$(cargo metadata --format-version 1 --no-deps |
-        python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"
     PEGMARL_DISCRIMINATOR_BIN="$TARGET_DIR/debug/pegmarl-discriminator" \
         PEGMARL_BIN="$TARGET_DIR/debug/pegmarl" \
         examples/check_clients.sh
 fi
+
+scripts/deploy_checks.sh "$TARGET_DIR/debug/pegmarl"

@@ -2,6 +2,10 @@
 # Starts the discriminator service, the learner and N actors as separate processes from a
 # preset config (lava-2, pegmarl), waits for the learner, then stops the rest.
 # Usage: deploy/local/launch.sh RUN_DIR [ACTORS] [STEPS]
+#   ACTORS  actor processes (default 2; the config's actors.count is set to it)
+#   STEPS   total env steps (default 200000)
+#   PEGMARL the pegmarl executable (default: `pegmarl` on PATH)
+# Exits 0 once the learner finished and every process it started is gone.
 set -euo pipefail
 run_dir=${1:?usage: launch.sh RUN_DIR [ACTORS] [STEPS]}
 actors=${2:-2}
@@ -21,7 +25,9 @@ cleanup() { for p in "${pids[@]}"; do kill -INT "$p" 2>/dev/null || true; done; 
 trap cleanup EXIT INT TERM
 
 # The service prints its bound address on stdout once listening.
-coproc DISC { "$pegmarl" discriminator --config "$config" --bfs-demos lava-2 --bind 127.0.0.1:0 \
+# `exec`, so that DISC_PID is the service itself: a signal to the coproc's bash would not reach it,
+# and the clean-up's `wait` would never return.
+coproc DISC { exec "$pegmarl" discriminator --config "$config" --bfs-demos lava-2 --bind 127.0.0.1:0 \
     --print-addr --checkpoint-dir "$run_dir/checkpoints/discriminator" 2> "$run_dir/logs/discriminator.log"; }
 pids+=("$DISC_PID")
 read -r addr <&"${DISC[0]}"
