@@ -3,7 +3,7 @@
 
 use crate::link::{Link, LinkError};
 use crate::{ActorError, ActorReport};
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::ValidConfig;
 use pegmarl_core::env::{ScenarioSpec, scenario_spec_with};
 use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_core::rollout::{Rollout, RolloutWorker};
@@ -31,7 +31,7 @@ pub(crate) enum Delivery {
 
 /// An actor between iterations: its environments, rollout buffer, policies and link.
 pub(crate) struct ActorLoop<'a> {
-    config: &'a RunConfig,
+    config: &'a ValidConfig,
     actor_id: u32,
     spec: ScenarioSpec,
     mlp: MlpSpec,
@@ -53,13 +53,12 @@ pub(crate) struct ActorLoop<'a> {
 }
 
 impl<'a> ActorLoop<'a> {
-    /// Validates the config and actor id, builds the envs (seeded per actor) and opens the link.
+    /// Checks the actor id against the (already checked) config, builds the envs (seeded per actor) and opens the link.
     pub(crate) fn start(
-        config: &'a RunConfig,
+        config: &'a ValidConfig,
         actor_id: u32,
         runtime: Option<&tokio::runtime::Handle>,
     ) -> Result<Self, ActorError> {
-        config.validate()?;
         if actor_id >= config.actors.count {
             return Err(ActorError::ActorId {
                 id: actor_id,

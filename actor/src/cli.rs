@@ -1,6 +1,6 @@
 //! The actor's command line, shared by the `pegmarl-actor` binary and `pegmarl actor`.
 
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{RunConfig, ValidConfig};
 use std::future::Future;
 use std::path::PathBuf;
 
@@ -27,13 +27,12 @@ pub struct ActorArgs {
 
 /// Loads the config and runs the actor until `shutdown`.
 pub async fn run_cli(args: ActorArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
-    let mut config = match &args.config {
-        Some(path) => RunConfig::load(path)?,
-        None => RunConfig::default(),
-    };
-    if let Some(url) = &args.learner_grpc {
-        config.transport.learner_grpc = Some(url.clone());
-    }
+    let config = ValidConfig::resolve(args.config.as_deref(), RunConfig::default, |config| {
+        if let Some(url) = &args.learner_grpc {
+            config.transport.learner_grpc = Some(url.clone());
+        }
+        Ok(())
+    })?;
     let report = crate::run(config, args.actor_id, shutdown).await?;
     if args.report_json {
         println!(

@@ -32,10 +32,11 @@ use tonic::transport::Channel;
 /// The ingest client: every call carries `transport.grpc_token` when one is set.
 type IngestClient = TrajectoryIngestClient<InterceptedService<Channel, AttachBearer>>;
 
-/// HTTP/2 windows, as on the learner's side (see `pegmarl_learner::ingest`): a chunk is
-/// about a megabyte.
-const STREAM_WINDOW_BYTES: u32 = 8 << 20;
-const CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
+/// HTTP/2 windows, the same as the learner's ingest (defined once in `pegmarl_proto`).
+use pegmarl_proto::{
+    INGEST_CONNECTION_WINDOW_BYTES as CONNECTION_WINDOW_BYTES,
+    INGEST_STREAM_WINDOW_BYTES as STREAM_WINDOW_BYTES,
+};
 /// Pause before subscribing again after the policy stream ended or failed; doubled after
 /// every failed attempt up to [`RESUBSCRIBE_PAUSE_MAX`], so a learner that is gone for long is
 /// not hammered (nor the log filled).

@@ -16,7 +16,7 @@ pub mod link;
 
 use actor_loop::{ActorLoop, Delivery};
 pub use link::{Link, LinkError};
-use pegmarl_core::config::{ConfigError, RunConfig};
+use pegmarl_core::config::{ConfigError, ValidConfig};
 use pegmarl_core::env::EnvError;
 use pegmarl_core::policy::PolicyWeightsError;
 use pegmarl_transport::{LayoutError, TransportError};
@@ -77,7 +77,7 @@ pub struct ActorReport {
 
 /// Runs actor `actor_id` until `shutdown` resolves or the transport fails.
 pub async fn run(
-    config: RunConfig,
+    config: ValidConfig,
     actor_id: u32,
     shutdown: impl Future<Output = ()>,
 ) -> Result<ActorReport, ActorError> {
@@ -100,7 +100,7 @@ pub async fn run(
 /// The actor loop on the calling thread (outside the runtime); returns when `stop` is set.
 /// `runtime` drives the gRPC link when `transport.learner_grpc` is set.
 pub fn run_blocking(
-    config: &RunConfig,
+    config: &ValidConfig,
     actor_id: u32,
     stop: &AtomicBool,
     runtime: Option<&tokio::runtime::Handle>,

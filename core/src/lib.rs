@@ -8,7 +8,8 @@
 //! - [`rollout`]: on-policy rollout collection into time-major buffers;
 //! - [`checkpoint`]: versioned, checksummed checkpoint files written atomically;
 //! - [`atomic_file`]: whole-file writes that concurrent readers never see half-done;
-//! - [`config`]: TOML configuration with documented defaults, validated once at load;
+//! - [`config`]: TOML configuration with documented defaults, checked once with the command-line
+//!   flags into a [`config::ValidConfig`];
 //! - [`demo`]: personalized demonstration sets (per-agent `(s, a, s')` rows) and their file format;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
 //! - [`process`]: tracing set-up and shutdown signals shared by every binary;

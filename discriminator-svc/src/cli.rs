@@ -5,7 +5,7 @@
 
 use crate::{Discriminator, ServiceSettings, serve_with};
 use anyhow::Context;
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{RunConfig, ValidConfig};
 use pegmarl_core::demo::{DemoSet, bfs_demo_set, read_demo_set};
 use std::future::Future;
 use std::path::PathBuf;
@@ -49,27 +49,24 @@ pub struct DiscriminatorArgs {
 }
 
 fn load(args: &DiscriminatorArgs) -> anyhow::Result<(ServiceSettings, DemoSet)> {
-    let mut config = match &args.config {
-        Some(path) => RunConfig::load(path)?,
-        None => RunConfig::default(),
-    };
-    if let Some(bind) = &args.bind {
-        config.service.bind.clone_from(bind);
-    }
-    if let Some(dir) = &args.checkpoint_dir {
-        config.service.checkpoint_dir = Some(dir.clone());
-    }
-    if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
-        config.service.tls.cert = Some(cert.clone());
-        config.service.tls.key = Some(key.clone());
-    }
-    if let Some(scenario) = &args.bfs_demos {
-        config.scenario.clone_from(scenario);
-    }
-    // Command-line overrides pass the same checks as the file.
-    config
-        .validate()
-        .context("invalid settings after command-line overrides")?;
+    // Command-line overrides pass the same checks as the file, once, together with it.
+    let config = ValidConfig::resolve(args.config.as_deref(), RunConfig::default, |config| {
+        if let Some(bind) = &args.bind {
+            config.service.bind.clone_from(bind);
+        }
+        if let Some(dir) = &args.checkpoint_dir {
+            config.service.checkpoint_dir = Some(dir.clone());
+        }
+        if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
+            config.service.tls.cert = Some(cert.clone());
+            config.service.tls.key = Some(key.clone());
+        }
+        if let Some(scenario) = &args.bfs_demos {
+            config.scenario.clone_from(scenario);
+        }
+        Ok(())
+    })
+    .context("invalid settings after command-line overrides")?;
     let demos = match (
         &args.bfs_demos,
         args.demos.as_ref().or(config.demos.as_ref()),

@@ -1,7 +1,7 @@
 //! The learner's command line, shared by the `pegmarl-learner` binary and `pegmarl learner`.
 
 use crate::run::LearnerOptions;
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{RunConfig, ValidConfig};
 use std::future::Future;
 use std::path::PathBuf;
 
@@ -40,16 +40,15 @@ pub struct LearnerArgs {
 
 /// Loads the config and runs the learner until done or `shutdown`.
 pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
-    let mut config = match &args.config {
-        Some(path) => RunConfig::load(path)?,
-        None => RunConfig::default(),
-    };
-    if let Some(bind) = &args.grpc_bind {
-        config.transport.grpc_bind = Some(bind.clone());
-    }
-    if args.grpc_allow_insecure_bind {
-        config.transport.grpc_allow_insecure_bind = true;
-    }
+    let config = ValidConfig::resolve(args.config.as_deref(), RunConfig::default, |config| {
+        if let Some(bind) = &args.grpc_bind {
+            config.transport.grpc_bind = Some(bind.clone());
+        }
+        if args.grpc_allow_insecure_bind {
+            config.transport.grpc_allow_insecure_bind = true;
+        }
+        Ok(())
+    })?;
     let options = LearnerOptions {
         run_dir: args.run_dir,
         discriminator: args.discriminator,

@@ -32,12 +32,10 @@ use tonic::service::interceptor::InterceptedService;
 use tonic::transport::server::TcpIncoming;
 use tonic::{Request, Response, Status, Streaming};
 
-/// HTTP/2 flow-control windows of the ingest server and of gRPC actors. A chunk is about a
-/// megabyte; with HTTP/2's default 64 KiB window every chunk would wait for a dozen window
-/// updates.
-pub const STREAM_WINDOW_BYTES: u32 = 8 << 20;
-/// Connection-level window (all streams of one actor together).
-pub const CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
+use pegmarl_proto::{
+    INGEST_CONNECTION_WINDOW_BYTES as CONNECTION_WINDOW_BYTES,
+    INGEST_STREAM_WINDOW_BYTES as STREAM_WINDOW_BYTES,
+};
 
 /// Why a `PushChunks` message is not a chunk at all (it never reaches validation).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -11,7 +11,7 @@ use crate::metrics::{IterationMetrics, MetricsWriter};
 use crate::report::{LearnerReport, LoopCounts};
 use crate::run_dir::RunDir;
 use crate::trainer::{Trainer, TrainerError};
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{RunConfig, ValidConfig};
 use pegmarl_core::env::scenario_spec_with;
 use pegmarl_core::rollout::Rollout;
 use pegmarl_transport::{
@@ -42,11 +42,10 @@ pub struct LearnerOptions {
 /// checkpoint either way. With `transport.grpc_bind` set it also serves actors on other hosts
 /// over gRPC ([`crate::ingest`]).
 pub async fn run(
-    config: RunConfig,
+    config: ValidConfig,
     options: LearnerOptions,
     shutdown: impl Future<Output = ()>,
 ) -> Result<LearnerReport, LearnerError> {
-    config.validate()?;
     let grpc = match &config.transport.grpc_bind {
         Some(addr) => {
             Some(
@@ -66,12 +65,11 @@ pub async fn run(
 /// [`run`] with the gRPC ingest served on a listener the caller bound (instead of
 /// `transport.grpc_bind`), so that it can learn the port first, e.g. of `127.0.0.1:0`.
 pub async fn run_with_listener(
-    config: RunConfig,
+    config: ValidConfig,
     options: LearnerOptions,
     grpc: Option<TcpListener>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<LearnerReport, LearnerError> {
-    config.validate()?;
     // An unknown scenario is reported as the trainer reports it (one error path per cause).
     let spec = scenario_spec_with(&config.scenario, &config.env).map_err(TrainerError::from)?;
     let stop = Arc::new(AtomicBool::new(false));
@@ -86,7 +84,7 @@ pub async fn run_with_listener(
         ),
         _ => None,
     };
-    let trainer = Trainer::new(config, client)?;
+    let trainer = Trainer::new(config.into_inner(), client)?;
     let handle = tokio::runtime::Handle::current();
     let worker = {
         let stop = stop.clone();

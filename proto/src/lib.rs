@@ -31,5 +31,13 @@ pub mod learner {
     }
 }
 
+/// HTTP/2 flow-control window per stream of the `pegmarl.learner.v1` ingest, on both ends (the
+/// learner's server and the gRPC actors). A chunk is about a megabyte; with HTTP/2's default
+/// 64 KiB window every chunk would wait for a dozen window updates.
+pub const INGEST_STREAM_WINDOW_BYTES: u32 = 8 << 20;
+
+/// Connection-level window of the ingest (all streams of one actor together), both ends.
+pub const INGEST_CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
+
 /// Encoded `FileDescriptorSet` of every proto in this crate, for `tonic-reflection`.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("pegmarl_descriptor");

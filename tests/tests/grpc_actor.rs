@@ -3,7 +3,7 @@
 //! go into every iteration, through the same validation. Once in plain text, once over TLS
 //! with the actor holding only the CA certificate, as an actor on another host would.
 
-use pegmarl_core::config::{RunConfig, TlsConfig};
+use pegmarl_core::config::{RunConfig, TlsConfig, ValidConfig};
 use pegmarl_core::mode::Mode;
 use pegmarl_learner::{LearnerOptions, run_with_listener};
 use tokio::net::TcpListener;
@@ -78,7 +78,7 @@ async fn train_over_both_routes(
         progress_json: false,
     };
     let learner = tokio::spawn(run_with_listener(
-        config.clone(),
+        ValidConfig::new(config.clone()).unwrap(),
         options,
         Some(listener),
         std::future::pending(),
@@ -92,9 +92,13 @@ async fn train_over_both_routes(
         }
         let (stop, stopped) = oneshot::channel::<()>();
         stops.push(stop);
-        actors.push(tokio::spawn(pegmarl_actor::run(actor_config, id, async {
-            let _ = stopped.await;
-        })));
+        actors.push(tokio::spawn(pegmarl_actor::run(
+            ValidConfig::new(actor_config).unwrap(),
+            id,
+            async {
+                let _ = stopped.await;
+            },
+        )));
     }
 
     let report = learner.await.unwrap().unwrap();

@@ -15,6 +15,7 @@ mod ppo;
 mod service;
 mod tls;
 mod transport;
+mod valid;
 
 pub use actor::ActorConfig;
 pub use demos::{DemosConfig, SolveConfig, SuboptimalConfig};
@@ -27,6 +28,7 @@ pub use ppo::{AdamSettings, PpoConfig, TimeLimit};
 pub use service::ServiceConfig;
 pub use tls::TlsConfig;
 pub use transport::TransportConfig;
+pub use valid::ValidConfig;
 
 use crate::mode::Mode;
 use serde::{Deserialize, Serialize};
@@ -106,12 +108,29 @@ impl RunConfig {
         Self::from_toml_str(&text, Some(path))
     }
 
+    /// Reads and parses a TOML config file without checking its values: the first half of
+    /// [`ValidConfig::resolve`], which checks once after the command-line flags.
+    pub fn parse_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse_toml_str(&text, Some(path))
+    }
+
     /// Parses and validates TOML text; `path` (if any) is only used in error messages.
     /// A file with no settings at all (empty, or only comments) is an error rather than "all
     /// defaults": it is almost always a file caught while being written or a wrong path, and
     /// the defaults would quietly run another scenario (`scenario = "lava-2"`) under another
     /// run id.
     pub fn from_toml_str(text: &str, path: Option<&Path>) -> Result<Self, ConfigError> {
+        let config = Self::parse_toml_str(text, path)?;
+        config.validate().map_err(|e| e.in_file(path))?;
+        Ok(config)
+    }
+
+    /// Parses TOML text without checking its values (an empty file is still an error).
+    fn parse_toml_str(text: &str, path: Option<&Path>) -> Result<Self, ConfigError> {
         let has_setting = text.lines().any(|l| {
             let l = l.trim_start();
             !l.is_empty() && !l.starts_with('#')
@@ -124,12 +143,10 @@ impl RunConfig {
                     .to_owned(),
             });
         }
-        let config: RunConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
             file: source_name(path),
             message: e.to_string(),
-        })?;
-        config.validate().map_err(|e| e.in_file(path))?;
-        Ok(config)
+        })
     }
 
     /// The config as TOML text (the resolved config written into a run directory).

@@ -91,7 +91,8 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let tag = format!("{}", std::process::id());
     config.transport.prefix = format!("pmbt{tag}_");
     config.transport.run_id = format!("bench-train-{tag}");
-    config.validate().context("benchmark run configuration")?;
+    let config =
+        pegmarl_core::config::ValidConfig::new(config).context("benchmark run configuration")?;
 
     let temp = tempfile::tempdir().context("creating a temporary run directory")?;
     let run_dir = args

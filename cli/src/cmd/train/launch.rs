@@ -6,7 +6,7 @@
 use super::children::{Proc, log_tail, read_address, read_grpc_url, spawn};
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{RunConfig, ValidConfig};
 use pegmarl_learner::metrics::IterationMetrics;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -64,7 +64,7 @@ impl RunFiles {
 /// runs through here. The last `grpc_actors` actors reach the learner over its gRPC ingest
 /// service on loopback instead of shared memory (the route of actors on other hosts).
 pub async fn launch(
-    config: &RunConfig,
+    config: &ValidConfig,
     run_dir: &Path,
     resume: bool,
     show_progress: bool,

@@ -10,7 +10,7 @@ pub use launch::launch;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{RunConfig, ValidConfig};
 use pegmarl_core::mode::Mode;
 use std::path::PathBuf;
 
@@ -61,47 +61,52 @@ pub struct TrainArgs {
 
 /// The run's resolved config: file or preset, then the command-line overrides, with a run id
 /// and iceoryx2 prefix of its own so concurrent runs never share shared memory.
-fn resolve_config(args: &TrainArgs) -> anyhow::Result<RunConfig> {
-    let mut config = match &args.config {
-        Some(path) => RunConfig::load(path)?,
-        None => RunConfig::preset(&args.scenario, args.mode),
-    };
-    if let Some(a) = args.actors {
-        config.actors.count = a;
-    }
-    if let Some(s) = args.steps {
-        config.total_env_steps = s;
-    }
-    if let Some(s) = args.seed {
-        config.seed = s;
-    }
-    if let Some(d) = &args.demos {
-        config.demos = Some(d.clone());
-    }
-    for assignment in &args.overrides {
-        config.set(assignment)?;
-    }
-    if config.transport.run_id == "default" {
-        let stem: String = args
-            .run_dir
-            .file_name()
-            .map(|n| {
-                n.to_string_lossy()
-                    .chars()
-                    .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
-                    .take(40)
-                    .collect()
-            })
-            .unwrap_or_default();
-        config.transport.run_id = format!(
-            "{}-{}",
-            if stem.is_empty() { "run" } else { &stem },
-            std::process::id()
-        );
-    }
-    config.validate().context("resolved run configuration")?;
+fn resolve_config(args: &TrainArgs) -> anyhow::Result<ValidConfig> {
+    let preset = || RunConfig::preset(&args.scenario, args.mode);
+    let config = ValidConfig::resolve(args.config.as_deref(), preset, |config| {
+        if let Some(a) = args.actors {
+            config.actors.count = a;
+        }
+        if let Some(s) = args.steps {
+            config.total_env_steps = s;
+        }
+        if let Some(s) = args.seed {
+            config.seed = s;
+        }
+        if let Some(d) = &args.demos {
+            config.demos = Some(d.clone());
+        }
+        for assignment in &args.overrides {
+            config.set(assignment)?;
+        }
+        if config.transport.run_id == "default" {
+            config.transport.run_id = own_run_id(&args.run_dir);
+        }
+        Ok(())
+    })
+    .context("resolved run configuration")?;
     pegmarl_core::env::scenario_spec(&config.scenario)?;
     Ok(config)
+}
+
+/// A run id of the run directory's name and this process's id, so that concurrent runs never
+/// share shared memory.
+fn own_run_id(run_dir: &std::path::Path) -> String {
+    let stem: String = run_dir
+        .file_name()
+        .map(|n| {
+            n.to_string_lossy()
+                .chars()
+                .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+                .take(40)
+                .collect()
+        })
+        .unwrap_or_default();
+    format!(
+        "{}-{}",
+        if stem.is_empty() { "run" } else { &stem },
+        std::process::id()
+    )
 }
 
 /// Runs `pegmarl train`.
