@@ -5,9 +5,9 @@
 use super::chunk::ChunkDims;
 use super::error::TransportError;
 use super::node::TransportNode;
-use super::policy::PolicyPublisher;
 use super::remote::RemoteChunkSender;
 use super::trajectory::{ReceivedChunk, TrajectoryReceiver};
+use super::weights::PolicyPublisher;
 use std::ops::RangeInclusive;
 use std::time::Duration;
 

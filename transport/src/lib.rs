@@ -25,11 +25,11 @@ mod counters;
 mod error;
 mod learner;
 mod node;
-mod policy;
 mod remote;
 pub mod rollout_chunk;
 mod trajectory;
 mod wake;
+mod weights;
 
 pub use chunk::{
     CHUNK_HEADER_BYTES, CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkDims, ChunkFlags, ChunkHeader,
@@ -41,13 +41,13 @@ pub use counters::{ActorCounters, PublisherCounters, ReceiverCounters};
 pub use error::TransportError;
 pub use learner::LearnerEndpoint;
 pub use node::{ServiceNames, TransportNode};
-pub use policy::{
-    POLICY_HEADER_BYTES, POLICY_LAYOUT_VERSION, POLICY_MAGIC, PolicyCounters, PolicyHeader,
-    PolicyPublisher, PolicyRejected, PolicyStamp, PolicySubscriber, PolicyView, check_policy,
-};
 pub use remote::{InboxClosed, RemoteChunk, RemoteChunkSender};
 pub use trajectory::{ChunkRoute, ReceivedChunk, TrajectoryPublisher, TrajectoryReceiver};
 pub use wake::{actor_events, learner_events};
+pub use weights::{
+    POLICY_HEADER_BYTES, POLICY_LAYOUT_VERSION, POLICY_MAGIC, PolicyCounters, PolicyHeader,
+    PolicyPublisher, PolicyRejected, PolicyStamp, PolicySubscriber, PolicyView, check_policy,
+};
 
 /// The iceoryx2 service flavour every endpoint uses: inter-process, with ports that are
 /// `Send` (their internals are mutex-protected).
