@@ -440,8 +440,8 @@ impl Discriminator {
                 "agent",
                 None,
                 format!(
-                    "unknown agent {agent}, the service has agents 0..{}",
-                    self.inner.layouts.len()
+                    "unknown agent {agent}, the service has {}",
+                    pegmarl_core::env::spec::agent_ids_text(self.inner.layouts.len())
                 ),
             ));
         };

@@ -82,8 +82,8 @@ fn agent_layout<'a>(
             format!("{field}.agent"),
             None,
             format!(
-                "unknown agent {agent}, the service has agents 0..{}",
-                layouts.len()
+                "unknown agent {agent}, the service has {}",
+                pegmarl_core::env::spec::agent_ids_text(layouts.len())
             ),
         )
     })
@@ -273,7 +273,11 @@ mod tests {
     #[test]
     fn every_bad_field_is_named_with_its_row() {
         let check = |b: &TransitionBatch| message(check_batch(b, "batch", &LAYOUTS, LIMITS, true));
-        assert!(check(&batch(2, 1)).starts_with("batch.agent: unknown agent 2"));
+        assert!(
+            check(&batch(2, 1)).starts_with(
+                "batch.agent: unknown agent 2, the service has agents 0 to 1 (2 agents)"
+            )
+        );
         assert!(check(&batch(0, 0)).starts_with("batch.actions: empty batch"));
         assert!(check(&batch(0, 5)).starts_with("batch.actions: 5 rows exceed"));
         let mut b = batch(0, 2);

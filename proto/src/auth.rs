@@ -48,9 +48,22 @@ impl BearerAuth {
     /// Checks for `token` if it is set.
     pub fn new(token: Option<&str>) -> Self {
         BearerAuth {
-            expected: token.map(|t| Arc::from(format!("Bearer {t}").into_bytes())),
+            expected: token.map(|t| Arc::from(t.as_bytes())),
         }
     }
+}
+
+/// The credentials of an `authorization` value whose scheme is `Bearer`, matched
+/// case-insensitively as RFC 7235 has it (`bearer x`, `BEARER x`); `None` for any other
+/// scheme or a bare token.
+fn bearer_credentials(value: &[u8]) -> Option<&[u8]> {
+    let space = value.iter().position(|&b| b == b' ')?;
+    let (scheme, rest) = value.split_at(space);
+    if !scheme.eq_ignore_ascii_case(b"bearer") {
+        return None;
+    }
+    let start = rest.iter().position(|&b| b != b' ')?;
+    Some(&rest[start..])
 }
 
 /// Comparison whose time does not depend on where the inputs first differ.
@@ -63,11 +76,16 @@ impl Interceptor for BearerAuth {
         let Some(expected) = &self.expected else {
             return Ok(request);
         };
-        match request.metadata().get(AUTHORIZATION) {
-            Some(value) if constant_time_eq(value.as_bytes(), expected) => Ok(request),
+        let Some(value) = request.metadata().get(AUTHORIZATION) else {
+            return Err(Status::unauthenticated(
+                "missing `authorization: Bearer <token>` metadata",
+            ));
+        };
+        match bearer_credentials(value.as_bytes()) {
+            Some(token) if constant_time_eq(token, expected) => Ok(request),
             Some(_) => Err(Status::unauthenticated("wrong bearer token")),
             None => Err(Status::unauthenticated(
-                "missing `authorization: Bearer <token>` metadata",
+                "the `authorization` metadata has no `Bearer` scheme: send `authorization: Bearer <token>`",
             )),
         }
     }
@@ -132,6 +150,21 @@ mod tests {
             r.metadata_mut().insert(AUTHORIZATION, v.parse().unwrap());
         }
         r
+    }
+
+    #[test]
+    fn the_scheme_is_case_insensitive_and_a_bare_token_is_named() {
+        let mut auth = BearerAuth::new(Some("s3cret"));
+        for ok in ["bearer s3cret", "BEARER s3cret", "Bearer  s3cret"] {
+            assert!(auth.call(with_auth(Some(ok))).is_ok(), "{ok}");
+        }
+        for bare in ["s3cret", "Basic s3cret", "Bearer"] {
+            let e = auth.call(with_auth(Some(bare))).unwrap_err();
+            assert_eq!(e.code(), tonic::Code::Unauthenticated);
+            assert!(e.message().contains("no `Bearer` scheme"), "{bare}: {e}");
+        }
+        let e = auth.call(with_auth(Some("Bearer s3cre"))).unwrap_err();
+        assert_eq!(e.message(), "wrong bearer token");
     }
 
     #[test]

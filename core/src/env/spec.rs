@@ -99,6 +99,16 @@ impl ScenarioSpec {
     }
 }
 
+/// The valid agent ids of a scenario with `n` agents, for messages: `agents 0 to 1 (2 agents)`,
+/// `agent 0 (1 agent)` — never `0..2`, which reads as if 2 were valid.
+pub fn agent_ids_text(n: usize) -> String {
+    match n {
+        0 => "no agents".to_owned(),
+        1 => "agent 0 (1 agent)".to_owned(),
+        n => format!("agents 0 to {} ({n} agents)", n - 1),
+    }
+}
+
 /// Why an environment could not be built or stepped.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum EnvError {
@@ -230,4 +240,15 @@ pub enum EnvError {
         /// Grid columns.
         cols: usize,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn agent_ids_read_as_a_closed_range() {
+        assert_eq!(agent_ids_text(2), "agents 0 to 1 (2 agents)");
+        assert_eq!(agent_ids_text(1), "agent 0 (1 agent)");
+    }
 }

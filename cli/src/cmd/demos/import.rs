@@ -54,10 +54,10 @@ pub fn run(a: ImportArgs) -> anyhow::Result<()> {
     );
     ensure!(
         a.agent < joint.num_agents,
-        "--agent {} out of range: `{}` has agents 0..{}",
+        "--agent {} out of range: `{}` has {}",
         a.agent,
         joint.name,
-        joint.num_agents
+        pegmarl_core::env::spec::agent_ids_text(joint.num_agents)
     );
     let settings = PlainImport {
         tolerance: a.tolerance,
