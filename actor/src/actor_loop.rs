@@ -171,7 +171,8 @@ impl<'a> ActorLoop<'a> {
         stop: &AtomicBool,
     ) -> Result<Delivery, ActorError> {
         let chunk = OutgoingChunk {
-            steps_per_env: self.config.share_steps_per_env() as u32,
+            // The steps the payload was laid out for (`write_payload` used the rollout's dims).
+            steps_per_env: self.rollout.steps as u32,
             payload: &self.payload,
             policy_version: version,
             flags: ChunkFlags::END_OF_SHARE,

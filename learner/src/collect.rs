@@ -96,7 +96,7 @@ impl ShareCollector {
         let mut deadline: Option<Instant> = None;
         while !self.presence.complete(&shares.actors) {
             if stop.load(Ordering::Relaxed) {
-                self.unused.left_at_stop += shares.actors.len() as u64;
+                self.left_at_stop(&shares);
                 return Ok(None);
             }
             let wait = deadline.map_or(STOP_CHECK, |d| {

@@ -51,23 +51,15 @@ impl Proc {
     }
 }
 
-pub(super) fn spawn(
-    exe: &Path,
-    name: &str,
-    args: &[String],
-    logs: &Path,
-    stdout: bool,
-) -> anyhow::Result<Proc> {
+/// Starts `exe args` with stdout piped (the launcher reads what a child announces) and stderr
+/// in `logs/<name>.log`.
+pub(super) fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> anyhow::Result<Proc> {
     let log = std::fs::File::create(logs.join(format!("{name}.log")))
         .with_context(|| format!("creating log file for {name} in {}", logs.display()))?;
     let child = Command::new(exe)
         .args(args)
         .stdin(Stdio::null())
-        .stdout(if stdout {
-            Stdio::piped()
-        } else {
-            Stdio::null()
-        })
+        .stdout(Stdio::piped())
         .stderr(Stdio::from(log))
         .kill_on_drop(true)
         .spawn()

@@ -52,7 +52,7 @@ impl RunFiles {
             self.config.clone(),
         ];
         all.extend(args);
-        spawn(&self.exe, name, &all, &self.logs, true)
+        spawn(&self.exe, name, &all, &self.logs)
     }
 }
 
