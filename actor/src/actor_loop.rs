@@ -77,7 +77,7 @@ impl<'a> ActorLoop<'a> {
         let rollout = Rollout::new(&spec, envs, steps);
         let mlp = config.ppo.policy_spec(spec.obs_dim, spec.num_actions);
         let num_params = spec.num_agents * mlp.num_params();
-        let max_dims = rollout_chunk::dims_of(&rollout, spec.num_actions);
+        let max_dims = rollout_chunk::dims_of(&rollout);
         let link = Link::open(config, actor_id, max_dims, num_params, runtime)?;
         tracing::info!(actor_id, scenario = %config.scenario, envs, steps_per_env = steps, route = link.route(), "actor started");
         Ok(ActorLoop {
@@ -154,12 +154,7 @@ impl<'a> ActorLoop<'a> {
             .expect("weights loaded before collect");
         self.worker
             .collect(policies, ActionSelection::Sample, &mut self.rollout)?;
-        rollout_chunk::write_payload(
-            &self.rollout,
-            self.spec.num_actions,
-            self.worker.current_obs(),
-            &mut self.payload,
-        )?;
+        rollout_chunk::write_payload(&self.rollout, self.worker.current_obs(), &mut self.payload)?;
         Ok(())
     }
 

@@ -4,6 +4,7 @@
 //! layout ([`Mlp::params`]). Every agent's policy has the same shape, so one [`MlpSpec`] and the
 //! agent count describe the whole vector.
 
+use crate::env::StepOutput;
 use pegmarl_nn::{Mlp, MlpSpec, MlpWorkspace, NnError, categorical};
 use rand::Rng;
 
@@ -41,6 +42,28 @@ pub enum ActionSelection {
     Sample,
     /// Take the arg-max action (evaluation).
     Greedy,
+}
+
+/// What the agents' policies see in every env of a batch, env-major like [`StepOutput`].
+#[derive(Debug, Clone, Copy)]
+pub struct PolicyInput<'a> {
+    /// Observations, `num_envs × num_agents × obs_dim`.
+    pub obs: &'a [f32],
+    /// Available actions, `num_envs × num_agents × num_actions` (1 = available).
+    pub avail: &'a [u8],
+    /// Envs in the batch.
+    pub num_envs: usize,
+}
+
+impl<'a> From<&'a StepOutput> for PolicyInput<'a> {
+    /// The current observations and available actions of a batch.
+    fn from(out: &'a StepOutput) -> Self {
+        PolicyInput {
+            obs: &out.obs,
+            avail: &out.avail_actions,
+            num_envs: out.num_envs,
+        }
+    }
 }
 
 /// All agents' policies with the buffers for batched inference.
@@ -136,22 +159,28 @@ impl PolicySet {
         Ok(())
     }
 
-    /// Chooses every agent's action in every env. `obs` is `num_envs × num_agents × obs_dim`
-    /// (env-major, as [`crate::env::StepOutput::obs`]); `actions` and `log_probs` are
-    /// `num_envs × num_agents`. One batched forward per agent.
+    /// Chooses every agent's action in every env among its available ones: `actions` and
+    /// `log_probs` are `num_envs × num_agents`, env-major. Unavailable actions get probability 0
+    /// ([`categorical::mask_logits`]), so the log-probabilities are those of the masked policy
+    /// PPO trains. One batched forward per agent.
     pub fn act(
         &mut self,
-        obs: &[f32],
-        num_envs: usize,
+        input: PolicyInput<'_>,
         selection: ActionSelection,
         rng: &mut impl Rng,
         actions: &mut [u8],
         log_probs: &mut [f32],
     ) {
+        let PolicyInput {
+            obs,
+            avail,
+            num_envs,
+        } = input;
         let n = self.policies.len();
         let obs_dim = self.policies[0].input_dim();
         let k = self.policies[0].output_dim();
         assert_eq!(obs.len(), num_envs * n * obs_dim, "act: obs length");
+        assert_eq!(avail.len(), num_envs * n * k, "act: avail length");
         assert_eq!(actions.len(), num_envs * n, "act: actions length");
         assert_eq!(log_probs.len(), num_envs * n, "act: log_probs length");
         for (agent, policy) in self.policies.iter().enumerate() {
@@ -163,7 +192,9 @@ impl PolicySet {
             self.logits.clear();
             self.logits
                 .extend_from_slice(policy.forward(&self.gathered, num_envs, &mut self.ws));
-            for (e, z) in self.logits.chunks_exact(k).enumerate() {
+            for (e, z) in self.logits.chunks_exact_mut(k).enumerate() {
+                let m = (e * n + agent) * k;
+                categorical::mask_logits(z, &avail[m..m + k]);
                 let a = match selection {
                     ActionSelection::Sample => categorical::sample(z, rng),
                     ActionSelection::Greedy => argmax(z),
@@ -290,9 +321,13 @@ mod tests {
         let mut actions = vec![0u8; num_envs * 2];
         let mut log_probs = vec![0.0; num_envs * 2];
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+        let avail = vec![1u8; num_envs * 2 * 5];
         a.act(
-            &obs,
-            num_envs,
+            PolicyInput {
+                obs: &obs,
+                avail: &avail,
+                num_envs,
+            },
             ActionSelection::Greedy,
             &mut rng,
             &mut actions,
@@ -308,6 +343,44 @@ mod tests {
                 let best = argmax(&z);
                 assert_eq!(usize::from(actions[e * 2 + agent]), best);
                 assert!((log_probs[e * 2 + agent] - categorical::log_prob(&z, best)).abs() < 1e-6);
+            }
+        }
+    }
+
+    /// Masks are honoured by sampling and by greedy selection: with every action but one of a
+    /// row unavailable that one is taken (log-prob 0); with two available, only those two.
+    #[test]
+    fn act_takes_only_available_actions() {
+        let mut a = set(9);
+        let num_envs = 64;
+        let obs: Vec<f32> = (0..num_envs * 2 * 3)
+            .map(|i| (i as f32 * 0.91).cos())
+            .collect();
+        // Env-major: env e, agent 0 may take only action e % 5; agent 1 only actions 1 and 3.
+        let mut avail = vec![0u8; num_envs * 2 * 5];
+        for e in 0..num_envs {
+            avail[(e * 2) * 5 + e % 5] = 1;
+            avail[(e * 2 + 1) * 5 + 1] = 1;
+            avail[(e * 2 + 1) * 5 + 3] = 1;
+        }
+        let input = PolicyInput {
+            obs: &obs,
+            avail: &avail,
+            num_envs,
+        };
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+        for selection in [ActionSelection::Sample, ActionSelection::Greedy] {
+            let mut actions = vec![0u8; num_envs * 2];
+            let mut log_probs = vec![0.0; num_envs * 2];
+            a.act(input, selection, &mut rng, &mut actions, &mut log_probs);
+            for e in 0..num_envs {
+                assert_eq!(usize::from(actions[e * 2]), e % 5, "{selection:?} env {e}");
+                assert!(log_probs[e * 2].abs() < 1e-6);
+                assert!(
+                    [1, 3].contains(&actions[e * 2 + 1]),
+                    "{selection:?} env {e}"
+                );
+                assert!(log_probs[e * 2 + 1] < 0.0 && log_probs[e * 2 + 1] > -10.0);
             }
         }
     }

@@ -27,10 +27,15 @@ pub struct Rollout {
     pub obs_dim: usize,
     /// Personal state length (P).
     pub personal_dim: usize,
+    /// Actions per agent (A).
+    pub num_actions: usize,
     /// Global state before each step, `T·E·G`.
     pub global_state: Vec<f32>,
     /// Each agent's observation before each step, `T·E·N·O`.
     pub obs: Vec<f32>,
+    /// Actions available to each agent before each step (1 = available), `T·E·N·A`: the mask
+    /// the actions were sampled under and PPO's log-probabilities use.
+    pub avail_actions: Vec<u8>,
     /// Actions, `T·E·N`.
     pub actions: Vec<u8>,
     /// Behaviour log-probabilities of the actions, `T·E·N`.
@@ -117,11 +122,12 @@ impl Rollout {
 
     /// Reshapes the buffers (reusing their allocations where they are large enough).
     pub fn resize(&mut self, spec: &ScenarioSpec, num_envs: usize, steps: usize) {
-        let (n, g, o, p) = (
+        let (n, g, o, p, a) = (
             spec.num_agents,
             spec.global_state_dim,
             spec.obs_dim,
             spec.personal_dim,
+            spec.num_actions,
         );
         let rows = steps * num_envs;
         self.steps = steps;
@@ -130,8 +136,10 @@ impl Rollout {
         self.global_dim = g;
         self.obs_dim = o;
         self.personal_dim = p;
+        self.num_actions = a;
         self.global_state.resize(rows * g, 0.0);
         self.obs.resize(rows * n * o, 0.0);
+        self.avail_actions.resize(rows * n * a, 1);
         self.actions.resize(rows * n, 0);
         self.log_probs.resize(rows * n, 0.0);
         self.rewards.resize(rows, 0.0);
@@ -220,9 +228,17 @@ impl RolloutWorker {
     ) -> Result<(), EnvError> {
         let spec = self.env.spec();
         let (e_count, n) = (self.env.num_envs(), spec.num_agents);
-        let (g, o, p) = (spec.global_state_dim, spec.obs_dim, spec.personal_dim);
+        let (g, o, p, a) = (
+            spec.global_state_dim,
+            spec.obs_dim,
+            spec.personal_dim,
+            spec.num_actions,
+        );
         assert!(
-            rollout.num_envs == e_count && rollout.num_agents == n && rollout.global_dim == g,
+            rollout.num_envs == e_count
+                && rollout.num_agents == n
+                && rollout.global_dim == g
+                && rollout.num_actions == a,
             "rollout shaped for another worker"
         );
         rollout.episodes = EpisodeStats::default();
@@ -232,9 +248,10 @@ impl RolloutWorker {
             rollout.global_state[row * g..(row + e_count) * g].copy_from_slice(&out.global_state);
             rollout.obs[row * n * o..(row + e_count) * n * o].copy_from_slice(&out.obs);
             rollout.personal[row * n * p..(row + e_count) * n * p].copy_from_slice(&out.personal);
+            rollout.avail_actions[row * n * a..(row + e_count) * n * a]
+                .copy_from_slice(&out.avail_actions);
             policies.act(
-                &out.obs,
-                e_count,
+                out.into(),
                 selection,
                 &mut self.rng,
                 &mut self.actions,
@@ -345,5 +362,30 @@ mod tests {
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5).actions, run(6).actions);
+    }
+
+    /// In a combat scenario, where attacks on enemies out of range and every move of a dead
+    /// unit are unavailable, the rollout records the masks and every sampled action is
+    /// available under its row's mask.
+    #[test]
+    fn sampled_actions_are_available_under_the_recorded_masks() {
+        let mut worker = RolloutWorker::new("smax-3s_vs_4z", 4, 2).unwrap();
+        let spec = worker.spec().clone();
+        let mut policies = uniform_policies(&spec);
+        let mut rollout = Rollout::new(&spec, 4, 120);
+        worker
+            .collect(&mut policies, ActionSelection::Sample, &mut rollout)
+            .unwrap();
+        let k = spec.num_actions;
+        assert_eq!(rollout.avail_actions.len(), rollout.actions.len() * k);
+        let masked = rollout.avail_actions.iter().filter(|&&a| a == 0).count();
+        assert!(masked > 0, "the battles had unavailable actions");
+        for (i, &a) in rollout.actions.iter().enumerate() {
+            assert_eq!(
+                rollout.avail_actions[i * k + usize::from(a)],
+                1,
+                "row {i}: action {a} was not available"
+            );
+        }
     }
 }

@@ -495,6 +495,7 @@ mod tests {
     fn payload(layout: &ChunkLayout) -> Vec<f32> {
         let mut data: Vec<f32> = (0..layout.total_len()).map(|i| i as f32 * 0.25).collect();
         let s = layout.sections_mut(&mut data).unwrap();
+        s.avail_actions.fill(1.0);
         for (i, a) in s.actions.iter_mut().enumerate() {
             *a = (i % 5) as f32;
         }

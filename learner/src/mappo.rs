@@ -78,10 +78,12 @@ fn append_agent_rows(
     advantages: &[f32],
     returns: &[f32],
 ) {
-    let (n, o) = (rollout.num_agents, rollout.obs_dim);
+    let (n, o, a) = (rollout.num_agents, rollout.obs_dim, rollout.num_actions);
     for i in 0..rollout.rows() {
         let k = i * n + agent;
         b.obs.extend_from_slice(&rollout.obs[k * o..(k + 1) * o]);
+        b.avail
+            .extend_from_slice(&rollout.avail_actions[k * a..(k + 1) * a]);
         b.actions.push(rollout.actions[k]);
         b.log_probs.push(rollout.log_probs[k]);
     }
@@ -95,6 +97,7 @@ fn append_agent_rows(
 struct AgentBatch {
     obs: Vec<f32>,
     global: Vec<f32>,
+    avail: Vec<u8>,
     actions: Vec<u8>,
     log_probs: Vec<f32>,
     advantages: Vec<f32>,
@@ -106,6 +109,7 @@ impl AgentBatch {
     fn clear(&mut self) {
         self.obs.clear();
         self.global.clear();
+        self.avail.clear();
         self.actions.clear();
         self.log_probs.clear();
         self.advantages.clear();
@@ -207,6 +211,7 @@ impl Mappo {
             let rollout = AgentRollout {
                 obs: &b.obs,
                 global_states: &b.global,
+                avail_actions: &b.avail,
                 actions: &b.actions,
                 old_log_probs: &b.log_probs,
                 advantages: &b.advantages,

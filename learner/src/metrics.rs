@@ -160,6 +160,9 @@ metrics_columns! {
     /// Agent 3: as for agent 0.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     d_transition_below_half_agent3: f64 = F,
+    /// Agent 4: as for agent 0 (`smax-5m_vs_6m` has 5 agents).
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    d_transition_below_half_agent4: f64 = F,
     /// Seconds spent waiting for / collecting rollouts.
     #[serde(deserialize_with = "nan_if_null")]
     rollout_s: f64 = F,
@@ -204,6 +207,7 @@ impl IterationMetrics {
         self.d_transition_below_half_agent1 = at(1);
         self.d_transition_below_half_agent2 = at(2);
         self.d_transition_below_half_agent3 = at(3);
+        self.d_transition_below_half_agent4 = at(4);
     }
 
     /// Sets the PPO health columns from an update's statistics (means over agents).
@@ -239,7 +243,7 @@ impl IterationMetrics {
 }
 
 // One `d_transition_below_half_agent<i>` column per agent of the largest scenario.
-const _: () = assert!(pegmarl_core::env::spec::MAX_AGENTS == 4);
+const _: () = assert!(pegmarl_core::env::spec::MAX_SCENARIO_AGENTS == 5);
 
 /// A float that JSON lines hold as `null` when it is `NaN` (serde_json writes non-finite floats
 /// as `null` and would not read them back into an `f64`).
@@ -518,9 +522,9 @@ mod tests {
         assert_eq!(back.d_transition_below_half_agent1, 0.75);
         assert!(back.d_transition_below_half_agent2.is_nan() && back.policy_loss.is_nan());
         // A row of an earlier version, without the per-agent columns.
-        let old = json.replace(",\"d_transition_below_half_agent3\":null", "");
+        let old = json.replace(",\"d_transition_below_half_agent4\":null", "");
         let back: IterationMetrics = serde_json::from_str(&old).unwrap();
-        assert!(back.d_transition_below_half_agent3.is_nan());
+        assert!(back.d_transition_below_half_agent4.is_nan());
     }
 
     #[test]

@@ -235,7 +235,7 @@ impl Links {
         handle: &tokio::runtime::Handle,
     ) -> Result<Links, LearnerError> {
         let config = trainer.config();
-        let max_dims = rollout_chunk::dims_of(template, trainer.spec().num_actions);
+        let max_dims = rollout_chunk::dims_of(template);
         let node = TransportNode::create(&config.transport, config.actors.count, "learner")?;
         let version = trainer.iteration();
         let weights_len = trainer.policy_weights().len();

@@ -6,6 +6,27 @@
 
 use rand::Rng;
 
+/// The logit an unavailable action is given by [`mask_logits`]: far enough below any real logit
+/// that `e^{z - max}` underflows to exactly 0, yet finite, so log-probabilities, entropies and
+/// gradients stay finite (`0 · z = 0`) and an unavailable action has probability 0, gradient 0.
+pub const MASKED_LOGIT: f32 = -1e10;
+
+/// Gives every unavailable action (`avail[j] == 0`) the logit [`MASKED_LOGIT`], in place: the
+/// distribution becomes the softmax over the available actions only (MAPPO's masking). `logits`
+/// and `avail` have the same length (any number of rows); a row with no available action is
+/// the caller's error (every scenario has one always-available action).
+///
+/// # Panics
+/// If the lengths differ.
+pub fn mask_logits(logits: &mut [f32], avail: &[u8]) {
+    assert_eq!(logits.len(), avail.len(), "mask_logits: avail length");
+    for (z, &a) in logits.iter_mut().zip(avail) {
+        if a == 0 {
+            *z = MASKED_LOGIT;
+        }
+    }
+}
+
 /// Row maximum and `ln Σ e^{z - max}`: `logsumexp(z) = max + ln_sum`.
 fn max_and_log_sum(row: &[f32]) -> (f32, f32) {
     let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -249,6 +270,40 @@ mod tests {
             let e = -P[j] * (P[j].ln() + H);
             assert!((f64::from(g[j]) - e).abs() < 1e-6);
         }
+    }
+
+    /// With actions 1 and 3 of five masked, log-probs, entropy and sampling are those of the
+    /// softmax over actions {0, 2, 4} (hand values from python3, float64), and the gradients
+    /// are 0 at the masked actions.
+    #[test]
+    fn masked_logits_give_the_distribution_over_available_actions() {
+        let mut z = [1.0f32, 7.0, 2.0, -3.0, 0.5];
+        mask_logits(&mut z, &[1, 0, 1, 0, 1]);
+        assert_eq!(z[1], MASKED_LOGIT);
+        assert_eq!(z[3], MASKED_LOGIT);
+        // Available logits (1, 2, 0.5) are `Z`: the hand values above.
+        for (j, p) in [(0usize, P[0]), (2, P[1]), (4, P[2])] {
+            assert!(
+                (f64::from(log_prob(&z, j)) - p.ln()).abs() < 1e-6,
+                "action {j}"
+            );
+        }
+        assert!(log_prob(&z, 1) < -1e9 && log_prob(&z, 1).is_finite());
+        assert!((f64::from(entropy(&z)) - H).abs() < 1e-6);
+        let mut g = [0.0f32; 5];
+        grad_log_prob(&z, 2, &mut g);
+        assert_eq!((g[1], g[3]), (0.0, 0.0));
+        grad_entropy(&z, &mut g);
+        assert!(g.iter().all(|v| v.is_finite()));
+        assert_eq!((g[1], g[3]), (0.0, 0.0));
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let mut counts = [0u32; 5];
+        for _ in 0..20_000 {
+            counts[sample(&z, &mut rng)] += 1;
+        }
+        assert_eq!((counts[1], counts[3]), (0, 0));
+        let f = f64::from(counts[2]) / 20_000.0;
+        assert!((f - P[1]).abs() < 0.02, "p(2) = {f}");
     }
 
     #[test]

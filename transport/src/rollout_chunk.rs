@@ -33,7 +33,7 @@ impl From<EpisodeSummary> for EpisodeStats {
 }
 
 /// The chunk dims of a rollout.
-pub fn dims_of(rollout: &Rollout, num_actions: usize) -> ChunkDims {
+pub fn dims_of(rollout: &Rollout) -> ChunkDims {
     ChunkDims {
         num_envs: rollout.num_envs as u32,
         steps_per_env: rollout.steps as u32,
@@ -41,7 +41,7 @@ pub fn dims_of(rollout: &Rollout, num_actions: usize) -> ChunkDims {
         global_state_dim: rollout.global_dim as u32,
         obs_dim: rollout.obs_dim as u32,
         personal_dim: rollout.personal_dim as u32,
-        num_actions: num_actions as u32,
+        num_actions: rollout.num_actions as u32,
     }
 }
 
@@ -49,17 +49,19 @@ pub fn dims_of(rollout: &Rollout, num_actions: usize) -> ChunkDims {
 /// `bootstrap_obs` (`E·N·O`) is the observation after the last step.
 pub fn write_payload(
     rollout: &Rollout,
-    num_actions: usize,
     bootstrap_obs: &[f32],
     payload: &mut Vec<f32>,
 ) -> Result<ChunkLayout, LayoutError> {
-    let layout = ChunkLayout::new(dims_of(rollout, num_actions))?;
+    let layout = ChunkLayout::new(dims_of(rollout))?;
     payload.resize(layout.total_len(), 0.0);
     let s = layout
         .sections_mut(payload)
         .expect("payload sized by its layout");
     s.global_state.copy_from_slice(&rollout.global_state);
     s.obs.copy_from_slice(&rollout.obs);
+    for (dst, &a) in s.avail_actions.iter_mut().zip(&rollout.avail_actions) {
+        *dst = f32::from(a);
+    }
     for (dst, &a) in s.actions.iter_mut().zip(&rollout.actions) {
         *dst = f32::from(a);
     }
@@ -95,10 +97,11 @@ pub fn read_view(view: &ChunkView<'_>, rollout: &mut Rollout) {
         d.num_envs as usize,
         d.num_agents as usize,
     );
-    let (g, o, p) = (
+    let (g, o, p, a) = (
         d.global_state_dim as usize,
         d.obs_dim as usize,
         d.personal_dim as usize,
+        d.num_actions as usize,
     );
     let rows = t * e;
     rollout.steps = t;
@@ -107,12 +110,18 @@ pub fn read_view(view: &ChunkView<'_>, rollout: &mut Rollout) {
     rollout.global_dim = g;
     rollout.obs_dim = o;
     rollout.personal_dim = p;
+    rollout.num_actions = a;
     let copy = |dst: &mut Vec<f32>, src: &[f32]| {
         dst.clear();
         dst.extend_from_slice(src);
     };
     copy(&mut rollout.global_state, s.global_state);
     copy(&mut rollout.obs, s.obs);
+    rollout.avail_actions.clear();
+    // Validated: every value is 0 or 1.
+    rollout
+        .avail_actions
+        .extend(s.avail_actions.iter().map(|&v| u8::from(v == 1.0)));
     rollout.actions.clear();
     // Validated: every value is an integer in [0, num_actions) with num_actions <= 255
     // for the scenarios of this system.

@@ -3,9 +3,9 @@
 
 use pegmarl_core::config::TransportConfig;
 use pegmarl_transport::{
-    ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected, ChunkRoute, Done,
-    EpisodeSummary, LearnerEndpoint, PolicySubscriber, RejectKind, RemoteChunk, Section,
-    TrajectoryPublisher, TrajectoryReceiver, TransportError, TransportNode, run_id_hash,
+    CHUNK_LAYOUT_VERSION, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected,
+    ChunkRoute, Done, EpisodeSummary, LearnerEndpoint, PolicySubscriber, RejectKind, RemoteChunk,
+    Section, TrajectoryPublisher, TrajectoryReceiver, TransportError, TransportNode, run_id_hash,
 };
 use std::thread;
 use std::time::{Duration, Instant};
@@ -53,6 +53,7 @@ fn payload(layout: &ChunkLayout, tag: f32) -> Vec<f32> {
     let mut data = vec![0.0; layout.total_len()];
     let s = layout.sections_mut(&mut data).unwrap();
     s.global_state.fill(tag);
+    s.avail_actions.fill(1.0);
     for (i, a) in s.actions.iter_mut().enumerate() {
         *a = (i % 5) as f32;
     }
@@ -240,6 +241,7 @@ fn shorter_chunk_round_trip_and_size_limit() {
         for (i, v) in s.obs.iter_mut().enumerate() {
             *v = i as f32;
         }
+        s.avail_actions.fill(1.0);
         s.actions.fill(4.0);
         s.rewards[3] = -1.0;
         s.dones[5] = Done::Truncated.as_f32();
@@ -354,7 +356,7 @@ fn remote_inbox_wakes_the_receiver_and_validates_like_shared_memory() {
     let sender = {
         let inbox = inbox.clone();
         let mut wrong_version = remote_header(3, 0, 1, &layout);
-        wrong_version.layout_version = 2;
+        wrong_version.layout_version = CHUNK_LAYOUT_VERSION + 1;
         let mut wrong_dims = remote_header(3, 1, 1, &layout);
         wrong_dims.obs_dim = 9;
         let chunks = [

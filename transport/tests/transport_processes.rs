@@ -56,6 +56,11 @@ fn actor(prefix: String, doomed: bool) {
     let mut publisher = TrajectoryPublisher::create(&node, 0, dims()).unwrap();
     let layout = ChunkLayout::new(dims()).unwrap();
     let mut data = vec![0.0; layout.total_len()];
+    layout
+        .sections_mut(&mut data)
+        .unwrap()
+        .avail_actions
+        .fill(1.0);
     let share = if doomed { CHUNKS_BEFORE_KILL } else { CHUNKS };
     for i in 0..share {
         layout

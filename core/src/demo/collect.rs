@@ -83,8 +83,7 @@ impl DemoPolicy for NetworkPolicy {
     ) -> Result<(), EnvError> {
         self.log_probs.resize(actions.len(), 0.0);
         self.policies.act(
-            &out.obs,
-            out.num_envs,
+            out.into(),
             self.selection,
             rng,
             actions,
@@ -219,9 +218,9 @@ fn record(
     while recorded < plan.episodes {
         policy.act(&out, &mut rng, &mut actions)?;
         if plan.epsilon > 0.0 {
-            for a in actions.iter_mut() {
+            for (e, a) in actions.iter_mut().enumerate() {
                 if rng.random::<f64>() < plan.epsilon {
-                    *a = rng.random_range(0..spec.num_actions) as u8;
+                    *a = out.random_available_action(e, 0, &mut rng);
                 }
             }
         }

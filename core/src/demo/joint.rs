@@ -71,8 +71,7 @@ pub fn collect_joint(
     while recorded < episodes {
         before.copy_from_slice(&out.obs);
         policies.act(
-            &out.obs,
-            num_envs,
+            (&out).into(),
             selection,
             &mut rng,
             &mut actions,

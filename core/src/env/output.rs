@@ -6,7 +6,7 @@
 //! `[env][agent][num_actions]`.
 
 use super::spec::{EnvError, ScenarioSpec};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// One RNG per env of a batch: env `k` gets the `k`-th `jump()` of a Xoshiro256++ stream seeded
@@ -145,6 +145,25 @@ impl StepOutput {
         &self.avail_actions[k..k + self.num_actions]
     }
 
+    /// A uniformly random action among those `agent` may take in env `e` (the random policy of
+    /// render and evaluation, the ε draws of demonstration collection). Every scenario keeps one
+    /// action always available; with none, action 0 (stop).
+    pub fn random_available_action(&self, e: usize, agent: usize, rng: &mut impl Rng) -> u8 {
+        let avail = self.avail_actions_of(e, agent);
+        let count = avail.iter().filter(|&&a| a != 0).count();
+        if count == 0 {
+            return 0;
+        }
+        let pick = rng.random_range(0..count);
+        let action = avail
+            .iter()
+            .enumerate()
+            .filter(|&(_, &a)| a != 0)
+            .nth(pick)
+            .map_or(0, |(j, _)| j);
+        action as u8
+    }
+
     /// Clears the per-step fields of env `e` (after a reset).
     pub(crate) fn clear_step(&mut self, e: usize) {
         self.reward[e] = 0.0;
@@ -214,5 +233,30 @@ impl StepOutput {
             self.episode_collisions.len(),
             num_envs,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::env::make_vec_env;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    /// Random actions come only from the available ones, each of them drawn.
+    #[test]
+    fn random_available_actions_respect_the_mask() {
+        let env = make_vec_env("lava-2", 1, 0).unwrap();
+        let mut out = env.new_output();
+        let k = out.num_actions;
+        out.avail_actions[..k].copy_from_slice(&[0, 1, 0, 1, 0]);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+        let mut seen = [0u32; 5];
+        for _ in 0..400 {
+            seen[usize::from(out.random_available_action(0, 0, &mut rng))] += 1;
+        }
+        assert_eq!((seen[0], seen[2], seen[4]), (0, 0, 0));
+        assert!(seen[1] > 100 && seen[3] > 100, "{seen:?}");
+        out.avail_actions[..k].fill(0);
+        assert_eq!(out.random_available_action(0, 0, &mut rng), 0);
     }
 }

@@ -226,6 +226,15 @@ mod tests {
     use super::*;
 
     #[test]
+    fn max_scenario_agents_is_the_largest_agent_count() {
+        let most = scenario_names()
+            .iter()
+            .map(|n| scenario_spec(n).unwrap().num_agents)
+            .max();
+        assert_eq!(most, Some(crate::env::spec::MAX_SCENARIO_AGENTS));
+    }
+
+    #[test]
     fn every_listed_name_resolves_with_consistent_dims() {
         let names = scenario_names();
         assert_eq!(names.len(), 6 + 2 + 3 + 4 + 2 + 2 + 2 + 2);

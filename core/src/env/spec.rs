@@ -25,6 +25,9 @@ pub const SMAX_STOP: u8 = 4;
 /// it. The SMAX scenarios size theirs with `smax::units::MAX_UNITS` (5m_vs_6m has 5 agents).
 pub const MAX_AGENTS: usize = 4;
 
+/// Most agents of any scenario (`smax-5m_vs_6m`'s 5 marines): the per-agent metrics columns.
+pub const MAX_SCENARIO_AGENTS: usize = 5;
+
 /// Family of a scenario, with what a renderer or expert needs to know about its geometry.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]

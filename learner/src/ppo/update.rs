@@ -4,7 +4,7 @@
 
 use super::loss::{PolicyBatch, PolicyLossParams, normalize_advantages, policy_loss, value_loss};
 use pegmarl_core::config::PpoConfig;
-use pegmarl_nn::{Adam, AdamConfig, Mlp, MlpWorkspace, clip_grad_norm};
+use pegmarl_nn::{Adam, AdamConfig, Mlp, MlpWorkspace, categorical, clip_grad_norm};
 use rand::Rng;
 use rand::seq::SliceRandom;
 
@@ -57,6 +57,10 @@ pub struct AgentRollout<'a> {
     pub obs: &'a [f32],
     /// Critic inputs, `rows * global_dim`.
     pub global_states: &'a [f32],
+    /// Actions available before each row's step, `rows * num_actions` (1 = available): the
+    /// policy's distribution is the softmax over these (all ones where every action is always
+    /// available).
+    pub avail_actions: &'a [u8],
     /// Actions taken.
     pub actions: &'a [u8],
     /// Behaviour log-probabilities of those actions.
@@ -134,6 +138,7 @@ pub struct UpdateWorkspace {
     order: Vec<usize>,
     mb_obs: Vec<f32>,
     mb_global: Vec<f32>,
+    mb_avail: Vec<u8>,
     mb_actions: Vec<u8>,
     mb_old_log_probs: Vec<f32>,
     mb_advantages: Vec<f32>,
@@ -211,8 +216,11 @@ pub fn ppo_update(
             gather_minibatch(
                 &rollout,
                 mb * mb_rows..(mb + 1) * mb_rows,
-                obs_dim,
-                global_dim,
+                MinibatchDims {
+                    obs_dim,
+                    global_dim,
+                    num_actions: k,
+                },
                 ws,
             );
             if config.normalize_advantages {
@@ -228,8 +236,8 @@ pub fn ppo_update(
     stats
 }
 
-/// One PPO step on the gathered minibatch: actor (logits → clipped surrogate + entropy →
-/// backward), critic (value loss → backward), each gradient clipped to the global norm, then
+/// One PPO step on the gathered minibatch: actor (logits → masked to the available actions →
+/// clipped surrogate + entropy → backward), critic (value loss → backward), each gradient clipped to the global norm, then
 /// Adam. Returns the step's statistics (explained variance left at 0).
 fn minibatch_step(
     nets: &mut AgentNets,
@@ -242,6 +250,8 @@ fn minibatch_step(
     ws.logits.clear();
     ws.logits
         .extend_from_slice(nets.policy.forward(&ws.mb_obs, mb_rows, &mut ws.policy_ws));
+    // Masked logits are constants: their gradient is exactly 0 (probability 0).
+    categorical::mask_logits(&mut ws.logits, &ws.mb_avail);
     ws.grad_logits.resize(mb_rows * k, 0.0);
     let p = policy_loss(
         PolicyBatch {
@@ -302,16 +312,29 @@ fn minibatch_step(
     }
 }
 
+/// Row lengths of an agent's rollout.
+#[derive(Debug, Clone, Copy)]
+struct MinibatchDims {
+    obs_dim: usize,
+    global_dim: usize,
+    num_actions: usize,
+}
+
 fn gather_minibatch(
     rollout: &AgentRollout<'_>,
     range: std::ops::Range<usize>,
-    obs_dim: usize,
-    global_dim: usize,
+    dims: MinibatchDims,
     ws: &mut UpdateWorkspace,
 ) {
+    let MinibatchDims {
+        obs_dim,
+        global_dim,
+        num_actions: k,
+    } = dims;
     let idx = &ws.order[range];
     ws.mb_obs.clear();
     ws.mb_global.clear();
+    ws.mb_avail.clear();
     ws.mb_actions.clear();
     ws.mb_old_log_probs.clear();
     ws.mb_advantages.clear();
@@ -321,6 +344,8 @@ fn gather_minibatch(
             .extend_from_slice(&rollout.obs[i * obs_dim..(i + 1) * obs_dim]);
         ws.mb_global
             .extend_from_slice(&rollout.global_states[i * global_dim..(i + 1) * global_dim]);
+        ws.mb_avail
+            .extend_from_slice(&rollout.avail_actions[i * k..(i + 1) * k]);
         ws.mb_actions.push(rollout.actions[i]);
         ws.mb_old_log_probs.push(rollout.old_log_probs[i]);
         ws.mb_advantages.push(rollout.advantages[i]);
@@ -331,7 +356,6 @@ fn gather_minibatch(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pegmarl_nn::categorical;
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -376,9 +400,11 @@ mod tests {
             }
             let values = nets.critic.forward(&obs, rows, &mut pws).to_vec();
             let advantages: Vec<f32> = rewards.iter().zip(&values).map(|(r, v)| r - v).collect();
+            let avail = vec![1u8; rows * 5];
             let rollout = AgentRollout {
                 obs: &obs,
                 global_states: &obs,
+                avail_actions: &avail,
                 actions: &actions,
                 old_log_probs: &logp,
                 advantages: &advantages,
@@ -399,5 +425,77 @@ mod tests {
                 "context {c}: p(good) = {p_good}, logits {z:?}"
             );
         }
+    }
+
+    /// PPO's log-probabilities and entropy are those of the masked policy: with a single
+    /// available action per row the policy has nothing to learn (entropy 0, ratio 1, zero
+    /// gradient, unchanged weights), and with two available the entropy is at most ln 2 — while
+    /// the same rows without a mask do change the policy.
+    #[test]
+    fn ppo_uses_the_available_actions_mask() {
+        let config = PpoConfig {
+            lr: 3e-3,
+            ..PpoConfig::default()
+        };
+        let rows = 256;
+        let obs: Vec<f32> = (0..rows * 2).map(|i| (i as f32 * 0.3).sin()).collect();
+        let advantages: Vec<f32> = (0..rows).map(|i| (i as f32 * 0.7).cos()).collect();
+        let run = |avail: &[u8], actions: &[u8]| {
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+            let mut nets = AgentNets::new(2, 2, 5, &config, &mut rng);
+            let mut pws = MlpWorkspace::new();
+            let mut logits = nets.policy.forward(&obs, rows, &mut pws).to_vec();
+            categorical::mask_logits(&mut logits, avail);
+            let logp: Vec<f32> = (0..rows)
+                .map(|r| {
+                    categorical::log_prob(&logits[r * 5..(r + 1) * 5], usize::from(actions[r]))
+                })
+                .collect();
+            let before = nets.policy.params().to_vec();
+            let rollout = AgentRollout {
+                obs: &obs,
+                global_states: &obs,
+                avail_actions: avail,
+                actions,
+                old_log_probs: &logp,
+                advantages: &advantages,
+                returns: &advantages,
+            };
+            let mut ws = UpdateWorkspace::default();
+            let stats = ppo_update(&mut nets, rollout, &config, &mut rng, &mut ws);
+            let moved = nets
+                .policy
+                .params()
+                .iter()
+                .zip(&before)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            (stats, moved)
+        };
+        // Only action 2 available.
+        let mut only_two = vec![0u8; rows * 5];
+        only_two.chunks_exact_mut(5).for_each(|r| r[2] = 1);
+        let (stats, moved) = run(&only_two, &vec![2; rows]);
+        assert_eq!(stats.entropy, 0.0);
+        assert!(stats.approx_kl.abs() < 1e-7 && stats.clip_fraction == 0.0);
+        assert_eq!(stats.policy_grad_norm, 0.0);
+        assert_eq!(moved, 0.0);
+        // Actions 1 and 3 available, taken alternately.
+        let mut pair = vec![0u8; rows * 5];
+        pair.chunks_exact_mut(5).for_each(|r| {
+            r[1] = 1;
+            r[3] = 1;
+        });
+        let actions: Vec<u8> = (0..rows).map(|r| if r % 2 == 0 { 1 } else { 3 }).collect();
+        let (stats, moved) = run(&pair, &actions);
+        assert!(
+            stats.entropy > 0.0 && stats.entropy <= 2f32.ln() + 1e-6,
+            "{stats:?}"
+        );
+        assert!(moved > 0.0);
+        // No mask: all five actions, a larger entropy, and the weights move.
+        let (stats, moved) = run(&vec![1; rows * 5], &actions);
+        assert!(stats.entropy > 2f32.ln() + 0.1, "{stats:?}");
+        assert!(moved > 0.0);
     }
 }

@@ -101,6 +101,9 @@ pub enum Section {
     GlobalState,
     /// Each agent's policy observation before each step, `[T][E][N][O]`.
     Obs,
+    /// Actions available to each agent before each step, `1.0` or `0.0`, `[T][E][N][A]`: the
+    /// mask the actions were sampled under.
+    AvailActions,
     /// Action ids as exactly represented integers in `[0, A)`, `[T][E][N]`.
     Actions,
     /// Log-probability of each action under the behaviour policy, `[T][E][N]`.
@@ -121,9 +124,10 @@ pub enum Section {
 
 impl Section {
     /// Every section in wire order.
-    pub const ALL: [Section; 10] = [
+    pub const ALL: [Section; 11] = [
         Section::GlobalState,
         Section::Obs,
+        Section::AvailActions,
         Section::Actions,
         Section::LogProbs,
         Section::Rewards,
@@ -139,6 +143,7 @@ impl Section {
         match self {
             Section::GlobalState => "global_state",
             Section::Obs => "obs",
+            Section::AvailActions => "avail_actions",
             Section::Actions => "actions",
             Section::LogProbs => "log_probs",
             Section::Rewards => "rewards",
@@ -193,7 +198,7 @@ pub enum LayoutError {
 pub struct ChunkLayout {
     dims: ChunkDims,
     /// Start offset of each section (in [`Section::ALL`] order), then the total length.
-    offsets: [usize; 11],
+    offsets: [usize; 12],
 }
 
 impl ChunkLayout {
@@ -215,26 +220,27 @@ impl ChunkLayout {
             dims,
         };
         let lengths = Self::section_lengths(&dims).ok_or_else(|| too_large.clone())?;
-        let mut offsets = [0usize; 11];
+        let mut offsets = [0usize; 12];
         for (i, len) in lengths.iter().enumerate() {
             offsets[i + 1] = offsets[i]
                 .checked_add(*len)
                 .ok_or_else(|| too_large.clone())?;
         }
-        if offsets[10] > MAX_CHUNK_ELEMENTS {
+        if offsets[11] > MAX_CHUNK_ELEMENTS {
             return Err(too_large);
         }
         Ok(ChunkLayout { dims, offsets })
     }
 
-    fn section_lengths(d: &ChunkDims) -> Option<[usize; 10]> {
-        let [e, t, n, g, o, p] = [
+    fn section_lengths(d: &ChunkDims) -> Option<[usize; 11]> {
+        let [e, t, n, g, o, p, a] = [
             d.num_envs,
             d.steps_per_env,
             d.num_agents,
             d.global_state_dim,
             d.obs_dim,
             d.personal_dim,
+            d.num_actions,
         ]
         .map(|v| v as usize);
         let te = t.checked_mul(e)?;
@@ -242,6 +248,7 @@ impl ChunkLayout {
         Some([
             te.checked_mul(g)?,
             ten.checked_mul(o)?,
+            ten.checked_mul(a)?,
             ten,
             ten,
             te,
@@ -260,7 +267,7 @@ impl ChunkLayout {
 
     /// Total payload length in `f32` elements.
     pub fn total_len(&self) -> usize {
-        self.offsets[10]
+        self.offsets[11]
     }
 
     /// Element range of a section within the payload.
@@ -279,6 +286,7 @@ impl ChunkLayout {
         Some(ChunkSections {
             global_state: s(Section::GlobalState),
             obs: s(Section::Obs),
+            avail_actions: s(Section::AvailActions),
             actions: s(Section::Actions),
             log_probs: s(Section::LogProbs),
             rewards: s(Section::Rewards),
@@ -297,7 +305,7 @@ impl ChunkLayout {
             return None;
         }
         let mut rest = payload;
-        let mut parts: [&'a mut [f32]; 10] = Default::default();
+        let mut parts: [&'a mut [f32]; 11] = Default::default();
         for (slot, section) in parts.iter_mut().zip(Section::ALL) {
             let (head, tail) = std::mem::take(&mut rest).split_at_mut(self.range(section).len());
             *slot = head;
@@ -306,6 +314,7 @@ impl ChunkLayout {
         let [
             global_state,
             obs,
+            avail_actions,
             actions,
             log_probs,
             rewards,
@@ -318,6 +327,7 @@ impl ChunkLayout {
         Some(ChunkSectionsMut {
             global_state,
             obs,
+            avail_actions,
             actions,
             log_probs,
             rewards,
@@ -337,6 +347,8 @@ pub struct ChunkSections<'a> {
     pub global_state: &'a [f32],
     /// `[T][E][N][O]`.
     pub obs: &'a [f32],
+    /// `[T][E][N][A]`, `1.0` available, `0.0` not.
+    pub avail_actions: &'a [f32],
     /// `[T][E][N]`, integers in `[0, A)`.
     pub actions: &'a [f32],
     /// `[T][E][N]`.
@@ -361,6 +373,7 @@ impl<'a> ChunkSections<'a> {
         match section {
             Section::GlobalState => self.global_state,
             Section::Obs => self.obs,
+            Section::AvailActions => self.avail_actions,
             Section::Actions => self.actions,
             Section::LogProbs => self.log_probs,
             Section::Rewards => self.rewards,
@@ -380,6 +393,8 @@ pub struct ChunkSectionsMut<'a> {
     pub global_state: &'a mut [f32],
     /// `[T][E][N][O]`.
     pub obs: &'a mut [f32],
+    /// `[T][E][N][A]`, `1.0` available, `0.0` not.
+    pub avail_actions: &'a mut [f32],
     /// `[T][E][N]`, integers in `[0, A)`.
     pub actions: &'a mut [f32],
     /// `[T][E][N]`.

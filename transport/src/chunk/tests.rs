@@ -61,6 +61,11 @@ fn filled(layout: &ChunkLayout) -> Vec<f32> {
     for (i, v) in s.actions.iter_mut().enumerate() {
         *v = (i % 5) as f32;
     }
+    // Every action available but the one after the action taken.
+    for (i, row) in s.avail_actions.chunks_exact_mut(5).enumerate() {
+        row.fill(1.0);
+        row[(i % 5 + 1) % 5] = 0.0;
+    }
     for (i, v) in s.log_probs.iter_mut().enumerate() {
         *v = -(i as f32) * 0.01;
     }
@@ -178,9 +183,10 @@ fn for_chunk_fills_identity_dims_and_summary() {
 
 #[test]
 fn section_offsets_golden() {
-    // E = 2, T = 3, N = 2, G = 4, O = 3, P = 2 (hand-computed):
-    // global 3*2*4 = 24, obs 3*2*2*3 = 36, actions 12, log_probs 12, rewards 6, dones 6,
-    // personal 24, next_personal 24, bootstrap_global 2*4 = 8, bootstrap_obs 2*2*3 = 12.
+    // E = 2, T = 3, N = 2, G = 4, O = 3, P = 2, A = 5 (hand-computed):
+    // global 3*2*4 = 24, obs 3*2*2*3 = 36, avail_actions 3*2*2*5 = 60, actions 12,
+    // log_probs 12, rewards 6, dones 6, personal 24, next_personal 24,
+    // bootstrap_global 2*4 = 8, bootstrap_obs 2*2*3 = 12.
     let layout = ChunkLayout::new(ChunkDims {
         num_envs: 2,
         steps_per_env: 3,
@@ -197,25 +203,26 @@ fn section_offsets_golden() {
         vec![
             0..24,
             24..60,
-            60..72,
-            72..84,
-            84..90,
-            90..96,
-            96..120,
-            120..144,
-            144..152,
-            152..164
+            60..120,
+            120..132,
+            132..144,
+            144..150,
+            150..156,
+            156..180,
+            180..204,
+            204..212,
+            212..224
         ]
     );
-    assert_eq!(layout.total_len(), 164);
+    assert_eq!(layout.total_len(), 224);
 }
 
 #[test]
 fn lava4_benchmark_chunk_size() {
-    // 16 envs x 256 steps: per (t, e) 8 + 32 + 4 + 4 + 1 + 1 + 8 + 8 = 66 values, plus the
-    // bootstrap 16 * (8 + 32) = 640.
+    // 16 envs x 256 steps: per (t, e) 8 + 32 + 20 + 4 + 4 + 1 + 1 + 8 + 8 = 86 values, plus
+    // the bootstrap 16 * (8 + 32) = 640.
     let layout = ChunkLayout::new(lava4(16, 256)).unwrap();
-    assert_eq!(layout.total_len(), 66 * 16 * 256 + 640);
+    assert_eq!(layout.total_len(), 86 * 16 * 256 + 640);
 }
 
 #[test]
@@ -298,12 +305,12 @@ fn rejects_wrong_magic() {
 
 #[test]
 fn rejects_wrong_layout_version() {
-    let r = rejection(|h| h.layout_version = 2, no_payload_edit);
+    let r = rejection(|h| h.layout_version = 1, no_payload_edit);
     assert_eq!(
         r,
         ChunkRejected::WrongLayoutVersion {
-            expected: 1,
-            got: 2
+            expected: 2,
+            got: 1
         }
     );
 }
@@ -416,6 +423,63 @@ fn rejects_invalid_done() {
             value: 0.5
         }
     );
+}
+
+#[test]
+fn rejects_avail_actions_that_are_not_zero_or_one() {
+    let r = rejection(
+        |_| {},
+        |layout, p| p[layout.range(Section::AvailActions).start + 7] = 0.5,
+    );
+    assert_eq!(
+        r,
+        ChunkRejected::InvalidAvailActions {
+            index: 7,
+            value: 0.5
+        }
+    );
+    assert_eq!(r.kind(), RejectKind::InvalidAvailActions);
+}
+
+#[test]
+fn rejects_a_step_with_no_available_action() {
+    // Row (t = 1, e = 0, agent = 2) of lava4(2, 3) is mask row (1 * 2 + 0) * 4 + 2 = 10.
+    let r = rejection(
+        |_| {},
+        |layout, p| {
+            let start = layout.range(Section::AvailActions).start + 10 * 5;
+            p[start..start + 5].fill(0.0);
+        },
+    );
+    assert_eq!(
+        r,
+        ChunkRejected::NoAvailableAction {
+            step: 1,
+            env: 0,
+            agent: 2
+        }
+    );
+    assert_eq!(r.kind(), RejectKind::InvalidAvailActions);
+}
+
+#[test]
+fn rejects_an_action_its_mask_marks_unavailable() {
+    // Row 13 = (t = 1, e = 1, agent = 1) took action 13 % 5 = 3; mark it unavailable.
+    let r = rejection(
+        |_| {},
+        |layout, p| p[layout.range(Section::AvailActions).start + 13 * 5 + 3] = 0.0,
+    );
+    assert_eq!(
+        r,
+        ChunkRejected::UnavailableAction {
+            step: 1,
+            env: 1,
+            agent: 1,
+            action: 3
+        }
+    );
+    assert_eq!(r.kind(), RejectKind::UnavailableAction);
+    assert!(r.to_string().contains("action = 3"), "{r}");
 }
 
 #[test]

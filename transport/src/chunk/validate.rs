@@ -42,11 +42,15 @@ pub enum RejectKind {
     ActionOutOfRange,
     /// [`ChunkRejected::InvalidDone`].
     InvalidDone,
+    /// [`ChunkRejected::InvalidAvailActions`] and [`ChunkRejected::NoAvailableAction`].
+    InvalidAvailActions,
+    /// [`ChunkRejected::UnavailableAction`].
+    UnavailableAction,
 }
 
 impl RejectKind {
     /// Every kind, in counter order.
-    pub const ALL: [RejectKind; 11] = [
+    pub const ALL: [RejectKind; 13] = [
         RejectKind::WrongMagic,
         RejectKind::WrongLayoutVersion,
         RejectKind::WrongRun,
@@ -58,6 +62,8 @@ impl RejectKind {
         RejectKind::NonFinite,
         RejectKind::ActionOutOfRange,
         RejectKind::InvalidDone,
+        RejectKind::InvalidAvailActions,
+        RejectKind::UnavailableAction,
     ];
 
     /// Position in [`Self::ALL`].
@@ -79,6 +85,8 @@ impl RejectKind {
             RejectKind::NonFinite => "non_finite",
             RejectKind::ActionOutOfRange => "action_out_of_range",
             RejectKind::InvalidDone => "invalid_done",
+            RejectKind::InvalidAvailActions => "invalid_avail_actions",
+            RejectKind::UnavailableAction => "unavailable_action",
         }
     }
 }
@@ -192,6 +200,38 @@ pub enum ChunkRejected {
         /// The value.
         value: f32,
     },
+    /// An available-actions value is not 0 or 1.
+    #[error("invalid available-action value: index = {index}, value = {value}, allowed = 0|1")]
+    InvalidAvailActions {
+        /// Element index within the avail_actions section.
+        index: usize,
+        /// The value.
+        value: f32,
+    },
+    /// An agent had no available action at some step.
+    #[error("no available action: step = {step}, env = {env}, agent = {agent}")]
+    NoAvailableAction {
+        /// The step.
+        step: usize,
+        /// The env.
+        env: usize,
+        /// The agent.
+        agent: usize,
+    },
+    /// An action was taken that its mask marks unavailable.
+    #[error(
+        "action taken is not available: step = {step}, env = {env}, agent = {agent}, action = {action}"
+    )]
+    UnavailableAction {
+        /// The step.
+        step: usize,
+        /// The env.
+        env: usize,
+        /// The agent.
+        agent: usize,
+        /// The action.
+        action: usize,
+    },
 }
 
 impl ChunkRejected {
@@ -211,6 +251,10 @@ impl ChunkRejected {
             ChunkRejected::NonFinite { .. } => RejectKind::NonFinite,
             ChunkRejected::ActionOutOfRange { .. } => RejectKind::ActionOutOfRange,
             ChunkRejected::InvalidDone { .. } => RejectKind::InvalidDone,
+            ChunkRejected::InvalidAvailActions { .. } | ChunkRejected::NoAvailableAction { .. } => {
+                RejectKind::InvalidAvailActions
+            }
+            ChunkRejected::UnavailableAction { .. } => RejectKind::UnavailableAction,
         }
     }
 }
@@ -308,6 +352,7 @@ impl<'a> ChunkView<'a> {
             .sections(payload)
             .ok_or_else(|| length_error(layout.total_len()))?;
         check_values(&sections, got.num_actions)?;
+        check_masks(&sections, got)?;
         Ok(ChunkView {
             header: *header,
             layout,
@@ -421,6 +466,40 @@ fn check_values(sections: &ChunkSections<'_>, num_actions: u32) -> Result<(), Ch
             index,
             value: sections.dones[index],
         });
+    }
+    Ok(())
+}
+
+/// Rejects available-action values that are not 0 or 1, a step where an agent had no available
+/// action, and an action taken that its mask marks unavailable (run after [`check_values`], so
+/// every action is an integer in range). Gridworld and coopnav chunks are all ones.
+fn check_masks(sections: &ChunkSections<'_>, dims: ChunkDims) -> Result<(), ChunkRejected> {
+    let avail = sections.avail_actions;
+    let binary = |v: f32| v == 0.0 || v == 1.0;
+    if !avail.iter().fold(true, |ok, &v| ok & binary(v)) {
+        let index = avail.iter().position(|&v| !binary(v)).unwrap_or(0);
+        return Err(ChunkRejected::InvalidAvailActions {
+            index,
+            value: avail[index],
+        });
+    }
+    let k = dims.num_actions as usize;
+    let (e_count, n) = (dims.num_envs as usize, dims.num_agents as usize);
+    let at = |i: usize| (i / (e_count * n), (i / n) % e_count, i % n);
+    for (i, (row, &action)) in avail.chunks_exact(k).zip(sections.actions).enumerate() {
+        let (step, env, agent) = at(i);
+        if !row.contains(&1.0) {
+            return Err(ChunkRejected::NoAvailableAction { step, env, agent });
+        }
+        let action = action as usize;
+        if row[action] != 1.0 {
+            return Err(ChunkRejected::UnavailableAction {
+                step,
+                env,
+                agent,
+                action,
+            });
+        }
     }
     Ok(())
 }

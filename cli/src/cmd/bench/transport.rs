@@ -67,6 +67,7 @@ pub(crate) fn chunk_payload(layout: &ChunkLayout, rng: &mut Xoshiro256PlusPlus) 
     let s = layout
         .sections_mut(&mut data)
         .expect("buffer sized by its layout");
+    s.avail_actions.fill(1.0);
     for a in s.actions.iter_mut() {
         *a = rng.random_range(0..layout.dims().num_actions) as f32;
     }
