@@ -1,6 +1,6 @@
 //! The random draws of an SMAX step, behind one trait so a replay can feed SMAX's own draws:
-//! the weapon-cooldown deviation of every attack and the heuristic enemy's choice of which
-//! visible ally to walk towards.
+//! the weapon-cooldown deviation of every attack and the heuristic's choice of which visible
+//! opponent to walk towards.
 
 use super::units::TIME_PER_STEP;
 use rand::Rng;
@@ -13,10 +13,11 @@ pub trait SmaxDraws {
     /// randomness notes).
     fn cooldown_deviation(&mut self, world_step: usize, unit: usize) -> f32;
 
-    /// Which ally enemy `enemy` (counted from 0 among the enemies) walks towards: an index
-    /// `m` into its observed ally list (allies in reverse order) with `visible[m]` true.
-    /// Called only when some ally is visible. SMAX: uniform over the visible ones.
-    fn heuristic_target(&mut self, enemy: usize, visible: &[bool]) -> usize;
+    /// Which opponent a heuristic unit walks towards: unit `unit` (counted from 0 within its
+    /// team; the env runs the heuristic for the enemies only) picks an index `m` into its
+    /// observed opponent list (an enemy's holds the allies in reverse order) with `visible[m]`
+    /// true. Called only when some opponent is visible. SMAX: uniform over the visible ones.
+    fn heuristic_target(&mut self, unit: usize, visible: &[bool]) -> usize;
 }
 
 /// The draws of a live env, from its seeded RNG stream.
@@ -25,7 +26,7 @@ impl SmaxDraws for Xoshiro256PlusPlus {
         -TIME_PER_STEP + 3.0 * TIME_PER_STEP * self.random::<f32>()
     }
 
-    fn heuristic_target(&mut self, _enemy: usize, visible: &[bool]) -> usize {
+    fn heuristic_target(&mut self, _unit: usize, visible: &[bool]) -> usize {
         let count = visible.iter().filter(|&&v| v).count();
         let pick = self.random_range(0..count.max(1));
         visible

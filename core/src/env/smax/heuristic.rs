@@ -1,23 +1,27 @@
-//! SMAX's heuristic enemy (`create_heuristic_policy(env, team = 1, shoot = True,
-//! attack_mode = "closest")`, as `HeuristicEnemySMAX` runs it): each live enemy attacks the
-//! closest ally it can shoot, sticking to its last target while that stays shootable;
-//! otherwise it walks towards a random visible ally, or, seeing none, to the point opposite
-//! its spawn (its position rotated 180° about the map's centre, fixed at its first step).
+//! SMAX's heuristic policy (`create_heuristic_policy(env, team, shoot = True,
+//! attack_mode = "closest")`): each live unit attacks the closest opponent it can shoot,
+//! sticking to its last target while that stays shootable; otherwise it walks towards a random
+//! visible opponent, or, seeing none, to the point opposite its spawn (its position rotated 180°
+//! about the map's centre, fixed at its first step). The env runs it for the enemies (team 1,
+//! as SMAX's `HeuristicEnemySMAX` does: [`enemy_actions`]); [`ally_actions`] runs the same policy
+//! for the allies (team 0), e.g. to render a battle of heuristic against heuristic.
 //!
-//! SMAX's policy reads the enemy's observation; this port reads the state with the same
-//! `float32` round trip (relative positions divided by the sight range, then multiplied back),
-//! so borderline range tests fall the same way.
+//! SMAX's policy reads the unit's observation, which lists the opponents in the order the unit
+//! numbers its attacks ([`SmaxRules::opponent`]: allies see the enemies in order, enemies see
+//! the allies in reverse order); this port reads the state with the same `float32` round trip
+//! (relative positions divided by the sight range, then multiplied back), so borderline range
+//! tests fall the same way.
 
 use super::draws::SmaxDraws;
 use super::units::{MAP_HEIGHT, MAP_WIDTH, MAX_UNITS, NUM_MOVEMENT_ACTIONS, STOP};
 use super::world::{SmaxRules, SmaxState};
 
-/// Memory of one enemy's heuristic (SMAX's `HeuristicPolicyState`).
+/// Memory of one unit's heuristic (SMAX's `HeuristicPolicyState`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeuristicMemory {
-    /// Where the enemy heads when it sees no ally; `(0, 0)` until its first step.
+    /// Where the unit heads when it sees no opponent; `(0, 0)` until its first step.
     pub default_target: [f32; 2],
-    /// Index (in the enemy's observed ally list) of its last target, `-1` for none.
+    /// Index (in the unit's observed opponent list) of its last target, `-1` for none.
     pub last_attacked: i32,
 }
 
@@ -29,27 +33,27 @@ impl HeuristicMemory {
     };
 }
 
-/// What enemy `u` sees of ally list entry `m` (allies in reverse order: `m` is ally
-/// `num_allies − 1 − m`): its position relative to the enemy after SMAX's observation round
-/// trip, and whether it is visible (alive and closer than the sight range).
-fn observed_ally(rules: &SmaxRules, s: &SmaxState, u: usize, m: usize) -> ([f32; 2], bool) {
-    let ally = rules.num_allies - 1 - m;
+/// What unit `u` sees of entry `m` of its opponent list: the opponent's position relative to
+/// `u` after SMAX's observation round trip, and whether it is visible (alive and closer than
+/// the sight range).
+fn observed_opponent(rules: &SmaxRules, s: &SmaxState, u: usize, m: usize) -> ([f32; 2], bool) {
+    let other = rules.opponent(u, m);
     let sight = rules.stats[u].sight_range;
     let visible =
-        s.alive[u] && s.alive[ally] && super::world::distance(s.pos[ally], s.pos[u]) < sight;
+        s.alive[u] && s.alive[other] && super::world::distance(s.pos[other], s.pos[u]) < sight;
     if !visible {
         return ([0.0, 0.0], false);
     }
     let rel = [
-        (s.pos[ally][0] - s.pos[u][0]) / sight * sight,
-        (s.pos[ally][1] - s.pos[u][1]) / sight * sight,
+        (s.pos[other][0] - s.pos[u][0]) / sight * sight,
+        (s.pos[other][1] - s.pos[u][1]) / sight * sight,
     ];
     (rel, true)
 }
 
 /// Actions of every enemy for state `s`, written to `actions[num_allies..num_units]`, with
-/// each enemy's memory updated. Dead enemies get `STOP` (SMAX gives them an action that the
-/// world ignores and no observation shows).
+/// each enemy's memory (`memory[k]` for enemy `k`) updated. Dead enemies get `STOP` (SMAX
+/// gives them an action that the world ignores and no observation shows).
 pub fn enemy_actions(
     rules: &SmaxRules,
     s: &SmaxState,
@@ -57,25 +61,59 @@ pub fn enemy_actions(
     draws: &mut impl SmaxDraws,
     actions: &mut [u8],
 ) {
-    for k in 0..rules.num_enemies() {
-        let u = rules.num_allies + k;
+    team_actions(
+        rules,
+        s,
+        rules.num_allies..rules.num_units,
+        memory,
+        draws,
+        actions,
+    );
+}
+
+/// Actions of every ally for state `s` under the same heuristic, written to
+/// `actions[..num_allies]`, with each ally's memory (`memory[i]` for ally `i`) updated; dead
+/// allies get `STOP`, their only available action. `draws` picks the visible enemy an ally
+/// walks towards ([`SmaxDraws::heuristic_target`] with the ally's index).
+pub fn ally_actions(
+    rules: &SmaxRules,
+    s: &SmaxState,
+    memory: &mut [HeuristicMemory],
+    draws: &mut impl SmaxDraws,
+    actions: &mut [u8],
+) {
+    team_actions(rules, s, 0..rules.num_allies, memory, draws, actions);
+}
+
+/// The heuristic's actions of the units `team` (one team's index range), memory `k` for the
+/// team's unit `k`.
+fn team_actions(
+    rules: &SmaxRules,
+    s: &SmaxState,
+    team: std::ops::Range<usize>,
+    memory: &mut [HeuristicMemory],
+    draws: &mut impl SmaxDraws,
+    actions: &mut [u8],
+) {
+    let first = team.start;
+    for u in team {
         actions[u] = if s.alive[u] {
-            enemy_action(rules, s, u, &mut memory[k], draws)
+            unit_action(rules, s, u, &mut memory[u - first], draws)
         } else {
             STOP
         };
     }
 }
 
-/// The heuristic action of live enemy `u` (see the module docs).
-fn enemy_action(
+/// The heuristic action of live unit `u` (see the module docs).
+fn unit_action(
     rules: &SmaxRules,
     s: &SmaxState,
     u: usize,
     memory: &mut HeuristicMemory,
     draws: &mut impl SmaxDraws,
 ) -> u8 {
-    let n = rules.num_allies;
+    let n = rules.num_opponents(u);
     let was_initial = *memory == HeuristicMemory::INITIAL;
     let mut rel = [[0.0f32; 2]; MAX_UNITS];
     let mut visible = [false; MAX_UNITS];
@@ -83,12 +121,12 @@ fn enemy_action(
     let mut dist = [0.0f32; MAX_UNITS];
     let no_target = (MAP_WIDTH * MAP_WIDTH + MAP_HEIGHT * MAP_HEIGHT).sqrt();
     for m in 0..n {
-        (rel[m], visible[m]) = observed_ally(rules, s, u, m);
+        (rel[m], visible[m]) = observed_opponent(rules, s, u, m);
         let d = super::world::norm(rel[m]);
         shootable[m] = visible[m] && d < rules.stats[u].attack_range;
         dist[m] = if shootable[m] { d } else { no_target };
     }
-    // Closest shootable ally (first on ties), unless the last target is still shootable.
+    // Closest shootable opponent (first on ties), unless the last target is still shootable.
     let closest = (0..n).fold(0, |best, m| if dist[m] < dist[best] { m } else { best });
     let last = memory.last_attacked;
     let target = if last >= 0 && shootable[last as usize] {
@@ -109,7 +147,12 @@ fn enemy_action(
         return (NUM_MOVEMENT_ACTIONS + target) as u8;
     }
     let goal = if visible[..n].iter().any(|&x| x) {
-        let m = draws.heuristic_target(u - n, &visible[..n]);
+        let team_index = if u < rules.num_allies {
+            u
+        } else {
+            u - rules.num_allies
+        };
+        let m = draws.heuristic_target(team_index, &visible[..n]);
         [rel[m][0] + own[0], rel[m][1] + own[1]]
     } else {
         memory.default_target
@@ -179,6 +222,32 @@ mod tests {
         s.alive[5] = false;
         let a = actions_of(&rules, &s, &mut memory);
         assert_eq!(a[5], STOP);
+    }
+
+    #[test]
+    fn the_allies_heuristic_attacks_the_closest_enemy_or_walks_to_the_mirrored_spawn() {
+        let (rules, mut s) = lined_up();
+        // Allies 0 at (10, 4) and 1 at (10, 7); enemy 1 (unit 6) 3 from ally 0, enemy 0
+        // (unit 5) √17 from it: both allies shoot enemy 1 (action 5 + 1, enemies in order).
+        s.pos[6] = [13.0, 4.0];
+        s.pos[5] = [14.0, 5.0];
+        s.alive[3] = false;
+        let mut memory = [HeuristicMemory::INITIAL; 5];
+        let mut actions = vec![9; rules.num_units];
+        ally_actions(&rules, &s, &mut memory, &mut FixedDraws(0.0), &mut actions);
+        assert_eq!(&actions[..2], &[6, 6]);
+        assert_eq!(rules.attack_target(0, actions[0]), Some(6));
+        assert_eq!(memory[0].last_attacked, 1);
+        // Ally 4 at (10, 16) sees no enemy: it heads for (22, 16), i.e. right; dead ally 3
+        // stops; the enemies' entries are left alone.
+        assert_eq!(memory[4].default_target, [22.0, 16.0]);
+        assert_eq!((actions[4], actions[3]), (1, STOP));
+        assert!(actions[5..].iter().all(|&a| a == 9));
+        // Ally 2 at (10, 10) sees enemy 1 5.83 away, out of range: it walks towards it.
+        s.pos[6] = [13.0, 5.0];
+        s.pos[5] = [20.0, 4.0];
+        ally_actions(&rules, &s, &mut memory, &mut FixedDraws(0.0), &mut actions);
+        assert_eq!(actions[2], 2);
     }
 
     #[test]

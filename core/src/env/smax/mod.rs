@@ -22,10 +22,11 @@
 //! demonstrations.
 //!
 //! Modules, one concept each: [`units`] (types, stats, maps, constants), [`world`] (state,
-//! spawn, the physics of a step), [`heuristic`] (the enemy policy), [`obs`] (observations and
-//! world state), [`reward`], [`masks`], [`draws`] (the step's random numbers, replaceable for
-//! replays), [`battle`] (one battle as the agents play it), [`batch`] (the `VecEnv` batch),
-//! [`replay`] (stepping recorded SMAX episodes for the cross-check).
+//! spawn, the physics of a step), [`heuristic`] (the enemy policy, which the renderer also runs
+//! for the allies), [`obs`] (observations and world state), [`reward`], [`masks`], [`draws`]
+//! (the step's random numbers, replaceable for replays), [`battle`] (one battle as the agents
+//! play it), [`batch`] (the `VecEnv` batch), [`replay`] (stepping recorded SMAX episodes for the
+//! cross-check).
 
 pub mod batch;
 pub mod battle;

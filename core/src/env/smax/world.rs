@@ -63,20 +63,31 @@ impl SmaxRules {
         self.num_units - self.num_allies
     }
 
-    /// The unit that `unit`'s action `action` attacks, if it is an attack action: allies
-    /// number the enemies in order, enemies number the allies in reverse order (the order
-    /// they observe them in).
+    /// The unit that `unit`'s action `action` attacks, if it is an attack action (see
+    /// [`SmaxRules::opponent`]).
     pub fn attack_target(&self, unit: usize, action: u8) -> Option<usize> {
         let a = action as usize;
-        if a < NUM_MOVEMENT_ACTIONS {
-            return None;
+        (a >= NUM_MOVEMENT_ACTIONS).then(|| self.opponent(unit, a - NUM_MOVEMENT_ACTIONS))
+    }
+
+    /// Units of the team `unit` fights (enemies for an ally, allies for an enemy).
+    pub fn num_opponents(&self, unit: usize) -> usize {
+        if unit < self.num_allies {
+            self.num_enemies()
+        } else {
+            self.num_allies
         }
-        let k = a - NUM_MOVEMENT_ACTIONS;
-        Some(if unit < self.num_allies {
+    }
+
+    /// The `k`-th unit of the other team as `unit` numbers them (its attack action `5 + k`):
+    /// allies number the enemies in order, enemies number the allies in reverse order (the
+    /// order they observe them in).
+    pub fn opponent(&self, unit: usize, k: usize) -> usize {
+        if unit < self.num_allies {
             self.num_allies + k
         } else {
             self.num_allies - 1 - k
-        })
+        }
     }
 }
 
@@ -439,6 +450,8 @@ pub(crate) mod tests {
         assert_eq!(rules.attack_target(5, 9), Some(0));
         assert_eq!(rules.attack_target(0, 10), Some(10));
         assert_eq!(rules.attack_target(0, 4), None);
+        assert_eq!((rules.num_opponents(0), rules.num_opponents(5)), (6, 5));
+        assert_eq!((rules.opponent(1, 2), rules.opponent(7, 0)), (7, 4));
     }
 
     #[test]
