@@ -25,6 +25,20 @@ pub mod color {
     pub const WHITE: u8 = 7;
     /// Black (outlines).
     pub const BLACK: u8 = 8;
+    /// SMAX allies (team 0, the agents).
+    pub const ALLY: u8 = 9;
+    /// SMAX enemies (team 1, the heuristic).
+    pub const ENEMY: u8 = 10;
+    /// An SMAX ally's attack line (the ally colour, lighter).
+    pub const ALLY_SHOT: u8 = 11;
+    /// An SMAX enemy's attack line (the enemy colour, lighter).
+    pub const ENEMY_SHOT: u8 = 12;
+    /// The health left in an SMAX health bar.
+    pub const HEALTH: u8 = 13;
+    /// The health lost in an SMAX health bar.
+    pub const HEALTH_LOST: u8 = 14;
+    /// The cross where an SMAX unit fell.
+    pub const FALLEN: u8 = 15;
     /// First agent colour; agent `k` uses `AGENT + k`.
     pub const AGENT: u8 = 16;
     /// First goal tint; agent `k`'s goal uses `GOAL + k`.
@@ -51,6 +65,13 @@ pub fn palette() -> Vec<u8> {
     set(color::LANDMARK as usize, [40, 40, 40]);
     set(color::WHITE as usize, [255, 255, 255]);
     set(color::BLACK as usize, [0, 0, 0]);
+    set(color::ALLY as usize, [31, 119, 180]);
+    set(color::ENEMY as usize, [214, 39, 40]);
+    set(color::ALLY_SHOT as usize, [120, 175, 225]);
+    set(color::ENEMY_SHOT as usize, [240, 130, 110]);
+    set(color::HEALTH as usize, [44, 160, 44]);
+    set(color::HEALTH_LOST as usize, [70, 70, 70]);
+    set(color::FALLEN as usize, [150, 150, 150]);
     for (k, rgb) in AGENT_RGB.iter().enumerate() {
         set(color::AGENT as usize + k, *rgb);
         // Goal tint: the agent colour mixed 35/65 with white.
@@ -151,6 +172,28 @@ impl Canvas {
         }
     }
 
+    /// Draws the segment from `from` to `to` (pixel units) as `width × width` squares one
+    /// pixel step apart, clipped.
+    pub fn draw_line(&mut self, from: (f32, f32), to: (f32, f32), width: usize, c: u8) {
+        let (dx, dy) = (to.0 - from.0, to.1 - from.1);
+        let steps = dx.abs().max(dy.abs()).ceil().max(1.0) as usize;
+        let half = width as f32 / 2.0;
+        for k in 0..=steps {
+            let f = k as f32 / steps as f32;
+            let (x, y) = (from.0 + f * dx - half, from.1 + f * dy - half);
+            if x < -half || y < -half {
+                continue;
+            }
+            let (x, y) = (x.round().max(0.0) as usize, y.round().max(0.0) as usize);
+            self.fill_rect(x, y, x + width, y + width, c);
+        }
+    }
+
+    /// Pixels of colour `c`.
+    pub fn count(&self, c: u8) -> usize {
+        self.pixels.iter().filter(|&&p| p == c).count()
+    }
+
     /// Copies `other` onto this canvas with its top-left corner at `(x, y)`, clipped.
     pub fn blit(&mut self, other: &Canvas, x: usize, y: usize) {
         for row in 0..other.height.min(self.height.saturating_sub(y)) {
@@ -212,6 +255,19 @@ mod tests {
         assert_eq!(s.get(11, 4), color::WHITE);
         assert_eq!(s.get(13, 0), color::BLACK);
         assert_eq!(c.to_rgb().len(), 10 * 8 * 3);
+    }
+
+    #[test]
+    fn lines_join_their_ends_and_clip() {
+        let mut c = Canvas::new(20, 10, color::BACKGROUND);
+        c.draw_line((2.0, 2.0), (12.0, 2.0), 1, color::WALL);
+        assert_eq!(c.count(color::WALL), 11);
+        assert_eq!((c.get(2, 2), c.get(12, 2)), (color::WALL, color::WALL));
+        c.draw_line((0.0, 0.0), (9.0, 9.0), 2, color::LAVA);
+        assert_eq!((c.get(5, 5), c.get(9, 9)), (color::LAVA, color::LAVA));
+        assert_eq!(c.get(9, 0), color::BACKGROUND);
+        c.draw_line((-30.0, 5.0), (40.0, 5.0), 1, color::AGENT);
+        assert_eq!(c.count(color::AGENT), 20);
     }
 
     #[test]
