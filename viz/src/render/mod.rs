@@ -3,18 +3,22 @@
 //! heatmaps).
 //!
 //! Gridworlds are drawn with row `i = 0` at the bottom, so the action "up" (`i + 1`) moves an
-//! agent up on screen; coopnav is drawn with `y` up. Only [`figure`] draws text (titles, colour
-//! bar labels), with the embedded font of [`crate::plot`].
+//! agent up on screen; coopnav and SMAX battles are drawn with `y` up. Only [`figure`] draws text
+//! (titles, colour bar labels), with the embedded font of [`crate::plot`].
 //!
 //! - [`canvas`]: indexed-colour canvas, shared palette, primitives;
 //! - [`scene`]: a scenario state (map, agents, goals, door) drawn on a canvas;
 //! - [`ascii`]: the same as text;
+//! - [`battle`], [`battle_ascii`]: an SMAX battle (units, health bars, attack lines) drawn on a
+//!   canvas and as text;
 //! - [`png`], [`gif`]: encoders;
 //! - [`heatmap`]: visitation counts and their images, and the gridworld heat panel;
 //! - [`figure`]: titled panels with a colour bar (discriminator maps);
 //! - [`episode`]: recording an episode with a scripted policy (BFS experts, random, oracle).
 
 pub mod ascii;
+pub mod battle;
+pub mod battle_ascii;
 pub mod canvas;
 pub mod episode;
 pub mod figure;
