@@ -1,14 +1,19 @@
-//! Recording an episode with a scripted policy, and turning its states into frames.
+//! Recording an episode with a scripted policy, and turning its states into frames. SMAX
+//! battles are recorded by [`record_battle`](super::battle_episode::record_battle).
 
 use super::RenderError;
 use super::ascii::{coopnav_ascii, grid_ascii};
+use super::battle::draw_battle;
+use super::battle_ascii::battle_ascii;
+use super::battle_episode::record_battle;
 use super::canvas::Canvas;
 use super::scene::{agent_slots, draw_coopnav, draw_grid};
 use pegmarl_core::env::coopnav::CoopNavSnapshot;
 use pegmarl_core::env::grid::{GridLayout, GridSnapshot};
 use pegmarl_core::env::oracle::oracle_plan;
+use pegmarl_core::env::smax::SmaxRules;
 use pegmarl_core::env::vec::Snapshot;
-use pegmarl_core::env::{GridExpert, ScenarioSpec, make_vec_env};
+use pegmarl_core::env::{GridExpert, ScenarioKind, ScenarioSpec, make_vec_env, scenario_spec};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::str::FromStr;
@@ -18,10 +23,12 @@ use std::str::FromStr;
 pub enum ScriptedPolicy {
     /// Each agent follows its personalized BFS expert, ignoring the others (gridworlds).
     Bfs,
-    /// Uniformly random actions.
+    /// Uniformly random actions (in SMAX, among each agent's available actions).
     Random,
     /// The scripted cooperative joint plan (joint gridworlds).
     Oracle,
+    /// SMAX's heuristic, the enemies' policy, for the allies too (SMAX battles).
+    Heuristic,
 }
 
 impl ScriptedPolicy {
@@ -31,6 +38,7 @@ impl ScriptedPolicy {
             ScriptedPolicy::Bfs => "bfs",
             ScriptedPolicy::Random => "random",
             ScriptedPolicy::Oracle => "oracle",
+            ScriptedPolicy::Heuristic => "heuristic",
         }
     }
 }
@@ -43,8 +51,9 @@ impl FromStr for ScriptedPolicy {
             "bfs" => Ok(ScriptedPolicy::Bfs),
             "random" => Ok(ScriptedPolicy::Random),
             "oracle" => Ok(ScriptedPolicy::Oracle),
+            "heuristic" => Ok(ScriptedPolicy::Heuristic),
             other => Err(format!(
-                "unknown policy `{other}`; valid policies: bfs, random, oracle"
+                "unknown policy `{other}`; valid policies: bfs, random, oracle, heuristic"
             )),
         }
     }
@@ -57,6 +66,8 @@ pub struct Episode {
     pub spec: ScenarioSpec,
     /// The map, for gridworlds.
     pub layout: Option<GridLayout>,
+    /// The rules (unit types and stats), for SMAX battles.
+    pub smax: Option<SmaxRules>,
     /// The state before every step and the final state (`steps + 1` frames).
     pub frames: Vec<Snapshot>,
     /// Joint action of every step.
@@ -86,7 +97,7 @@ impl Episode {
     pub fn canvases(&self) -> Result<Vec<Canvas>, RenderError> {
         self.frames
             .iter()
-            .map(|f| frame_canvas(&self.spec, self.layout.as_ref(), f))
+            .map(|f| frame_canvas(&self.spec, self.board(), f))
             .collect()
     }
 
@@ -94,56 +105,65 @@ impl Episode {
     pub fn ascii_frames(&self) -> Result<Vec<String>, RenderError> {
         self.frames
             .iter()
-            .map(|f| frame_ascii(&self.spec, self.layout.as_ref(), f))
+            .map(|f| frame_ascii(&self.spec, self.board(), f))
             .collect()
     }
-}
 
-/// A gridworld frame without its map.
-fn missing_layout(spec: &ScenarioSpec) -> RenderError {
-    RenderError::Frames {
-        reason: format!("a gridworld frame of `{}` needs its layout", spec.name),
+    /// What the frames are drawn on.
+    fn board(&self) -> Board<'_> {
+        Board {
+            layout: self.layout.as_ref(),
+            smax: self.smax.as_ref(),
+        }
     }
 }
 
-/// An SMAX battle frame: not drawn by this renderer (issue 13 leaves the SMAX renderer for
-/// after the render code moves to its own crate).
-fn no_smax_renderer(spec: &ScenarioSpec) -> RenderError {
+/// What a frame is drawn on besides its state: a gridworld's map, an SMAX battle's rules
+/// (coopnav needs neither).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Board<'a> {
+    /// The map of a gridworld.
+    pub layout: Option<&'a GridLayout>,
+    /// The rules of an SMAX battle.
+    pub smax: Option<&'a SmaxRules>,
+}
+
+/// A frame of `spec` that lacks `what` to be drawn.
+fn missing(spec: &ScenarioSpec, what: &str) -> RenderError {
     RenderError::Frames {
-        reason: format!(
-            "`{}` is an SMAX battle; render draws gridworlds and coopnav only",
-            spec.name
-        ),
+        reason: format!("a frame of `{}` needs its {what}", spec.name),
     }
 }
 
 /// A frame as an image.
 pub fn frame_canvas(
     spec: &ScenarioSpec,
-    layout: Option<&GridLayout>,
+    board: Board<'_>,
     frame: &Snapshot,
 ) -> Result<Canvas, RenderError> {
     let slots = agent_slots(spec);
-    match (frame, layout) {
-        (Snapshot::Grid(g), Some(l)) => Ok(draw_grid(l, g, &slots)),
-        (Snapshot::CoopNav(c), _) => Ok(draw_coopnav(c, &slots)),
-        (Snapshot::Smax(_), _) => Err(no_smax_renderer(spec)),
-        (Snapshot::Grid(_), None) => Err(missing_layout(spec)),
+    match (frame, board.layout, board.smax) {
+        (Snapshot::Grid(g), Some(l), _) => Ok(draw_grid(l, g, &slots)),
+        (Snapshot::CoopNav(c), _, _) => Ok(draw_coopnav(c, &slots)),
+        (Snapshot::Smax(s), _, Some(rules)) => Ok(draw_battle(rules, s)),
+        (Snapshot::Grid(_), None, _) => Err(missing(spec, "layout")),
+        (Snapshot::Smax(_), _, None) => Err(missing(spec, "SMAX rules")),
     }
 }
 
 /// A frame as text.
 pub fn frame_ascii(
     spec: &ScenarioSpec,
-    layout: Option<&GridLayout>,
+    board: Board<'_>,
     frame: &Snapshot,
 ) -> Result<String, RenderError> {
     let slots = agent_slots(spec);
-    match (frame, layout) {
-        (Snapshot::Grid(g), Some(l)) => Ok(grid_ascii(l, g, &slots)),
-        (Snapshot::CoopNav(c), _) => Ok(coopnav_ascii(c, &slots)),
-        (Snapshot::Smax(_), _) => Err(no_smax_renderer(spec)),
-        (Snapshot::Grid(_), None) => Err(missing_layout(spec)),
+    match (frame, board.layout, board.smax) {
+        (Snapshot::Grid(g), Some(l), _) => Ok(grid_ascii(l, g, &slots)),
+        (Snapshot::CoopNav(c), _, _) => Ok(coopnav_ascii(c, &slots)),
+        (Snapshot::Smax(s), _, Some(rules)) => Ok(battle_ascii(rules, s)),
+        (Snapshot::Grid(_), None, _) => Err(missing(spec, "layout")),
+        (Snapshot::Smax(_), _, None) => Err(missing(spec, "SMAX rules")),
     }
 }
 
@@ -188,12 +208,16 @@ fn final_frame(
 }
 
 /// Plays one episode of `name` with `policy`, seeded with `seed` (env move order, expert
-/// tie-breaking and random actions all derive from it).
+/// tie-breaking and random actions all derive from it). SMAX battles go to
+/// [`record_battle`].
 pub fn record_episode(
     name: &str,
     policy: ScriptedPolicy,
     seed: u64,
 ) -> Result<Episode, RenderError> {
+    if matches!(scenario_spec(name)?.kind, ScenarioKind::Combat) {
+        return record_battle(name, policy, seed);
+    }
     let mut env = make_vec_env(name, 1, seed)?;
     let spec = env.spec().clone();
     let layout = env.grid_layout().cloned();
@@ -214,6 +238,9 @@ pub fn record_episode(
             oracle_plan(name)
                 .ok_or_else(|| refuse("oracle plans exist for joint gridworlds only"))?,
         ),
+        ScriptedPolicy::Heuristic => {
+            return Err(refuse("the SMAX heuristic plays SMAX battles only"));
+        }
         _ => None,
     };
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x9E37_79B9_7F4A_7C15);
@@ -223,6 +250,7 @@ pub fn record_episode(
     let mut ep = Episode {
         spec: spec.clone(),
         layout: layout.clone(),
+        smax: None,
         frames: vec![env.snapshot(0)],
         actions: Vec::new(),
         rewards: Vec::new(),
@@ -311,8 +339,36 @@ mod tests {
             record_episode("lava-2:agent0", ScriptedPolicy::Oracle, 1),
             Err(RenderError::Policy { .. })
         ));
+        assert!(matches!(
+            record_episode("door-hard", ScriptedPolicy::Heuristic, 1),
+            Err(RenderError::Policy { .. })
+        ));
+        assert_eq!("heuristic".parse(), Ok(ScriptedPolicy::Heuristic));
         assert!("greedy".parse::<ScriptedPolicy>().is_err());
         assert_eq!("bfs".parse::<ScriptedPolicy>(), Ok(ScriptedPolicy::Bfs));
+    }
+
+    #[test]
+    fn smax_battles_are_recorded_and_drawn_as_images_and_text() {
+        for name in ["smax-5m_vs_6m", "smax-3s_vs_4z"] {
+            let ep = record_episode(name, ScriptedPolicy::Random, 4).unwrap();
+            assert_eq!(ep.frames.len(), ep.steps() + 1);
+            assert!(ep.steps() <= ep.spec.episode_limit);
+            let canvases = ep.canvases().unwrap();
+            assert_eq!(canvases.len(), ep.frames.len());
+            assert!(canvases[0].count(super::super::canvas::color::ALLY) > 0);
+            let n = ep.spec.num_agents;
+            let text = &ep.ascii_frames().unwrap()[0];
+            assert!(text.contains(&format!("allies {n}/{n} alive")), "{text}");
+            let mut broken = ep.clone();
+            broken.smax = None;
+            assert!(matches!(broken.canvases(), Err(RenderError::Frames { .. })));
+            assert!(broken.ascii_frames().is_err());
+        }
+        assert!(matches!(
+            record_episode("smax-5m_vs_6m:agent0", ScriptedPolicy::Random, 0),
+            Err(RenderError::Env(_))
+        ));
     }
 
     #[test]

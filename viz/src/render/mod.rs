@@ -11,6 +11,7 @@
 //! - [`ascii`]: the same as text;
 //! - [`battle`], [`battle_ascii`]: an SMAX battle (units, health bars, attack lines) drawn on a
 //!   canvas and as text;
+//! - [`battle_episode`]: recording an SMAX battle (random or heuristic allies);
 //! - [`png`], [`gif`]: encoders;
 //! - [`heatmap`]: visitation counts and their images, and the gridworld heat panel;
 //! - [`figure`]: titled panels with a colour bar (discriminator maps);
@@ -19,6 +20,7 @@
 pub mod ascii;
 pub mod battle;
 pub mod battle_ascii;
+pub mod battle_episode;
 pub mod canvas;
 pub mod episode;
 pub mod figure;
