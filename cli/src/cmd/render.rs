@@ -1,10 +1,11 @@
 //! `pegmarl render`: an episode as an animated GIF, a PNG frame, ASCII frames, or a
-//! state-visitation heatmap PNG.
+//! state-visitation heatmap PNG (gridworlds and coopnav); SMAX battles as GIFs, PNG frames and
+//! ASCII frames.
 
 use anyhow::{Context, bail, ensure};
 use clap::Args;
 use pegmarl_core::env::registry::grid_layout;
-use pegmarl_core::env::{rollout_expert, scenario_spec};
+use pegmarl_core::env::{ScenarioKind, rollout_expert, scenario_spec};
 use pegmarl_viz::render::episode::{ScriptedPolicy, record_episode};
 use pegmarl_viz::render::gif::write_gif;
 use pegmarl_viz::render::heatmap::{GridVisits, PlaneVisits, coopnav_heatmap, grid_heatmap};
@@ -21,17 +22,23 @@ pub struct RenderArgs {
     /// Scenario, e.g. `door-hard` or `lava-4:agent2`.
     #[arg(long)]
     pub scenario: String,
-    /// Policy: `bfs` (each agent's personalized shortest-path expert, gridworlds), `random`, or
-    /// `oracle` (the scripted cooperative plan, joint gridworlds).
+    /// Policy: `bfs` (each agent's personalized shortest-path expert, gridworlds), `random`
+    /// (in SMAX, among each agent's available actions), `oracle` (the scripted cooperative plan,
+    /// joint gridworlds), or `heuristic` (SMAX battles: the allies follow SMAX's heuristic, the
+    /// enemies' policy).
     #[arg(long, default_value = "bfs")]
     pub policy: ScriptedPolicy,
     /// Seed of the env, the expert's tie-breaking and random actions.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Output file: `.gif` for the animated episode, `.png` for its first frame (or, with
+    /// Output file: `.gif` for the animated episode, `.png` for one frame (`--frame`; or, with
     /// `--heatmap`, the heatmap).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The frame a `.png` `--out` shows: 0 the start state, k the state after step k (past the
+    /// last step: the final state).
+    #[arg(long, default_value_t = 0)]
+    pub frame: usize,
     /// Print every frame of the episode to the terminal.
     #[arg(long)]
     pub ascii: bool,
@@ -71,6 +78,11 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
         );
     }
     if args.heatmap {
+        ensure!(
+            !matches!(spec.kind, ScenarioKind::Combat),
+            "--heatmap draws gridworlds and coopnav; {} is an SMAX battle",
+            spec.name
+        );
         let Some(out) = &args.out else {
             bail!("--heatmap needs --out <file.png>");
         };
@@ -96,7 +108,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
         if extension(out) == "gif" {
             write_gif(&frames, args.delay_cs, out)?;
         } else {
-            write_png(&frames[0], out)?;
+            write_png(&frames[args.frame.min(frames.len() - 1)], out)?;
         }
         eprintln!("wrote {}", out.display());
     }
@@ -163,6 +175,7 @@ fn heatmap(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pegmarl_viz::render::battle::BATTLE_PX;
 
     fn args(scenario: &str, policy: ScriptedPolicy, out: Option<PathBuf>) -> RenderArgs {
         RenderArgs {
@@ -170,6 +183,7 @@ mod tests {
             policy,
             seed: 0,
             out,
+            frame: 0,
             ascii: false,
             heatmap: false,
             episodes: 5,
@@ -222,6 +236,54 @@ mod tests {
         assert!(run(a).is_err());
         let e = run(args("coopnav-wall", ScriptedPolicy::Bfs, Some(gif.clone()))).unwrap_err();
         assert!(e.to_string().contains("gridworlds"), "{e}");
+        assert!(!gif.exists());
+    }
+
+    #[test]
+    fn renders_smax_battles_with_random_and_heuristic_allies() {
+        let dir = tempfile::tempdir().unwrap();
+        for scenario in ["smax-5m_vs_6m", "smax-3s_vs_4z"] {
+            for policy in [ScriptedPolicy::Random, ScriptedPolicy::Heuristic] {
+                let gif = dir.path().join(format!("{scenario}-{}.gif", policy.name()));
+                run(args(scenario, policy, Some(gif.clone()))).unwrap();
+                let bytes = std::fs::read(&gif).unwrap();
+                assert_eq!(&bytes[..6], b"GIF89a", "{}", gif.display());
+                // Logical screen: the battle image; the file ends with the GIF trailer.
+                let side = usize::from(u16::from_le_bytes([bytes[6], bytes[7]]));
+                assert_eq!(side, BATTLE_PX);
+                assert_eq!(bytes.last(), Some(&0x3B));
+            }
+            let png = dir.path().join(format!("{scenario}.png"));
+            let mut a = args(scenario, ScriptedPolicy::Heuristic, Some(png.clone()));
+            a.frame = 10_000; // past the end: the final state
+            run(a).unwrap();
+            assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+        }
+    }
+
+    #[test]
+    fn refuses_smax_policies_and_heatmaps_it_cannot_draw() {
+        let dir = tempfile::tempdir().unwrap();
+        let gif = dir.path().join("x.gif");
+        for policy in [ScriptedPolicy::Bfs, ScriptedPolicy::Oracle] {
+            let e = run(args("smax-5m_vs_6m", policy, Some(gif.clone()))).unwrap_err();
+            let text = e.to_string();
+            assert!(
+                text.contains(&format!("policy `{}`", policy.name())),
+                "{text}"
+            );
+            assert!(text.contains("smax-5m_vs_6m"), "{text}");
+        }
+        let e = run(args("lava-4", ScriptedPolicy::Heuristic, Some(gif.clone()))).unwrap_err();
+        assert!(e.to_string().contains("heuristic"), "{e}");
+        let mut a = args(
+            "smax-3s_vs_4z",
+            ScriptedPolicy::Random,
+            Some(dir.path().join("h.png")),
+        );
+        a.heatmap = true;
+        let e = run(a).unwrap_err();
+        assert!(e.to_string().contains("SMAX"), "{e}");
         assert!(!gif.exists());
     }
 }
