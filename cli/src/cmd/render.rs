@@ -6,10 +6,11 @@ use anyhow::{Context, bail, ensure};
 use clap::Args;
 use pegmarl_core::env::registry::grid_layout;
 use pegmarl_core::env::{ScenarioKind, rollout_expert, scenario_spec};
-use pegmarl_viz::render::episode::{ScriptedPolicy, record_episode};
+use pegmarl_viz::render::episode::ScriptedPolicy;
 use pegmarl_viz::render::gif::write_gif;
 use pegmarl_viz::render::heatmap::{GridVisits, PlaneVisits, coopnav_heatmap, grid_heatmap};
 use pegmarl_viz::render::png::write_png;
+use pegmarl_viz::render::record::record_episode;
 use pegmarl_viz::render::scene::agent_slots;
 use std::path::{Path, PathBuf};
 

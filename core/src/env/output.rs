@@ -145,23 +145,10 @@ impl StepOutput {
         &self.avail_actions[k..k + self.num_actions]
     }
 
-    /// A uniformly random action among those `agent` may take in env `e` (the random policy of
-    /// render and evaluation, the ε draws of demonstration collection). Every scenario keeps one
-    /// action always available; with none, action 0 (stop).
+    /// A uniformly random action among those `agent` may take in env `e` (the ε draws of
+    /// demonstration collection): [`random_available_action`] of its mask.
     pub fn random_available_action(&self, e: usize, agent: usize, rng: &mut impl Rng) -> u8 {
-        let avail = self.avail_actions_of(e, agent);
-        let count = avail.iter().filter(|&&a| a != 0).count();
-        if count == 0 {
-            return 0;
-        }
-        let pick = rng.random_range(0..count);
-        let action = avail
-            .iter()
-            .enumerate()
-            .filter(|&(_, &a)| a != 0)
-            .nth(pick)
-            .map_or(0, |(j, _)| j);
-        action as u8
+        random_available_action(self.avail_actions_of(e, agent), rng)
     }
 
     /// Clears the per-step fields of env `e` (after a reset).
@@ -234,6 +221,24 @@ impl StepOutput {
             num_envs,
         )
     }
+}
+
+/// A uniformly random action `a` with `avail[a] != 0` (the random policy of render and
+/// baselines, the ε draws of demonstration collection). Every scenario keeps one action always
+/// available; with none, action 0.
+pub fn random_available_action(avail: &[u8], rng: &mut impl Rng) -> u8 {
+    let count = avail.iter().filter(|&&a| a != 0).count();
+    if count == 0 {
+        return 0;
+    }
+    let pick = rng.random_range(0..count);
+    let action = avail
+        .iter()
+        .enumerate()
+        .filter(|&(_, &a)| a != 0)
+        .nth(pick)
+        .map_or(0, |(j, _)| j);
+    action as u8
 }
 
 #[cfg(test)]

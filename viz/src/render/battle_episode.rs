@@ -12,12 +12,13 @@ use super::RenderError;
 use super::episode::{Episode, ScriptedPolicy};
 use pegmarl_core::config::EnvConfig;
 use pegmarl_core::env::Snapshot;
+use pegmarl_core::env::output::random_available_action;
 use pegmarl_core::env::smax::heuristic::{HeuristicMemory, ally_actions};
 use pegmarl_core::env::smax::masks::write_ally_mask;
 use pegmarl_core::env::smax::units::{MAX_UNITS, NUM_MOVEMENT_ACTIONS, STOP};
 use pegmarl_core::env::smax::world::spawn;
 use pegmarl_core::env::smax::{SmaxBattle, SmaxLayout, SmaxRules, SmaxSnapshot, SmaxState};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// Most actions of an SMAX unit (the moves and one attack per unit of the other team).
@@ -63,26 +64,12 @@ impl AllyPolicy {
                 let mask = &mut mask[..rules.map.num_ally_actions()];
                 for (i, a) in actions.iter_mut().enumerate().take(rules.num_allies) {
                     write_ally_mask(rules, s, i, mask);
-                    *a = random_available(mask, rng);
+                    *a = random_available_action(mask, rng);
                 }
             }
             AllyPolicy::Heuristic(memory) => ally_actions(rules, s, memory, rng, actions),
         }
     }
-}
-
-/// A uniformly random action `a` with `mask[a] == 1` (stop, always available, if none is).
-fn random_available(mask: &[u8], rng: &mut impl Rng) -> u8 {
-    let count = mask.iter().filter(|&&m| m == 1).count();
-    if count == 0 {
-        return STOP;
-    }
-    let pick = rng.random_range(0..count);
-    mask.iter()
-        .enumerate()
-        .filter(|(_, m)| **m == 1)
-        .nth(pick)
-        .map_or(STOP, |(a, _)| a as u8)
 }
 
 /// The battle's state as a frame.

@@ -1,11 +1,11 @@
-//! Recording an episode with a scripted policy, and turning its states into frames. SMAX
-//! battles are recorded by [`record_battle`](super::battle_episode::record_battle).
+//! Recording a gridworld or coopnav episode with a scripted policy, and turning any recorded
+//! episode's states into frames. [`record_episode`](super::record::record_episode) picks this
+//! recorder or the SMAX one ([`record_battle`](super::battle_episode::record_battle)).
 
 use super::RenderError;
 use super::ascii::{coopnav_ascii, grid_ascii};
 use super::battle::draw_battle;
 use super::battle_ascii::battle_ascii;
-use super::battle_episode::record_battle;
 use super::canvas::Canvas;
 use super::scene::{agent_slots, draw_coopnav, draw_grid};
 use pegmarl_core::env::coopnav::CoopNavSnapshot;
@@ -13,7 +13,7 @@ use pegmarl_core::env::grid::{GridLayout, GridSnapshot};
 use pegmarl_core::env::oracle::oracle_plan;
 use pegmarl_core::env::smax::SmaxRules;
 use pegmarl_core::env::vec::Snapshot;
-use pegmarl_core::env::{GridExpert, ScenarioKind, ScenarioSpec, make_vec_env, scenario_spec};
+use pegmarl_core::env::{GridExpert, ScenarioSpec, make_vec_env};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::str::FromStr;
@@ -207,17 +207,13 @@ fn final_frame(
     }
 }
 
-/// Plays one episode of `name` with `policy`, seeded with `seed` (env move order, expert
-/// tie-breaking and random actions all derive from it). SMAX battles go to
-/// [`record_battle`].
-pub fn record_episode(
+/// Plays one episode of the gridworld or coopnav scenario `name` with `policy`, seeded with
+/// `seed` (env move order, expert tie-breaking and random actions all derive from it).
+pub fn record_grid_or_coopnav(
     name: &str,
     policy: ScriptedPolicy,
     seed: u64,
 ) -> Result<Episode, RenderError> {
-    if matches!(scenario_spec(name)?.kind, ScenarioKind::Combat) {
-        return record_battle(name, policy, seed);
-    }
     let mut env = make_vec_env(name, 1, seed)?;
     let spec = env.spec().clone();
     let layout = env.grid_layout().cloned();
@@ -295,6 +291,7 @@ pub fn record_episode(
 
 #[cfg(test)]
 mod tests {
+    use super::super::record::record_episode;
     use super::*;
 
     #[test]

@@ -41,7 +41,7 @@ impl GridVisits {
     }
 
     /// Counts every state of gridworld frames (as recorded by
-    /// [`record_episode`](super::episode::record_episode)).
+    /// [`record_episode`](super::record::record_episode)).
     pub fn add_frames(&mut self, frames: &[Snapshot]) {
         for f in frames {
             if let Snapshot::Grid(g) = f {

@@ -27,6 +27,7 @@ pub mod figure;
 pub mod gif;
 pub mod heatmap;
 pub mod png;
+pub mod record;
 pub mod scene;
 
 use std::path::PathBuf;

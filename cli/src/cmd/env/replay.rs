@@ -12,19 +12,12 @@
 //! [`ReplayedStep`](pegmarl_core::env::smax::replay::ReplayedStep).
 
 use anyhow::{Context, ensure};
-use clap::{Args, Subcommand};
+use clap::Args;
 use pegmarl_core::config::EnvConfig;
 use pegmarl_core::env::smax::SmaxLayout;
 use pegmarl_core::env::smax::replay::{RecordedEpisode, RecordedStart, replay};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
-
-/// `pegmarl env …`: tools around the environments.
-#[derive(Debug, Subcommand)]
-pub enum EnvCommand {
-    /// Replay recorded SMAX episodes (reset states + actions + random draws); print JSON.
-    Replay(ReplayArgs),
-}
 
 /// Options of `pegmarl env replay`.
 #[derive(Debug, Args)]
@@ -63,14 +56,8 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
     serde_json::from_str(&text).with_context(|| format!("{} is not a valid file", path.display()))
 }
 
-/// Runs `pegmarl env …`.
-pub fn run(command: EnvCommand) -> anyhow::Result<()> {
-    match command {
-        EnvCommand::Replay(args) => run_replay(&args),
-    }
-}
-
-fn run_replay(args: &ReplayArgs) -> anyhow::Result<()> {
+/// Runs `pegmarl env replay`.
+pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let env = EnvConfig::default();
     let layout = SmaxLayout::new(&args.scenario, &env.smax).with_context(|| {
         format!(
