@@ -233,4 +233,27 @@ mod tests {
         close(out.shaped[0], 1.609_437_9);
         close(out.d_transition[0], 0.25);
     }
+
+    /// The largest inputs a request may carry — η = `MAX_ETA`, |r| = `MAX_ABS_ENV_REWARD`, the
+    /// smallest `d_clamp` a config accepts, saturated logits — still give finite rewards.
+    #[test]
+    fn every_accepted_input_gives_a_finite_reward() {
+        use crate::validate::MAX_ABS_ENV_REWARD;
+        use pegmarl_core::config::MAX_ETA;
+        for d_clamp in [1e-6, f64::MIN_POSITIVE] {
+            let cfg = DiscriminatorConfig {
+                d_clamp,
+                ..DiscriminatorConfig::default()
+            };
+            for mode in [Mode::Dm2, Mode::Pegmarl, Mode::Magail] {
+                let params = RewardParams::new(mode, &cfg, MAX_ETA);
+                for r in [-MAX_ABS_ENV_REWARD, MAX_ABS_ENV_REWARD] {
+                    for l in [f32::MAX, -f32::MAX, 0.0] {
+                        let v = shaped_reward(&params, r, l, l);
+                        assert!(v.is_finite(), "{mode:?} d_clamp {d_clamp} r {r} l {l}: {v}");
+                    }
+                }
+            }
+        }
+    }
 }

@@ -4,6 +4,7 @@
 use crate::error::ServiceError;
 use crate::model::AgentLayout;
 use pegmarl_proto::discriminator::v1::{ShapedRewardRequest, TransitionBatch, UpdateRequest};
+use pegmarl_core::config::MAX_ETA;
 
 /// Per-request limits from the service config.
 #[derive(Debug, Clone, Copy)]
@@ -26,6 +27,10 @@ pub struct CheckedBatch {
 fn first_non_finite(values: &[f32]) -> Option<usize> {
     values.iter().position(|v| !v.is_finite())
 }
+
+/// Largest |environment reward| a `ShapedReward` request may carry: with η ≤
+/// [`MAX_ETA`] and the clamped discriminator term, every shaped reward stays a finite `f32`.
+pub const MAX_ABS_ENV_REWARD: f32 = 1e12;
 
 /// Checks one packed batch against the agents' layouts. `field` is the batch's path in the
 /// request (`batch`, `batches[2]`, `rows`); `next_required` makes `next_states` mandatory.
@@ -186,13 +191,27 @@ pub fn check_shaped_request(
             format!("value {} is not finite", req.env_rewards[row]),
         ));
     }
+    if let Some(row) = req
+        .env_rewards
+        .iter()
+        .position(|r| r.abs() > MAX_ABS_ENV_REWARD)
+    {
+        return Err(ServiceError::invalid(
+            "env_rewards",
+            Some(row),
+            format!(
+                "value {} is outside [-{MAX_ABS_ENV_REWARD:e}, {MAX_ABS_ENV_REWARD:e}]",
+                req.env_rewards[row]
+            ),
+        ));
+    }
     if let Some(eta) = req.eta
-        && !(eta.is_finite() && eta >= 0.0)
+        && !(eta.is_finite() && (0.0..=MAX_ETA).contains(&eta))
     {
         return Err(ServiceError::invalid(
             "eta",
             None,
-            format!("{eta} must be finite and >= 0"),
+            format!("{eta} must be finite and in [0, {MAX_ETA:e}]"),
         ));
     }
     Ok(CheckedShaped {
@@ -332,6 +351,17 @@ mod tests {
         req.eta = Some(f64::NAN);
         let e = check_shaped_request(&req, &LAYOUTS, LIMITS, false, false).unwrap_err();
         assert!(e.to_string().starts_with("eta:"), "{e}");
+        // Finite but unbounded values would make r̂ infinite: the outside client's η = 1e39.
+        req.eta = Some(1e39);
+        let e = check_shaped_request(&req, &LAYOUTS, LIMITS, false, false).unwrap_err();
+        assert!(e.to_string().contains("in [0, 1e6]"), "{e}");
+        req.eta = Some(MAX_ETA);
+        check_shaped_request(&req, &LAYOUTS, LIMITS, false, false).unwrap();
+        req.env_rewards = vec![0.0, 3.0e38];
+        let e = check_shaped_request(&req, &LAYOUTS, LIMITS, true, true).unwrap_err();
+        assert!(e.to_string().starts_with("env_rewards row 1:"), "{e}");
+        req.env_rewards = vec![-MAX_ABS_ENV_REWARD, MAX_ABS_ENV_REWARD];
+        check_shaped_request(&req, &LAYOUTS, LIMITS, true, true).unwrap();
     }
 
     #[test]

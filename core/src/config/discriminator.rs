@@ -5,6 +5,11 @@ use crate::mode::{Mode, RewardForm};
 use pegmarl_nn::Activation;
 use serde::{Deserialize, Serialize};
 
+/// Largest η accepted anywhere (a run's config, a `ShapedReward` request's override): with the
+/// environment rewards bounded too (the service's `MAX_ABS_ENV_REWARD`, 1e12) and `D` clamped,
+/// every shaped reward stays a finite `f32` (|r̂| ≤ 1e12 + 1e6 · 710).
+pub const MAX_ETA: f64 = 1e6;
+
 /// How η changes with the iteration k (`{η_k}` in the paper).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -68,6 +73,7 @@ pub struct DiscriminatorConfig {
     /// Base η. Default per scenario family and mode: gridworld 0.05 (pegmarl) / 0.02 (dm2),
     /// coopnav 0.2 / 0.1; 1.0 for magail and mappo (unused). The plain default is the gridworld
     /// pegmarl value `0.05`.
+    /// At most [`MAX_ETA`].
     pub eta: f64,
     /// Schedule of η over iterations. Default `constant`.
     pub eta_schedule: EtaSchedule,
@@ -180,7 +186,7 @@ impl DiscriminatorConfig {
             "must be >= 1",
         );
         v.non_negative(self.gradient_penalty, "discriminator.gradient_penalty");
-        v.non_negative(self.eta, "discriminator.eta");
+        v.in_closed(self.eta, 0.0, MAX_ETA, "discriminator.eta");
         v.in_open(self.d_clamp, 0.0, 0.5, "discriminator.d_clamp");
         v.positive(self.init_hidden_gain, "discriminator.init_hidden_gain");
         v.positive(self.init_output_gain, "discriminator.init_output_gain");
@@ -249,5 +255,22 @@ mod tests {
                 iterations: 100
             }
         );
+    }
+
+    /// η is bounded so every shaped reward stays finite: `MAX_ETA` passes, above it is refused.
+    #[test]
+    fn eta_above_the_bound_is_refused() {
+        let check = |eta| {
+            let mut v = Validator::default();
+            DiscriminatorConfig {
+                eta,
+                ..DiscriminatorConfig::default()
+            }
+            .validate(&mut v);
+            v.finish()
+        };
+        check(MAX_ETA).unwrap();
+        let e = check(1e39).unwrap_err().to_string();
+        assert!(e.contains("discriminator.eta"), "{e}");
     }
 }

@@ -19,7 +19,7 @@ mod valid;
 
 pub use actor::ActorConfig;
 pub use demos::{DemosConfig, SolveConfig, SuboptimalConfig};
-pub use discriminator::{DiscriminatorConfig, EtaSchedule, TransitionInput};
+pub use discriminator::{DiscriminatorConfig, EtaSchedule, MAX_ETA, TransitionInput};
 pub use env::{
     CoopNavConfig, CoopNavPersonalConfig, EnvConfig, PersonalTask, SmaxConfig, SmaxReward,
 };
