@@ -16,6 +16,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // Chunks and weights are large byte strings: `Bytes` lets the learner share one encoded
         // weight vector among all subscribers and decode a chunk without an extra copy.
         .bytes(".pegmarl.learner.v1")
+        // Undecodable messages are the sender's fault: INVALID_ARGUMENT, not prost's INTERNAL.
+        .codec_path("crate::codec::PegmarlCodec")
         .compile_protos(&protos, &["proto"])?;
     for p in protos {
         println!("cargo:rerun-if-changed={p}");

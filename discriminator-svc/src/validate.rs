@@ -3,8 +3,8 @@
 
 use crate::error::ServiceError;
 use crate::model::AgentLayout;
-use pegmarl_proto::discriminator::v1::{ShapedRewardRequest, TransitionBatch, UpdateRequest};
 use pegmarl_core::config::MAX_ETA;
+use pegmarl_proto::discriminator::v1::{ShapedRewardRequest, TransitionBatch, UpdateRequest};
 
 /// Per-request limits from the service config.
 #[derive(Debug, Clone, Copy)]

@@ -279,7 +279,7 @@ async fn bad_input_is_rejected_naming_field_and_row_and_the_service_keeps_answer
     ));
     let mut r = good.clone();
     r.eta = Some(-1.0);
-    cases.push((r, "eta: -1 must be finite and >= 0"));
+    cases.push((r, "eta: -1 must be finite and in [0, 1e6]"));
     let mut r = good.clone();
     r.batch = None;
     cases.push((r, "batch: missing"));
@@ -375,6 +375,80 @@ async fn messages_over_the_size_limit_are_refused() {
         .await
         .unwrap_err();
     assert_eq!(status.code(), Code::OutOfRange, "{status:?}");
+    c.shaped_reward(shaped_request(0, 16, 0)).await.unwrap();
+    h.stop().await;
+}
+
+/// Sends raw bytes as a request body: what a client with a wrong schema or a corrupt message
+/// sends.
+#[derive(Debug, Clone, Default)]
+struct RawBytes;
+
+impl tonic::codec::Codec for RawBytes {
+    type Encode = Vec<u8>;
+    type Decode = ();
+    type Encoder = RawBytes;
+    type Decoder = RawBytes;
+    fn encoder(&mut self) -> Self::Encoder {
+        RawBytes
+    }
+    fn decoder(&mut self) -> Self::Decoder {
+        RawBytes
+    }
+}
+
+impl tonic::codec::Encoder for RawBytes {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn encode(
+        &mut self,
+        item: Vec<u8>,
+        dst: &mut tonic::codec::EncodeBuf<'_>,
+    ) -> Result<(), tonic::Status> {
+        use bytes::BufMut;
+        dst.put_slice(&item);
+        Ok(())
+    }
+}
+
+impl tonic::codec::Decoder for RawBytes {
+    type Item = ();
+    type Error = tonic::Status;
+    fn decode(
+        &mut self,
+        src: &mut tonic::codec::DecodeBuf<'_>,
+    ) -> Result<Option<()>, tonic::Status> {
+        use bytes::Buf;
+        src.advance(src.remaining());
+        Ok(Some(()))
+    }
+}
+
+/// A request body that is not a protobuf message is the client's fault: INVALID_ARGUMENT
+/// (prost's codec says INTERNAL, which retry policies read as the server's failure), and the
+/// service goes on answering.
+#[tokio::test]
+async fn undecodable_requests_are_invalid_argument() {
+    let h = Harness::start(settings(), demos()).await;
+    let mut grpc = tonic::client::Grpc::new(h.channel.clone());
+    grpc.ready().await.unwrap();
+    // Field 1 with wire type 7, which does not exist.
+    let status = grpc
+        .unary(
+            tonic::Request::new(vec![0x0f, 0xff, 0xff]),
+            tonic::codegen::http::uri::PathAndQuery::from_static(
+                "/pegmarl.discriminator.v1.DiscriminatorService/ShapedReward",
+            ),
+            RawBytes,
+        )
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+    assert!(
+        status.message().contains("not a valid protobuf encoding"),
+        "{status:?}"
+    );
+    let mut c = h.client.clone();
     c.shaped_reward(shaped_request(0, 16, 0)).await.unwrap();
     h.stop().await;
 }

@@ -11,6 +11,7 @@ pub use prost;
 pub use tonic;
 
 pub mod auth;
+pub mod codec;
 pub mod tls;
 
 /// `pegmarl.discriminator.v1`: behavior/transition discriminators and shaped rewards.
