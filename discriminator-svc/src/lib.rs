@@ -81,18 +81,10 @@ pub async fn serve_with(
     health_reporter
         .set_serving::<DiscriminatorServiceServer<Discriminator>>()
         .await;
-    let reflection =
-        |e: tonic_reflection::server::Error| ServiceError::Internal(format!("reflection: {e}"));
-    let reflection_v1 = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(pegmarl_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
-        .map_err(reflection)?;
-    let reflection_v1alpha = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(pegmarl_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1alpha()
-        .map_err(reflection)?;
+    let (reflection_v1, reflection_v1alpha) = pegmarl_proto::reflection::servers(
+        <DiscriminatorServiceServer<Discriminator> as tonic::server::NamedService>::NAME,
+    )
+    .map_err(|e| ServiceError::Internal(format!("reflection: {e}")))?;
     let api = InterceptedService::new(
         discriminator.clone().into_server(),
         pegmarl_proto::auth::BearerAuth::new(settings.service.token.as_deref()),

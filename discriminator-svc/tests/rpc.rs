@@ -163,17 +163,52 @@ async fn every_rpc_answers() {
         status.status(),
         tonic_health::pb::health_check_response::ServingStatus::Serving
     );
-    assert!(
-        list_services_v1(h.channel.clone())
-            .await
-            .contains(&"pegmarl.discriminator.v1.DiscriminatorService".to_owned())
-    );
-    assert!(
-        list_services_v1alpha(h.channel.clone())
-            .await
-            .contains(&"pegmarl.discriminator.v1.DiscriminatorService".to_owned())
-    );
+    // Exactly what the port serves: not the learner's ingest of the same descriptor set, and
+    // both reflection versions from either one.
+    let served = [
+        "grpc.health.v1.Health",
+        "grpc.reflection.v1.ServerReflection",
+        "grpc.reflection.v1alpha.ServerReflection",
+        "pegmarl.discriminator.v1.DiscriminatorService",
+    ];
+    for mut listed in [
+        list_services_v1(h.channel.clone()).await,
+        list_services_v1alpha(h.channel.clone()).await,
+    ] {
+        listed.sort();
+        assert_eq!(listed, served);
+    }
+    // Every listed service resolves, so a reflection client can call it.
+    for name in served {
+        assert!(
+            file_containing_symbol_v1(h.channel.clone(), name).await,
+            "{name}"
+        );
+    }
     h.stop().await;
+}
+
+/// Whether reflection v1 resolves `symbol` to the file that defines it.
+async fn file_containing_symbol_v1(channel: tonic::transport::Channel, symbol: &str) -> bool {
+    use tonic_reflection::pb::v1::{
+        ServerReflectionRequest, server_reflection_client::ServerReflectionClient,
+        server_reflection_request::MessageRequest, server_reflection_response::MessageResponse,
+    };
+    let mut client = ServerReflectionClient::new(channel);
+    let req = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::FileContainingSymbol(symbol.into())),
+    };
+    let mut stream = client
+        .server_reflection_info(tokio_stream::iter([req]))
+        .await
+        .unwrap()
+        .into_inner();
+    let response = stream.next().await.unwrap().unwrap();
+    matches!(
+        response.message_response,
+        Some(MessageResponse::FileDescriptorResponse(_))
+    )
 }
 
 async fn list_services_v1(channel: tonic::transport::Channel) -> Vec<String> {

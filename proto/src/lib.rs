@@ -12,6 +12,7 @@ pub use tonic;
 
 pub mod auth;
 pub mod codec;
+pub mod reflection;
 pub mod tls;
 
 /// `pegmarl.discriminator.v1`: behavior/transition discriminators and shaped rewards.
