@@ -213,9 +213,13 @@ impl Discriminator {
     /// The tonic service with the configured message size limits.
     pub fn into_server(self) -> pb::discriminator_service_server::DiscriminatorServiceServer<Self> {
         let max = self.inner.settings.service.max_message_bytes;
+        // gzip both ways when the client asks for it (`grpc-encoding: gzip`,
+        // `grpc-accept-encoding: gzip`); the size limit applies to the decompressed message.
         pb::discriminator_service_server::DiscriminatorServiceServer::new(self)
             .max_decoding_message_size(max)
             .max_encoding_message_size(max)
+            .accept_compressed(tonic::codec::CompressionEncoding::Gzip)
+            .send_compressed(tonic::codec::CompressionEncoding::Gzip)
     }
 
     /// Writes a checkpoint of every agent's weights and optimiser state into

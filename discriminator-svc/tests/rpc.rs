@@ -414,6 +414,47 @@ async fn messages_over_the_size_limit_are_refused() {
     h.stop().await;
 }
 
+/// A client that compresses its requests with gzip (and accepts gzip answers) is served, and
+/// its answers are the uncompressed client's; the size limit holds for the decompressed
+/// message, so a small compressed request of a huge message is still refused.
+#[tokio::test]
+async fn gzip_requests_are_served_and_the_limit_applies_decompressed() {
+    use tonic::codec::CompressionEncoding::Gzip;
+    let mut s = settings();
+    s.service.max_message_bytes = 64 << 10;
+    let h = Harness::start(s, demos()).await;
+    let plain = h
+        .client
+        .clone()
+        .shaped_reward(shaped_request(0, 16, 0))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut gz = h
+        .client
+        .clone()
+        .send_compressed(Gzip)
+        .accept_compressed(Gzip);
+    let zipped = gz.shaped_reward(shaped_request(0, 16, 0)).await.unwrap();
+    assert_eq!(
+        zipped
+            .metadata()
+            .get("grpc-encoding")
+            .map(|v| v.to_str().unwrap()),
+        Some("gzip")
+    );
+    assert_eq!(bits(&zipped.into_inner()), bits(&plain));
+    // Zeros compress to almost nothing, but the decoded message is over 64 KiB: tonic stops
+    // decompressing at the limit (RESOURCE_EXHAUSTED; OUT_OF_RANGE for an uncompressed one).
+    let status = gz
+        .shaped_reward(shaped_request(0, 8000, 0))
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
+    assert!(status.message().contains("size limit"), "{status:?}");
+    h.stop().await;
+}
+
 /// Sends raw bytes as a request body: what a client with a wrong schema or a corrupt message
 /// sends.
 #[derive(Debug, Clone, Default)]
