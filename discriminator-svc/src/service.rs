@@ -210,9 +210,20 @@ impl Discriminator {
         &self.inner.metrics
     }
 
+    /// The largest message accepted or sent: `service.max_message_bytes`, or sized from the
+    /// agents' layouts ([`pegmarl_core::config::sized_message_limit`]).
+    pub fn message_limit(&self) -> usize {
+        let layouts = &self.inner.layouts;
+        let personal_dim = layouts.iter().map(|l| l.personal_dim).max().unwrap_or(1);
+        self.inner
+            .settings
+            .service
+            .message_limit(layouts.len(), personal_dim)
+    }
+
     /// The tonic service with the configured message size limits.
     pub fn into_server(self) -> pb::discriminator_service_server::DiscriminatorServiceServer<Self> {
-        let max = self.inner.settings.service.max_message_bytes;
+        let max = self.message_limit();
         // gzip both ways when the client asks for it (`grpc-encoding: gzip`,
         // `grpc-accept-encoding: gzip`); the size limit applies to the decompressed message.
         pb::discriminator_service_server::DiscriminatorServiceServer::new(self)
@@ -275,7 +286,7 @@ impl Discriminator {
             scenario: s.scenario.clone(),
             iteration: snap.iteration,
             max_rows_per_request: s.service.max_rows_per_request,
-            max_message_bytes: s.service.max_message_bytes as u64,
+            max_message_bytes: self.message_limit() as u64,
         }
     }
 

@@ -399,10 +399,36 @@ async fn bad_input_is_rejected_naming_field_and_row_and_the_service_keeps_answer
     h.stop().await;
 }
 
+/// Unset, the limit is sized from the scenario (twice the largest valid request), far below
+/// the 64 MiB an invalid message could once make the service buffer; Info reports it.
+#[tokio::test]
+async fn the_default_message_limit_is_sized_from_the_scenario() {
+    let s = settings();
+    assert_eq!(s.service.max_message_bytes, None);
+    let rows = s.service.max_rows_per_request;
+    let h = Harness::start(s, demos()).await;
+    let info = h
+        .client
+        .clone()
+        .info(pb::InfoRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    let p = info.agents.iter().map(|a| a.personal_dim).max().unwrap() as usize;
+    let expected = pegmarl_core::config::sized_message_limit(rows, info.agents.len(), p);
+    assert_eq!(info.max_message_bytes, expected as u64);
+    assert!(
+        info.max_message_bytes < 16 << 20,
+        "{}",
+        info.max_message_bytes
+    );
+    h.stop().await;
+}
+
 #[tokio::test]
 async fn messages_over_the_size_limit_are_refused() {
     let mut s = settings();
-    s.service.max_message_bytes = 4096;
+    s.service.max_message_bytes = Some(4096);
     let h = Harness::start(s, demos()).await;
     let mut c = h.client.clone();
     let status = c
@@ -421,7 +447,7 @@ async fn messages_over_the_size_limit_are_refused() {
 async fn gzip_requests_are_served_and_the_limit_applies_decompressed() {
     use tonic::codec::CompressionEncoding::Gzip;
     let mut s = settings();
-    s.service.max_message_bytes = 64 << 10;
+    s.service.max_message_bytes = Some(64 << 10);
     let h = Harness::start(s, demos()).await;
     let plain = h
         .client

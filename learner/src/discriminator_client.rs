@@ -4,7 +4,7 @@
 //! the service's row limit).
 
 use crate::mappo::TrainRewards;
-use pegmarl_core::config::ServiceConfig;
+use pegmarl_core::config::{MAX_MESSAGE_LIMIT, ServiceConfig};
 use pegmarl_core::env::ScenarioSpec;
 use pegmarl_core::mode::Mode;
 use pegmarl_core::rollout::Rollout;
@@ -143,7 +143,9 @@ impl DiscriminatorClient {
                 })
             })
             .transpose()?;
-        let max_message_bytes = service.max_message_bytes;
+        // The service's own limit for these agents (the same rule, unless set); `verify` then
+        // takes the one the service reports.
+        let max_message_bytes = service.message_limit(spec.num_agents, spec.personal_dim);
         let channel = pegmarl_proto::tls::client_endpoint(
             endpoint,
             "service.tls",
@@ -177,6 +179,14 @@ impl DiscriminatorClient {
         let info = self.call_info().await?;
         check_info(&info, &self.spec, self.mode)?;
         self.max_rows = info.max_rows_per_request.max(1) as usize;
+        let limit = usize::try_from(info.max_message_bytes)
+            .unwrap_or(MAX_MESSAGE_LIMIT)
+            .clamp(1024, MAX_MESSAGE_LIMIT);
+        self.client = self
+            .client
+            .clone()
+            .max_decoding_message_size(limit)
+            .max_encoding_message_size(limit);
         self.info = info;
         Ok(())
     }

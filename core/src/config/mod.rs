@@ -25,7 +25,7 @@ pub use env::{
 };
 pub use error::ConfigError;
 pub use ppo::{AdamSettings, PpoConfig, TimeLimit};
-pub use service::ServiceConfig;
+pub use service::{MAX_MESSAGE_LIMIT, ServiceConfig, sized_message_limit};
 pub use tls::TlsConfig;
 pub use transport::TransportConfig;
 pub use valid::ValidConfig;
