@@ -42,6 +42,31 @@ pub enum ServiceError {
     /// The TLS files of `[service.tls]` cannot be used (the error names field and file).
     #[error("TLS: {0}")]
     Tls(#[from] pegmarl_proto::tls::TlsError),
+    /// `LoadDemonstrations` by path, but the service has no `service.demos_root`.
+    #[error(
+        "path loads are off: the service has no demonstrations root (service.demos_root); \
+         send the rows inline (`rows`)"
+    )]
+    PathLoadsOff,
+    /// A `LoadDemonstrations` path that does not name a set inside the demonstrations root.
+    #[error("path `{path}`: {reason}")]
+    PathRefused {
+        /// The path as the client sent it.
+        path: String,
+        /// Why, without the host's paths.
+        reason: String,
+    },
+    /// The set at a `LoadDemonstrations` path could not be read; the reason names files
+    /// relative to the demonstrations root.
+    #[error("path `{path}`: {reason}")]
+    PathUnreadable {
+        /// The path as the client sent it.
+        path: String,
+        /// What the reader found, with the root's prefix removed.
+        reason: String,
+        /// Whether a file was missing (NOT_FOUND) rather than invalid (INVALID_ARGUMENT).
+        missing: bool,
+    },
     /// A background task failed (panicked or was cancelled).
     #[error("internal: {0}")]
     Internal(String),
@@ -71,7 +96,12 @@ impl From<ServiceError> for Status {
             }
             ServiceError::Demo(DemoError::Io { .. }) => Status::not_found(message),
             ServiceError::Demo(_) => Status::invalid_argument(message),
-            ServiceError::NoCheckpointDir => Status::failed_precondition(message),
+            ServiceError::NoCheckpointDir | ServiceError::PathLoadsOff => {
+                Status::failed_precondition(message)
+            }
+            ServiceError::PathRefused { .. } => Status::permission_denied(message),
+            ServiceError::PathUnreadable { missing: true, .. } => Status::not_found(message),
+            ServiceError::PathUnreadable { .. } => Status::invalid_argument(message),
             ServiceError::Checkpoint { .. }
             | ServiceError::CheckpointFile(_)
             | ServiceError::Transport(_)

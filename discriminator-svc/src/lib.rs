@@ -25,6 +25,7 @@
 #![deny(missing_docs)]
 
 pub mod cli;
+pub mod demos_root;
 pub mod error;
 pub mod inspect;
 pub mod metrics;

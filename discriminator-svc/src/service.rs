@@ -4,6 +4,7 @@
 //! tests share it. CPU-heavy work never runs long on the async workers: `Update` trains on a
 //! blocking thread, and `ShapedReward` batches above `service.inline_rows` are scored on one.
 
+use crate::demos_root;
 use crate::error::ServiceError;
 use crate::metrics::{Metrics, Rpc};
 use crate::model::{
@@ -14,7 +15,7 @@ use crate::reward::{RewardParams, ShapedRows, eta_at, shape_batch};
 use crate::settings::ServiceSettings;
 use crate::state::{Snapshot, SnapshotCell, Training};
 use crate::validate::{self, CheckedShaped, Limits};
-use pegmarl_core::demo::{AgentDemos, DemoSet, read_agent, with_goal_holds};
+use pegmarl_core::demo::{AgentDemos, DemoSet, with_goal_holds};
 use pegmarl_core::mode::{Mode, RewardForm};
 use pegmarl_proto::discriminator::v1 as pb;
 use rand::SeedableRng;
@@ -503,18 +504,23 @@ impl Discriminator {
         ))
     }
 
-    /// Agent `agent`'s demonstrations read from the set at `path`, checked against the service's
-    /// layout, with the configured goal holds.
+    /// Agent `agent`'s demonstrations read from the set at `path` under `service.demos_root`
+    /// ([`demos_root`]), checked against the service's layout, with the configured goal holds.
     async fn demos_from_path(
         &self,
         agent: usize,
         layout: AgentLayout,
         path: String,
     ) -> Result<AgentDemos, ServiceError> {
-        let dir = PathBuf::from(&path);
-        let demos = tokio::task::spawn_blocking(move || read_agent(&dir, agent as u32))
-            .await
-            .map_err(|e| ServiceError::Internal(format!("demonstration reader: {e}")))??;
+        let root = self.inner.settings.service.demos_root.clone();
+        let dir = demos_root::resolve(root.as_deref(), &path)?;
+        let requested = path.clone();
+        let demos = tokio::task::spawn_blocking(move || {
+            let root = root.expect("resolve refuses path loads without a root");
+            demos_root::read(&root, &requested, &dir, agent as u32)
+        })
+        .await
+        .map_err(|e| ServiceError::Internal(format!("demonstration reader: {e}")))??;
         if demos.personal_dim != layout.personal_dim
             || demos.num_actions as usize != layout.num_actions
         {

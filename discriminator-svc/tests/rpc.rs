@@ -12,8 +12,10 @@ use tonic::Code;
 #[tokio::test]
 async fn every_rpc_answers() {
     let ckpt = tempfile::tempdir().unwrap();
+    let root = tempfile::tempdir().unwrap();
     let mut s = settings();
     s.service.checkpoint_dir = Some(ckpt.path().to_path_buf());
+    s.service.demos_root = Some(root.path().to_path_buf());
     let set = demos();
     let h = Harness::start(s.clone(), set.clone()).await;
     let mut c = h.client.clone();
@@ -128,15 +130,9 @@ async fn every_rpc_answers() {
         (info.agents[0].demo_rows, info.agents[0].demo_episodes),
         (40, 0)
     );
-    let dir = tempfile::tempdir().unwrap();
-    pegmarl_core::demo::write_demo_set(dir.path(), &set).unwrap();
+    pegmarl_core::demo::write_demo_set(&root.path().join("sets/a"), &set).unwrap();
     let l = c
-        .load_demonstrations(pb::LoadDemonstrationsRequest {
-            agent: 0,
-            source: Some(pb::load_demonstrations_request::Source::Path(
-                dir.path().display().to_string(),
-            )),
-        })
+        .load_demonstrations(path_load("sets/a"))
         .await
         .unwrap()
         .into_inner();
@@ -401,6 +397,58 @@ async fn bad_input_is_rejected_naming_field_and_row_and_the_service_keeps_answer
 
 /// Unset, the limit is sized from the scenario (twice the largest valid request), far below
 /// the 64 MiB an invalid message could once make the service buffer; Info reports it.
+fn path_load(path: &str) -> pb::LoadDemonstrationsRequest {
+    pb::LoadDemonstrationsRequest {
+        agent: 0,
+        source: Some(pb::load_demonstrations_request::Source::Path(path.into())),
+    }
+}
+
+/// Path loads read only inside `service.demos_root` (none configured: refused), and their
+/// answers never show the host's absolute paths.
+#[tokio::test]
+async fn path_loads_stay_inside_the_demonstrations_root() {
+    let h = Harness::start(settings(), demos()).await;
+    let status = h
+        .client
+        .clone()
+        .load_demonstrations(path_load("sets/a"))
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::FailedPrecondition, "{status:?}");
+    assert!(
+        status.message().contains("service.demos_root"),
+        "{status:?}"
+    );
+    h.stop().await;
+
+    let root = tempfile::tempdir().unwrap();
+    let mut s = settings();
+    s.service.demos_root = Some(root.path().to_path_buf());
+    let h = Harness::start(s, demos()).await;
+    let mut c = h.client.clone();
+    let root_text = root.path().display().to_string();
+    for (path, code) in [
+        ("/etc", Code::PermissionDenied),
+        ("../../etc", Code::PermissionDenied),
+        ("missing", Code::NotFound),
+    ] {
+        let status = c.load_demonstrations(path_load(path)).await.unwrap_err();
+        assert_eq!(status.code(), code, "{path}: {status:?}");
+        assert!(
+            status.message().starts_with(&format!("path `{path}`")),
+            "{status:?}"
+        );
+        assert!(!status.message().contains(&root_text), "{status:?}");
+    }
+    std::fs::create_dir_all(root.path().join("empty")).unwrap();
+    let status = c.load_demonstrations(path_load("empty")).await.unwrap_err();
+    assert!(!status.message().contains(&root_text), "{status:?}");
+    // The model still answers with its demonstrations.
+    c.shaped_reward(shaped_request(0, 16, 0)).await.unwrap();
+    h.stop().await;
+}
+
 #[tokio::test]
 async fn the_default_message_limit_is_sized_from_the_scenario() {
     let s = settings();

@@ -26,6 +26,11 @@ pub struct ServiceConfig {
     pub max_message_bytes: Option<usize>,
     /// Largest number of rows in one request (per batch). Default `65536`.
     pub max_rows_per_request: u32,
+    /// Directory under which `LoadDemonstrations` may read sets by path (a request's `path` is
+    /// relative to it; absolute paths, `..` and links may not leave it); `None` refuses path
+    /// loads (inline `rows` always work). The demonstrations a service starts with (`--demos`)
+    /// are not affected. Default `None`.
+    pub demos_root: Option<PathBuf>,
     /// Directory of the service's checkpoints; `None` disables checkpoints. Default `None`.
     pub checkpoint_dir: Option<PathBuf>,
     /// Seconds between metric log lines. Default `10`.
@@ -49,6 +54,7 @@ impl Default for ServiceConfig {
             token: None,
             max_message_bytes: None,
             max_rows_per_request: 65_536,
+            demos_root: None,
             checkpoint_dir: None,
             metrics_interval_s: 10,
             inline_rows: 1024,
