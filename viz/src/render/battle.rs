@@ -126,15 +126,15 @@ fn draw_health_bar(c: &mut Canvas, rules: &SmaxRules, s: &SmaxState, u: usize) {
     c.fill_rect(left, top, left + fill, bottom, color::HEALTH);
 }
 
+/// A battle state for the renderers' tests.
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use pegmarl_core::env::smax::units::{MAP_3S_VS_4Z, MAP_5M_VS_6M, MAX_UNITS, STOP};
-    use pegmarl_core::env::smax::{SmaxMap, SmaxState};
+pub(crate) mod test_state {
+    use pegmarl_core::env::smax::units::{MAX_UNITS, STOP};
+    use pegmarl_core::env::smax::{SmaxMap, SmaxRules, SmaxSnapshot, SmaxState};
 
     /// `map`'s allies in a column at x = 8, its enemies at x = 24, 3 apart in y from y = 4
     /// (every centre on a whole pixel), nobody acting.
-    fn lined_up(map: SmaxMap) -> (SmaxRules, SmaxSnapshot) {
+    pub(crate) fn lined_up(map: SmaxMap) -> (SmaxRules, SmaxSnapshot) {
         let rules = SmaxRules::new(map, true, 100);
         let mut pos = [[0.0; 2]; MAX_UNITS];
         for (u, p) in pos.iter_mut().enumerate().take(rules.num_units) {
@@ -155,6 +155,13 @@ mod tests {
             },
         )
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_state::lined_up;
+    use super::*;
+    use pegmarl_core::env::smax::units::{MAP_3S_VS_4Z, MAP_5M_VS_6M};
 
     /// Pixels of a disc of `rules`' unit `u` centred on a whole pixel.
     fn disc_px(rules: &SmaxRules, u: usize) -> usize {

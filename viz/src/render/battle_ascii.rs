@@ -120,32 +120,9 @@ pub fn battle_ascii(rules: &SmaxRules, snap: &SmaxSnapshot) -> String {
 
 #[cfg(test)]
 mod tests {
+    use super::super::battle::test_state::lined_up;
     use super::*;
-    use pegmarl_core::env::smax::units::{MAP_3S_VS_4Z, MAP_5M_VS_6M, MAX_UNITS, STOP};
-    use pegmarl_core::env::smax::{SmaxMap, SmaxState};
-
-    /// `map`'s allies in a column at x = 8, its enemies at x = 24, 3 apart in y from y = 4.
-    fn lined_up(map: SmaxMap) -> (SmaxRules, SmaxSnapshot) {
-        let rules = SmaxRules::new(map, true, 100);
-        let mut pos = [[0.0; 2]; MAX_UNITS];
-        for (u, p) in pos.iter_mut().enumerate().take(rules.num_units) {
-            let (x, row) = if u < rules.num_allies {
-                (8.0, u)
-            } else {
-                (24.0, u - rules.num_allies)
-            };
-            *p = [x, 4.0 + 3.0 * row as f32];
-        }
-        let state = SmaxState::at_positions(&rules, &pos);
-        let last_actions = vec![STOP; rules.num_units];
-        (
-            rules,
-            SmaxSnapshot {
-                state,
-                last_actions,
-            },
-        )
-    }
+    use pegmarl_core::env::smax::units::{MAP_3S_VS_4Z, MAP_5M_VS_6M};
 
     fn grid_lines(text: &str) -> Vec<&str> {
         text.lines().skip(2).take(BATTLE_ROWS).collect()
