@@ -84,6 +84,15 @@ fn write_config(dir: &Path, name: &str, settings: &Settings) -> PathBuf {
     path
 }
 
+/// Releases the test's iceoryx2 prefix when dropped — after the test's processes (declared
+/// later, so dropped and killed first), so the test leaves nothing in /dev/shm.
+fn shared_memory_release(name: &str) -> pegmarl_transport::DomainRelease {
+    pegmarl_transport::DomainRelease::new(&pegmarl_core::config::TransportConfig {
+        prefix: format!("f{}_{name}", std::process::id()),
+        ..pegmarl_core::config::TransportConfig::default()
+    })
+}
+
 /// A child process that is killed when the test ends, however it ends.
 struct Proc {
     name: String,
@@ -422,6 +431,7 @@ fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
     };
     let budget = settings.iterations * BUFFER_STEPS;
     let config = write_config(d, "kill9", &settings);
+    let _release = shared_memory_release("kill9");
     let run_dir = d.join("run");
     let (disc, endpoint) = start_discriminator(d, "discriminator", &config, &d.join("disc"));
     let mut learner = LearnerRun::start(
@@ -566,6 +576,7 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
     let d = dir.path();
     let iterations = 12;
     let config = write_config(d, "badchunk", &Settings::new("mappo", iterations));
+    let _release = shared_memory_release("badchunk");
     let run = RunConfig::load(&config).unwrap();
     let mut learner = LearnerRun::start(d, "learner", &config, &d.join("run"), &[]);
     let actor0 = start_actor(d, "actor-0", &config, 0);
@@ -648,6 +659,7 @@ fn resumed_run_continues_from_the_checkpoint_of_learner_and_discriminator() {
     let d = dir.path();
     let iterations = 24;
     let config = write_config(d, "resume", &Settings::new("pegmarl", iterations));
+    let _release = shared_memory_release("resume");
     let run = RunConfig::load(&config).unwrap();
     let run_dir = d.join("run");
     let disc_dir = run_dir.join("checkpoints").join("discriminator");
@@ -779,6 +791,7 @@ fn learner_killed_between_checkpoints_resumes_from_the_last_one() {
         ..Settings::new("mappo", iterations)
     };
     let config = write_config(d, "kill9learner", &settings);
+    let _release = shared_memory_release("kill9learner");
     let run_dir = d.join("run");
     let mut first = LearnerRun::start(d, "learner", &config, &run_dir, &[]);
     let actor0 = start_actor(d, "actor-0", &config, 0);
@@ -869,6 +882,7 @@ fn discriminator_killed_during_a_run_restarts_from_the_learners_last_checkpoint(
         ..Settings::new("pegmarl", iterations)
     };
     let config = write_config(d, "discrestart", &settings);
+    let _release = shared_memory_release("discrestart");
     let ckpt_dir = d.join("disc");
     let port = free_port();
     let endpoint = format!("http://127.0.0.1:{port}");
@@ -930,6 +944,7 @@ fn an_actor_id_outside_the_configured_range_is_refused_at_start() {
     // actors.count would have no slot in the learner's iteration.
     let dir = tempfile::tempdir().unwrap();
     let config = write_config(dir.path(), "badid", &Settings::new("mappo", 1));
+    let _release = shared_memory_release("badid");
     let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
         .args(["actor", "--config"])
         .arg(&config)
@@ -949,6 +964,7 @@ fn an_actor_with_the_wrong_ingest_token_is_refused_and_exits_with_the_reason() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let right = write_config(d, "token", &Settings::new("mappo", 1));
+    let _release = shared_memory_release("token");
     let text = std::fs::read_to_string(&right).unwrap();
     std::fs::write(&right, format!("{text}grpc_token = \"right-token\"\n")).unwrap();
     let wrong = d.join("wrong.toml");

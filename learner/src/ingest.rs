@@ -510,6 +510,8 @@ mod tests {
         endpoint: LearnerEndpoint,
         server: Option<IngestServer>,
         node_for_actor: TransportConfig,
+        /// Last, so it runs after the nodes are gone.
+        _release: pegmarl_transport::DomainRelease,
     }
 
     impl Fixture {
@@ -547,6 +549,7 @@ mod tests {
                 _node: node,
                 endpoint,
                 server: Some(server),
+                _release: pegmarl_transport::DomainRelease::new(&config),
                 node_for_actor: config,
             }
         }
@@ -816,6 +819,7 @@ mod tests {
             .build()
             .unwrap();
         let config = transport("limit");
+        let _release = pegmarl_transport::DomainRelease::new(&config);
         let node = TransportNode::create(&config, 1, "learner").unwrap();
         let mut endpoint = LearnerEndpoint::create(&node, dims(), 0..=0, NUM_PARAMS).unwrap();
         let payload_len = ChunkLayout::new(dims()).unwrap().total_len();

@@ -63,6 +63,7 @@ async fn train_over_both_routes(
     config.total_env_steps = ITERATIONS * 1024;
     config.transport.prefix = format!("pg{}_{tag}_", std::process::id());
     config.transport.run_id = format!("{tag}-routes");
+    let _release = pegmarl_transport::DomainRelease::new(&config.transport);
     // Generous: no actor may be dropped from an iteration on a loaded machine.
     config.transport.actor_timeout_ms = 60_000;
     learner(&mut config);

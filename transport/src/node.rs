@@ -65,13 +65,7 @@ impl TransportNode {
         for name in [&names.trajectories, &names.policy] {
             service_name(name)?;
         }
-        let mut iox_config = Config::default();
-        iox_config.global.prefix =
-            FileName::new(config.prefix.as_bytes()).map_err(|e| TransportError::InvalidName {
-                field: "transport.prefix",
-                value: config.prefix.clone(),
-                reason: format!("{e:?}"),
-            })?;
+        let iox_config = iceoryx_config(config)?;
         let name = NodeName::new(node_name).map_err(|e| TransportError::InvalidName {
             field: "node_name",
             value: node_name.to_owned(),
@@ -170,4 +164,17 @@ mod tests {
         let err = TransportNode::create(&config, 1, "learner").unwrap_err();
         assert!(err.to_string().contains("transport.prefix"), "{err}");
     }
+}
+
+/// The iceoryx2 config of the domain `config.prefix` names (every file of a run's services and
+/// nodes starts with the prefix).
+pub(crate) fn iceoryx_config(config: &TransportConfig) -> Result<Config, TransportError> {
+    let mut iox_config = Config::default();
+    iox_config.global.prefix =
+        FileName::new(config.prefix.as_bytes()).map_err(|e| TransportError::InvalidName {
+            field: "transport.prefix",
+            value: config.prefix.clone(),
+            reason: format!("{e:?}"),
+        })?;
+    Ok(iox_config)
 }

@@ -4,8 +4,9 @@
 use pegmarl_core::config::TransportConfig;
 use pegmarl_transport::{
     CHUNK_LAYOUT_VERSION, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected,
-    ChunkRoute, Done, EpisodeSummary, LearnerEndpoint, PolicySubscriber, RejectKind, RemoteChunk,
-    Section, TrajectoryPublisher, TrajectoryReceiver, TransportError, TransportNode, run_id_hash,
+    ChunkRoute, DomainRelease, Done, EpisodeSummary, LearnerEndpoint, PolicySubscriber, RejectKind,
+    RemoteChunk, Section, TrajectoryPublisher, TrajectoryReceiver, TransportError, TransportNode,
+    run_id_hash,
 };
 use std::thread;
 use std::time::{Duration, Instant};
@@ -76,6 +77,7 @@ fn endpoints_can_move_to_their_threads() {
 fn thousand_chunks_arrive_in_order_through_a_slow_learner() {
     const CHUNKS: u64 = 1000;
     let cfg = config("thousand_chunks");
+    let _release = DomainRelease::new(&cfg);
     let learner_node = node(&cfg, "learner");
     let mut learner = LearnerEndpoint::create(&learner_node, dims(4), 0..=0, 16).unwrap();
 
@@ -140,6 +142,7 @@ fn full_learner_queue_blocks_the_actor_and_a_retry_keeps_the_sequence() {
         send_timeout_ms: 50,
         ..config("backpressure")
     };
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut receiver = TrajectoryReceiver::create(&n, dims(3), 0..=0).unwrap();
     let mut publisher = TrajectoryPublisher::create(&n, 5, dims(3)).unwrap();
@@ -194,6 +197,7 @@ fn full_learner_queue_blocks_the_actor_and_a_retry_keeps_the_sequence() {
 #[test]
 fn chunk_without_a_learner_is_not_delivered_and_can_be_retried() {
     let cfg = config("not_delivered");
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut publisher = TrajectoryPublisher::create(&n, 1, dims(2)).unwrap();
     let layout = ChunkLayout::new(dims(2)).unwrap();
@@ -218,6 +222,7 @@ fn chunk_without_a_learner_is_not_delivered_and_can_be_retried() {
 #[test]
 fn shorter_chunk_round_trip_and_size_limit() {
     let cfg = config("round_trip");
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut receiver = TrajectoryReceiver::create(&n, dims(6), 3..=3).unwrap();
     let mut publisher = TrajectoryPublisher::create(&n, 2, dims(6)).unwrap();
@@ -267,6 +272,7 @@ fn shorter_chunk_round_trip_and_size_limit() {
 #[test]
 fn bad_chunks_are_rejected_counted_and_the_next_good_one_arrives() {
     let cfg = config("rejections");
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut receiver = TrajectoryReceiver::create(&n, dims(3), 1..=1).unwrap();
     let layout = ChunkLayout::new(dims(3)).unwrap();
@@ -342,6 +348,7 @@ fn remote_header(actor_id: u32, sequence: u64, version: u64, layout: &ChunkLayou
 #[test]
 fn remote_inbox_wakes_the_receiver_and_validates_like_shared_memory() {
     let cfg = config("remote_inbox");
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut receiver = TrajectoryReceiver::create(&n, dims(3), 1..=1).unwrap();
     let inbox = receiver.open_remote_inbox(2).unwrap();
@@ -409,6 +416,7 @@ fn remote_inbox_wakes_the_receiver_and_validates_like_shared_memory() {
 #[test]
 fn a_new_remote_stream_for_an_actor_counts_as_a_restart() {
     let cfg = config("remote_restart");
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut receiver = TrajectoryReceiver::create(&n, dims(2), 0..=0).unwrap();
     let inbox = receiver.open_remote_inbox(4).unwrap();
@@ -445,6 +453,7 @@ fn a_new_remote_stream_for_an_actor_counts_as_a_restart() {
 #[test]
 fn recv_timeout_returns_none_when_nothing_is_sent() {
     let cfg = config("recv_timeout");
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut learner = LearnerEndpoint::create(&n, dims(2), 0..=0, 4).unwrap();
     let timeout = Duration::from_millis(50);
@@ -462,6 +471,7 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     const PARAMS: usize = 32;
     let weights = |version: u64| vec![version as f32 * 0.5; PARAMS];
     let cfg = config("late_policy");
+    let _release = DomainRelease::new(&cfg);
     let learner_node = node(&cfg, "learner");
     let mut learner = LearnerEndpoint::create(&learner_node, dims(2), 3..=3, PARAMS).unwrap();
     for version in 1..=3 {
@@ -522,6 +532,7 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
 fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
     const PARAMS: usize = 8;
     let cfg = config("restarted_learner");
+    let _release = DomainRelease::new(&cfg);
     let actor_node = node(&cfg, "actor-0");
     let mut policy = PolicySubscriber::create(&actor_node, PARAMS).unwrap();
     let stamp = {
@@ -563,6 +574,7 @@ fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
 fn foreign_publisher_with_another_layout_version_is_rejected() {
     use pegmarl_transport::{CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkHeader, run_id_hash};
     let cfg = config("foreign_publisher");
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut receiver = TrajectoryReceiver::create(&n, dims(3), 0..=0).unwrap();
     let layout = ChunkLayout::new(dims(3)).unwrap();
@@ -641,6 +653,7 @@ fn thread_cpu_ticks() -> u64 {
 #[test]
 fn waiting_learner_and_actor_do_not_burn_cpu() {
     let cfg = config("no_busy_wait");
+    let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
     let mut learner = LearnerEndpoint::create(&n, dims(2), 0..=0, 4).unwrap();
     let mut actor = PolicySubscriber::create(&n, 4).unwrap();

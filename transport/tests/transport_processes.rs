@@ -5,8 +5,8 @@
 
 use pegmarl_core::config::TransportConfig;
 use pegmarl_transport::{
-    ChunkDims, ChunkFlags, ChunkLayout, LearnerEndpoint, PolicySubscriber, TrajectoryPublisher,
-    TransportNode,
+    ChunkDims, ChunkFlags, ChunkLayout, DomainRelease, LearnerEndpoint, PolicySubscriber,
+    TrajectoryPublisher, TransportNode,
 };
 use std::process::{Child, Command, ExitCode};
 use std::time::Duration;
@@ -113,6 +113,8 @@ fn receive_share(learner: &mut LearnerEndpoint, count: u64) {
 
 fn learner() {
     let prefix = format!("pp{}_", std::process::id());
+    // Released last: after the learner's node and the actors (the killed one's resources too).
+    let _release = DomainRelease::new(&config(prefix.clone()));
     let node = TransportNode::create(&config(prefix.clone()), 1, "learner").unwrap();
     let mut learner = LearnerEndpoint::create(&node, dims(), 1..=1, PARAMS).unwrap();
     learner.publish_policy(1, &weights(1)).unwrap();

@@ -307,6 +307,7 @@ fn iceoryx2_deliveries(
     deliveries: u32,
 ) -> anyhow::Result<Vec<f64>> {
     let config = bench_transport(tag, "shm");
+    let _release = pegmarl_transport::DomainRelease::new(&config);
     let node = TransportNode::create(&config, 1, "bench")?;
     let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
     let mut actor = TrajectoryPublisher::create(&node, 0, dims)?;
@@ -334,6 +335,7 @@ fn grpc_deliveries(
     deliveries: u32,
 ) -> anyhow::Result<Vec<f64>> {
     let config = bench_transport(tag, "grpc");
+    let _release = pegmarl_transport::DomainRelease::new(&config);
     let node = TransportNode::create(&config, 1, "bench")?;
     let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
     let inbox = learner.open_remote_inbox(config.learner_queue_chunks)?;

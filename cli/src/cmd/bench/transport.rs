@@ -104,6 +104,7 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
     // Actor and learner on one thread: every chunk goes all the way before the next.
     {
         let config = bench_config("one");
+        let _release = pegmarl_transport::DomainRelease::new(&config);
         let node = TransportNode::create(&config, 1, "bench")?;
         let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
         let mut actor = TrajectoryPublisher::create(&node, 0, dims)?;
@@ -143,6 +144,7 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
     // Actor thread streaming to the learner thread.
     {
         let config = bench_config("stream");
+        let _release = pegmarl_transport::DomainRelease::new(&config);
         let node = TransportNode::create(&config, 1, "bench-learner")?;
         let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
         let budget = Duration::from_secs_f64(args.seconds);

@@ -100,6 +100,7 @@ pub async fn launch(
     if let Some((d, _)) = discriminator {
         d.stop(STOP_GRACE).await?;
     }
+    release_shared_memory(config);
     if !status.success() {
         bail!(
             "the learner exited with {status}: {}",
@@ -107,6 +108,22 @@ pub async fn launch(
         );
     }
     write_summary(run_dir, progress, actor_reports)
+}
+
+/// Removes what the run's processes (all ended now) left in shared memory under its prefix —
+/// dead nodes' resources and, when no other process uses the prefix, iceoryx2's per-prefix
+/// management segment — so runs leave nothing in /dev/shm.
+fn release_shared_memory(config: &RunConfig) {
+    match pegmarl_transport::remove_unused_domain(&config.transport) {
+        Ok(c) => tracing::debug!(
+            prefix = %config.transport.prefix,
+            dead_nodes = c.dead_nodes_removed,
+            other_nodes = c.alive_nodes,
+            segment_removed = c.global_segment_removed,
+            "released the run's shared memory"
+        ),
+        Err(e) => tracing::warn!(error = %e, "could not release the run's shared memory"),
+    }
 }
 
 /// The discriminator service on an ephemeral loopback port, with its checkpoints in the run
