@@ -142,6 +142,19 @@ pub(crate) fn service_name(name: &str) -> Result<ServiceName, TransportError> {
     })
 }
 
+/// The iceoryx2 config of the domain `config.prefix` names (every file of a run's services and
+/// nodes starts with the prefix).
+pub(crate) fn iceoryx_config(config: &TransportConfig) -> Result<Config, TransportError> {
+    let mut iox_config = Config::default();
+    iox_config.global.prefix =
+        FileName::new(config.prefix.as_bytes()).map_err(|e| TransportError::InvalidName {
+            field: "transport.prefix",
+            value: config.prefix.clone(),
+            reason: format!("{e:?}"),
+        })?;
+    Ok(iox_config)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -164,17 +177,4 @@ mod tests {
         let err = TransportNode::create(&config, 1, "learner").unwrap_err();
         assert!(err.to_string().contains("transport.prefix"), "{err}");
     }
-}
-
-/// The iceoryx2 config of the domain `config.prefix` names (every file of a run's services and
-/// nodes starts with the prefix).
-pub(crate) fn iceoryx_config(config: &TransportConfig) -> Result<Config, TransportError> {
-    let mut iox_config = Config::default();
-    iox_config.global.prefix =
-        FileName::new(config.prefix.as_bytes()).map_err(|e| TransportError::InvalidName {
-            field: "transport.prefix",
-            value: config.prefix.clone(),
-            reason: format!("{e:?}"),
-        })?;
-    Ok(iox_config)
 }
