@@ -1,14 +1,16 @@
-//! `pegmarl eval`: runs a trained run's latest policies for N episodes and reports mean return
-//! and success rate.
+//! `pegmarl eval`: runs a trained run's latest policies for exactly N episodes and reports mean
+//! return and success rate.
 
 use anyhow::{Context, ensure};
 use clap::Args;
 use pegmarl_core::checkpoint::Checkpoint;
-use pegmarl_core::config::RunConfig;
-use pegmarl_core::env::{scenario_spec, scenario_spec_with};
+use pegmarl_core::config::{EnvConfig, RunConfig};
+use pegmarl_core::env::{make_vec_env_with, scenario_spec};
 use pegmarl_core::policy::{ActionSelection, PolicySet};
-use pegmarl_core::rollout::{EpisodeStats, Rollout, RolloutWorker};
+use pegmarl_core::rollout::EpisodeStats;
 use pegmarl_nn::Mlp;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `pegmarl eval`.
@@ -17,7 +19,7 @@ pub struct EvalArgs {
     /// Run directory of `pegmarl train` (its config.toml and checkpoints/learner.ckpt are used).
     #[arg(long)]
     run_dir: PathBuf,
-    /// Episodes to run.
+    /// Episodes to run; exactly this many are counted.
     #[arg(long, default_value_t = 100)]
     episodes: u64,
     /// Take the most probable action instead of sampling from the policy.
@@ -68,22 +70,20 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         policies,
         version,
     } = load_run_policies(&args.run_dir)?;
-    let spec = scenario_spec_with(&config.scenario, &config.env)?;
     let mut policies = PolicySet::new(policies);
-    // Enough envs to finish the episodes in a few rollouts; extra episodes are not counted.
-    let num_envs = args.episodes.min(64) as usize;
-    let mut worker = RolloutWorker::with_env(&config.scenario, &config.env, num_envs, args.seed)?;
-    let mut rollout = Rollout::new(&spec, num_envs, spec.episode_limit);
     let selection = if args.greedy {
         ActionSelection::Greedy
     } else {
         ActionSelection::Sample
     };
-    let mut stats = EpisodeStats::default();
-    while stats.count < args.episodes {
-        worker.collect(&mut policies, selection, &mut rollout)?;
-        stats.merge(&rollout.episodes);
-    }
+    let stats = evaluate(
+        &config.scenario,
+        &config.env,
+        &mut policies,
+        selection,
+        args.episodes,
+        args.seed,
+    )?;
     let report = serde_json::json!({
         "mean_return": stats.mean_return(),
         "success_rate": stats.success_rate(),
@@ -108,4 +108,131 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Most envs stepped together by [`evaluate`].
+const MAX_ENVS: u64 = 64;
+
+/// Plays exactly `episodes` episodes of `scenario` (with the settings `env`) with `policies`
+/// and returns their outcomes. Up to [`MAX_ENVS`] envs run together, each with a quota of
+/// episodes fixed in advance; episodes an env ends beyond its quota are not counted. (Counting
+/// the first `episodes` episodes to end instead would under-count long episodes, still running
+/// when the count is reached.) Envs and action sampling are seeded from `seed` as a
+/// [`pegmarl_core::rollout::RolloutWorker`] seeds them.
+pub fn evaluate(
+    scenario: &str,
+    env: &EnvConfig,
+    policies: &mut PolicySet,
+    selection: ActionSelection,
+    episodes: u64,
+    seed: u64,
+) -> anyhow::Result<EpisodeStats> {
+    let mut stats = EpisodeStats::default();
+    if episodes == 0 {
+        return Ok(stats);
+    }
+    let num_envs = episodes.min(MAX_ENVS);
+    let mut quota: Vec<u64> = (0..num_envs)
+        .map(|e| episodes / num_envs + u64::from(e < episodes % num_envs))
+        .collect();
+    let num_envs = num_envs as usize;
+    let mut vec_env = make_vec_env_with(scenario, env, num_envs, seed)?;
+    let mut out = vec_env.new_output();
+    vec_env.reset(&mut out)?;
+    // The stream a RolloutWorker of this seed samples actions from.
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_0fac_7105);
+    let n = vec_env.spec().num_agents;
+    let mut actions = vec![0u8; num_envs * n];
+    let mut log_probs = vec![0.0f32; num_envs * n];
+    while stats.count < episodes {
+        policies.act(
+            (&out).into(),
+            selection,
+            &mut rng,
+            &mut actions,
+            &mut log_probs,
+        );
+        vec_env.step(&actions, &mut out)?;
+        for (e, left) in quota.iter_mut().enumerate() {
+            if !out.done(e) || *left == 0 {
+                continue;
+            }
+            *left -= 1;
+            stats.count += 1;
+            stats.return_sum += f64::from(out.episode_return[e]);
+            stats.successes += u64::from(out.success[e]);
+            stats.collision_steps += u64::from(out.episode_collisions[e]);
+            stats.length_sum += u64::from(out.episode_length[e]);
+        }
+    }
+    Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pegmarl_nn::{Activation, MlpSpec};
+
+    fn random_policies(scenario: &str) -> PolicySet {
+        let spec = scenario_spec(scenario).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let mlp = MlpSpec {
+            input: spec.obs_dim,
+            hidden: vec![8],
+            output: spec.num_actions,
+            activation: Activation::Tanh,
+        };
+        PolicySet::new(
+            (0..spec.num_agents)
+                .map(|_| Mlp::new(mlp.clone(), 1.0, 0.01, &mut rng))
+                .collect(),
+        )
+    }
+
+    #[test]
+    fn exactly_the_requested_episodes_are_counted() {
+        let mut policies = random_policies("lava-2");
+        let limit = scenario_spec("lava-2").unwrap().episode_limit as u64;
+        // Fewer, as many as and more than the envs stepped together, and not a multiple of them.
+        for episodes in [1, 7, 64, 65, 100, 129] {
+            let stats = evaluate(
+                "lava-2",
+                &EnvConfig::default(),
+                &mut policies,
+                ActionSelection::Sample,
+                episodes,
+                12345,
+            )
+            .unwrap();
+            assert_eq!(stats.count, episodes);
+            // Every counted episode lasted at least one step and at most the step limit.
+            assert!(
+                (episodes..=limit * episodes).contains(&stats.length_sum),
+                "{episodes} episodes, {} steps",
+                stats.length_sum
+            );
+            assert!(stats.successes <= episodes);
+        }
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_outcomes() {
+        let run = |seed| {
+            evaluate(
+                "lava-2",
+                &EnvConfig::default(),
+                &mut random_policies("lava-2"),
+                ActionSelection::Sample,
+                100,
+                seed,
+            )
+            .unwrap()
+        };
+        let a = run(5);
+        assert_eq!(a, run(5));
+        // Not a degenerate case where every episode looks alike: some end before the limit.
+        let limit = scenario_spec("lava-2").unwrap().episode_limit as u64;
+        assert!(a.length_sum < limit * a.count, "{a:?}");
+        assert_ne!(a, run(6));
+    }
 }
