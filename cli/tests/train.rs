@@ -123,7 +123,11 @@ fn a_bad_override_fails_at_start_naming_the_key() {
     let dir = tempfile::tempdir().unwrap();
     for (set, needle) in [
         ("discriminator.etaa=0.1", "etaa"),
-        ("discriminator.eta=-1", "discriminator.eta"),
+        // The value came from the flag: the message says so instead of naming no file.
+        (
+            "discriminator.eta=-1",
+            "invalid config (from the command line): field `discriminator.eta`",
+        ),
     ] {
         let run_dir = dir.path().join("run");
         let stderr = failed(common::pegmarl([

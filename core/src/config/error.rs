@@ -1,4 +1,5 @@
-//! Configuration errors: every one names the file and, where it applies, the field.
+//! Configuration errors: every one names where the config came from (the file, or the
+//! command line for a value a flag set) and, where it applies, the field.
 
 use std::path::{Path, PathBuf};
 
@@ -23,9 +24,10 @@ pub enum ConfigError {
         message: String,
     },
     /// A value is out of range.
-    #[error("invalid config {file}: field `{field}` {reason}")]
+    #[error("invalid config{}: field `{field}` {reason}", origin(file))]
     Invalid {
-        /// The file (or `<inline config>`).
+        /// Where the value came from: the file (or `<inline config>`), `(from the command
+        /// line)` ([`ConfigError::from_flags`]), or empty where validation alone cannot tell.
         file: String,
         /// Dotted path of the field, e.g. `ppo.clip`.
         field: String,
@@ -45,6 +47,40 @@ impl ConfigError {
             },
             other => other,
         }
+    }
+
+    /// Marks an error produced by validation as caused by command-line flags (`--set`,
+    /// `--steps`, …) applied over `file` (if any), so that the message does not send the
+    /// reader to a file that holds another value, or to no file at all.
+    pub fn from_flags(self, file: Option<&Path>) -> Self {
+        match self {
+            ConfigError::Invalid { field, reason, .. } => ConfigError::Invalid {
+                file: match file {
+                    None => "(from the command line)".to_owned(),
+                    Some(path) => format!("(from the command line, over {})", path.display()),
+                },
+                field,
+                reason,
+            },
+            other => other,
+        }
+    }
+
+    /// The field and reason of a range violation.
+    pub(crate) fn violation(&self) -> Option<(&str, &str)> {
+        match self {
+            ConfigError::Invalid { field, reason, .. } => Some((field, reason)),
+            _ => None,
+        }
+    }
+}
+
+/// ` FILE` for the message of an invalid value, nothing where the origin is not known.
+fn origin(file: &str) -> String {
+    if file.is_empty() {
+        String::new()
+    } else {
+        format!(" {file}")
     }
 }
 
@@ -117,5 +153,41 @@ impl Validator {
                 reason,
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn invalid(file: &str) -> ConfigError {
+        ConfigError::Invalid {
+            file: file.to_owned(),
+            field: "ppo.clip".to_owned(),
+            reason: "must be in (0, 1), got 1.5".to_owned(),
+        }
+    }
+
+    #[test]
+    fn the_message_names_the_origin_or_leaves_no_gap() {
+        assert_eq!(
+            invalid("run.toml").to_string(),
+            "invalid config run.toml: field `ppo.clip` must be in (0, 1), got 1.5"
+        );
+        assert_eq!(
+            invalid("").to_string(),
+            "invalid config: field `ppo.clip` must be in (0, 1), got 1.5"
+        );
+        assert_eq!(
+            invalid("").from_flags(None).to_string(),
+            "invalid config (from the command line): field `ppo.clip` must be in (0, 1), got 1.5"
+        );
+        assert_eq!(
+            invalid("run.toml")
+                .from_flags(Some(Path::new("run.toml")))
+                .to_string(),
+            "invalid config (from the command line, over run.toml): field `ppo.clip` must be in \
+             (0, 1), got 1.5"
+        );
     }
 }

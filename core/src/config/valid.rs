@@ -19,8 +19,8 @@ impl ValidConfig {
     }
 
     /// The config of `file` (parsed, not yet checked) or else `base()`, with the command-line
-    /// `flags` applied, checked once. An error names the file and, when flags were given, says
-    /// that the value may come from them.
+    /// `flags` applied, checked once. An invalid value names the file when the file holds it,
+    /// and says `(from the command line)` when a flag set it.
     pub fn resolve(
         file: Option<&Path>,
         base: impl FnOnce() -> RunConfig,
@@ -30,10 +30,20 @@ impl ValidConfig {
             Some(path) => RunConfig::parse_file(path)?,
             None => base(),
         };
+        let before = config.clone();
         flags(&mut config)?;
-        config.validate().map_err(|e| match file {
-            Some(path) => e.in_file(Some(path)),
-            None => e,
+        config.validate().map_err(|e| {
+            // The value is the file's (or the base's) when the config without the flags fails
+            // the same way; otherwise a flag set it.
+            let unchanged = before
+                .validate()
+                .err()
+                .is_some_and(|b| b.violation() == e.violation());
+            match (unchanged, file) {
+                (true, Some(path)) => e.in_file(Some(path)),
+                (true, None) => e,
+                (false, file) => e.from_flags(file),
+            }
         })?;
         Ok(ValidConfig(config))
     }
@@ -83,5 +93,44 @@ mod tests {
             "{e}"
         );
         assert!(ValidConfig::new(c).is_err());
+    }
+
+    #[test]
+    fn an_invalid_value_is_blamed_on_the_file_or_the_flag_that_holds_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.toml");
+        let mut c = RunConfig::default();
+        c.ppo.clip = -1.0;
+        std::fs::write(&path, c.to_toml_string()).unwrap();
+        let resolve = |file: Option<&Path>, set: &'static str| {
+            ValidConfig::resolve(file, RunConfig::default, |c| c.set(set))
+                .unwrap_err()
+                .to_string()
+        };
+        // No file: the value can only come from the flag.
+        let e = resolve(None, "discriminator.eta=-1");
+        assert!(
+            e.starts_with("invalid config (from the command line): field `discriminator.eta`")
+                && e.ends_with("got -1"),
+            "{e}"
+        );
+        // The file's own bad value, untouched by the flag: the file.
+        let e = resolve(Some(&path), "seed=7");
+        assert!(
+            e.starts_with(&format!(
+                "invalid config {}: field `ppo.clip`",
+                path.display()
+            )),
+            "{e}"
+        );
+        // The flag breaks the file's value differently: the command line, over the file.
+        let e = resolve(Some(&path), "ppo.clip=2");
+        assert!(
+            e.starts_with(&format!(
+                "invalid config (from the command line, over {}): field `ppo.clip`",
+                path.display()
+            )) && e.contains("got 2"),
+            "{e}"
+        );
     }
 }
