@@ -1,16 +1,20 @@
 #!/usr/bin/env bash
 # Starts the discriminator service, the learner and N actors as separate processes from a
 # preset config (lava-2, pegmarl), waits for the learner, then stops the rest.
-# Usage: deploy/local/launch.sh RUN_DIR [ACTORS] [STEPS]
+# Usage: [PEGMARL=path/to/pegmarl] deploy/local/launch.sh RUN_DIR [ACTORS] [STEPS]
 #   ACTORS  actor processes (default 2; the config's actors.count is set to it)
 #   STEPS   total env steps (default 200000)
-#   PEGMARL the pegmarl executable (default: `pegmarl` on PATH)
+#   PEGMARL (environment) the pegmarl executable (default: `pegmarl` on PATH)
 # Exits 0 once the learner finished and every process it started is gone.
 set -euo pipefail
 run_dir=${1:?usage: launch.sh RUN_DIR [ACTORS] [STEPS]}
 actors=${2:-2}
 steps=${3:-200000}
 pegmarl=${PEGMARL:-pegmarl}
+command -v "$pegmarl" > /dev/null || {
+    echo "launch.sh: no executable \`$pegmarl\`: put pegmarl on PATH (README, quick start) or set PEGMARL=path/to/pegmarl" >&2
+    exit 1
+}
 mkdir -p "$run_dir/logs"
 config="$run_dir/run.toml"
 "$pegmarl" config preset --scenario lava-2 --mode pegmarl > "$config"
