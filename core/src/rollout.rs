@@ -75,6 +75,15 @@ pub struct EpisodeStats {
 }
 
 impl EpisodeStats {
+    /// Adds the episode env `e` of `out` just ended (its return, success, collisions, length).
+    pub fn add_ended(&mut self, out: &StepOutput, e: usize) {
+        self.count += 1;
+        self.return_sum += f64::from(out.episode_return[e]);
+        self.successes += u64::from(out.success[e]);
+        self.collision_steps += u64::from(out.episode_collisions[e]);
+        self.length_sum += u64::from(out.episode_length[e]);
+    }
+
     /// Adds another rollout's episodes.
     pub fn merge(&mut self, other: &EpisodeStats) {
         self.count += other.count;
@@ -163,6 +172,12 @@ impl Rollout {
     }
 }
 
+/// The action-sampling stream of a worker (or an evaluation) seeded with `seed`: a different
+/// stream from the envs' own seeds.
+pub fn action_rng(seed: u64) -> Xoshiro256PlusPlus {
+    Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_0fac_7105)
+}
+
 /// A batch of envs with its current state, stepping with whatever policy it is handed.
 #[derive(Debug)]
 pub struct RolloutWorker {
@@ -195,8 +210,7 @@ impl RolloutWorker {
         Ok(RolloutWorker {
             env,
             out,
-            // A different stream from the envs' own seeds.
-            rng: Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_0fac_7105),
+            rng: action_rng(seed),
             actions: vec![0; num_envs * n],
             log_probs: vec![0.0; num_envs * n],
         })
@@ -270,12 +284,7 @@ impl RolloutWorker {
                 if out.done(e) {
                     rollout.terminal_global_state[(row + e) * g..(row + e + 1) * g]
                         .copy_from_slice(&out.terminal_global_state[e * g..(e + 1) * g]);
-                    let stats = &mut rollout.episodes;
-                    stats.count += 1;
-                    stats.return_sum += f64::from(out.episode_return[e]);
-                    stats.successes += u64::from(out.success[e]);
-                    stats.collision_steps += u64::from(out.episode_collisions[e]);
-                    stats.length_sum += u64::from(out.episode_length[e]);
+                    rollout.episodes.add_ended(out, e);
                 }
             }
         }

@@ -9,8 +9,6 @@ use pegmarl_core::env::{make_vec_env_with, scenario_spec};
 use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_core::rollout::EpisodeStats;
 use pegmarl_nn::Mlp;
-use rand::SeedableRng;
-use rand_xoshiro::Xoshiro256PlusPlus;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `pegmarl eval`.
@@ -140,7 +138,7 @@ pub fn evaluate(
     let mut out = vec_env.new_output();
     vec_env.reset(&mut out)?;
     // The stream a RolloutWorker of this seed samples actions from.
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_0fac_7105);
+    let mut rng = pegmarl_core::rollout::action_rng(seed);
     let n = vec_env.spec().num_agents;
     let mut actions = vec![0u8; num_envs * n];
     let mut log_probs = vec![0.0f32; num_envs * n];
@@ -158,11 +156,7 @@ pub fn evaluate(
                 continue;
             }
             *left -= 1;
-            stats.count += 1;
-            stats.return_sum += f64::from(out.episode_return[e]);
-            stats.successes += u64::from(out.success[e]);
-            stats.collision_steps += u64::from(out.episode_collisions[e]);
-            stats.length_sum += u64::from(out.episode_length[e]);
+            stats.add_ended(&out, e);
         }
     }
     Ok(stats)
@@ -172,6 +166,8 @@ pub fn evaluate(
 mod tests {
     use super::*;
     use pegmarl_nn::{Activation, MlpSpec};
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
 
     fn random_policies(scenario: &str) -> PolicySet {
         let spec = scenario_spec(scenario).unwrap();
