@@ -129,11 +129,8 @@ pub fn evaluate(
     if episodes == 0 {
         return Ok(stats);
     }
-    let num_envs = episodes.min(MAX_ENVS);
-    let mut quota: Vec<u64> = (0..num_envs)
-        .map(|e| episodes / num_envs + u64::from(e < episodes % num_envs))
-        .collect();
-    let num_envs = num_envs as usize;
+    let num_envs = episodes.min(MAX_ENVS) as usize;
+    let mut quota = pegmarl_core::env::episode_quotas(episodes as usize, num_envs);
     let mut vec_env = make_vec_env_with(scenario, env, num_envs, seed)?;
     let mut out = vec_env.new_output();
     vec_env.reset(&mut out)?;

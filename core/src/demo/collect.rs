@@ -209,9 +209,7 @@ fn record(
     env.reset(&mut out)?;
     // A stream of its own: action randomness must not be correlated with the envs' draws.
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(plan.seed ^ 0xD3E0_5C01_1EC7);
-    let mut quota: Vec<usize> = (0..num_envs)
-        .map(|e| plan.episodes / num_envs + usize::from(e < plan.episodes % num_envs))
-        .collect();
+    let mut quota = crate::env::episode_quotas(plan.episodes, num_envs);
     let mut buffers: Vec<EpisodeBuffer> = (0..num_envs).map(|_| EpisodeBuffer::default()).collect();
     let mut actions = vec![0u8; num_envs];
     let mut recorded = 0;

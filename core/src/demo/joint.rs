@@ -57,9 +57,7 @@ pub fn collect_joint(
     let mut out = env.new_output();
     env.reset(&mut out)?;
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x101E_7DE3_0000);
-    let mut quota: Vec<usize> = (0..num_envs)
-        .map(|e| episodes / num_envs + usize::from(e < episodes % num_envs))
-        .collect();
+    let mut quota = crate::env::episode_quotas(episodes, num_envs);
     // Per env and agent: the rows of the episode in progress.
     let mut buffers: Vec<AgentDemos> = (0..num_envs * n)
         .map(|k| AgentDemos::new(&spec.name, (k % n) as u32, o, spec.num_actions as u32, ""))

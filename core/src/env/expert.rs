@@ -275,11 +275,7 @@ pub fn evaluate_independent_experts(
     let mut out = env.new_output();
     env.reset(&mut out)?;
     let mut actions = vec![0u8; num_envs * spec.num_agents];
-    // Each env plays a quota fixed in advance. Counting the first `episodes` completions instead
-    // would under-count long (failing) episodes, still running when the count is reached.
-    let mut quota: Vec<usize> = (0..num_envs)
-        .map(|e| episodes / num_envs + usize::from(e < episodes % num_envs))
-        .collect();
+    let mut quota = super::vec::episode_quotas(episodes, num_envs);
     let (mut done, mut collided, mut lava, mut timeout, mut success) = (0usize, 0, 0, 0, 0);
     let (mut ret_sum, mut coll_sum) = (0.0f64, 0.0f64);
     while done < episodes {

@@ -56,4 +56,4 @@ pub use registry::{
     make_vec_env, make_vec_env_with, scenario_names, scenario_spec, scenario_spec_with,
 };
 pub use spec::{EnvError, ScenarioKind, ScenarioSpec};
-pub use vec::{Snapshot, VecEnv};
+pub use vec::{Snapshot, VecEnv, episode_quotas};

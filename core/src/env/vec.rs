@@ -282,6 +282,16 @@ impl VecEnv {
     }
 }
 
+/// How many episodes each of `num_envs` envs plays so that together they play `episodes`: an
+/// even split, the first `episodes % num_envs` envs one more. Fixed in advance, so long
+/// (failing) episodes are not under-counted, as counting the first `episodes` completions would.
+pub fn episode_quotas(episodes: usize, num_envs: usize) -> Vec<usize> {
+    let num_envs = num_envs.max(1);
+    (0..num_envs)
+        .map(|e| episodes / num_envs + usize::from(e < episodes % num_envs))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
