@@ -6,9 +6,20 @@ use crate::error::ServiceError;
 use pegmarl_core::demo::{AgentDemos, DemoError, read_agent};
 use std::path::{Component, Path, PathBuf};
 
+/// A request's `path` resolved inside the demonstrations root.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ResolvedPath {
+    /// The path as the client sent it (what answers name).
+    pub requested: String,
+    /// The root, canonical.
+    pub root: PathBuf,
+    /// The set's directory, canonical, inside `root`.
+    pub dir: PathBuf,
+}
+
 /// Resolves a request's `path` against `root`: relative, no `..`, and (after following links)
 /// still inside the root; `Err` says which rule failed, in the client's terms.
-pub fn resolve(root: Option<&Path>, requested: &str) -> Result<PathBuf, ServiceError> {
+pub fn resolve(root: Option<&Path>, requested: &str) -> Result<ResolvedPath, ServiceError> {
     let root = root.ok_or(ServiceError::PathLoadsOff)?;
     let refuse = |reason: &str| ServiceError::PathRefused {
         path: requested.to_owned(),
@@ -38,31 +49,21 @@ pub fn resolve(root: Option<&Path>, requested: &str) -> Result<PathBuf, ServiceE
     if !target.starts_with(&canonical_root) {
         return Err(refuse("leaves the demonstrations root (through a link)"));
     }
-    Ok(target)
+    Ok(ResolvedPath {
+        requested: requested.to_owned(),
+        root: canonical_root,
+        dir: target,
+    })
 }
 
-/// Reads agent `agent` of the set at `dir` (resolved by [`resolve`] under `root`); a failure
-/// names files relative to the root.
-pub fn read(
-    root: &Path,
-    requested: &str,
-    dir: &Path,
-    agent: u32,
-) -> Result<AgentDemos, ServiceError> {
-    read_agent(dir, agent).map_err(|e| {
-        let missing = matches!(e, DemoError::Io { .. });
-        let mut reason = e.to_string();
-        for prefix in [root.canonicalize().ok(), Some(root.to_path_buf())]
-            .into_iter()
-            .flatten()
-        {
-            reason = reason.replace(&format!("{}/", prefix.display()), "");
-        }
-        ServiceError::PathUnreadable {
-            path: requested.to_owned(),
-            reason,
-            missing,
-        }
+/// Reads agent `agent` of a resolved set; a failure names files relative to the root.
+pub fn read(path: &ResolvedPath, agent: u32) -> Result<AgentDemos, ServiceError> {
+    read_agent(&path.dir, agent).map_err(|e| ServiceError::PathUnreadable {
+        path: path.requested.clone(),
+        reason: e
+            .to_string()
+            .replace(&format!("{}/", path.root.display()), ""),
+        missing: matches!(e, DemoError::Io { .. }),
     })
 }
 
@@ -80,7 +81,7 @@ mod tests {
             Err(ServiceError::PathLoadsOff)
         ));
         let ok = resolve(Some(root.path()), "sets/a").unwrap();
-        assert!(ok.ends_with("sets/a"));
+        assert!(ok.dir.ends_with("sets/a") && ok.dir.starts_with(&ok.root));
         for bad in ["", "/etc", "../x", "sets/../sets/a", "./sets/a"] {
             let e = resolve(Some(root.path()), bad).unwrap_err();
             assert!(matches!(e, ServiceError::PathRefused { .. }), "{bad}: {e}");
@@ -107,7 +108,9 @@ mod tests {
         let root = tempfile::tempdir().unwrap();
         let dir = root.path().join("empty");
         std::fs::create_dir_all(&dir).unwrap();
-        let e = read(root.path(), "empty", &dir.canonicalize().unwrap(), 0).unwrap_err();
+        let resolved = resolve(Some(root.path()), "empty").unwrap();
+        assert_eq!(resolved.dir, dir.canonicalize().unwrap());
+        let e = read(&resolved, 0).unwrap_err();
         let text = e.to_string();
         assert!(text.starts_with("path `empty`: "), "{text}");
         assert!(!text.contains(&*root.path().to_string_lossy()), "{text}");

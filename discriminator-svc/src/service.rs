@@ -512,15 +512,11 @@ impl Discriminator {
         layout: AgentLayout,
         path: String,
     ) -> Result<AgentDemos, ServiceError> {
-        let root = self.inner.settings.service.demos_root.clone();
-        let dir = demos_root::resolve(root.as_deref(), &path)?;
-        let requested = path.clone();
-        let demos = tokio::task::spawn_blocking(move || {
-            let root = root.expect("resolve refuses path loads without a root");
-            demos_root::read(&root, &requested, &dir, agent as u32)
-        })
-        .await
-        .map_err(|e| ServiceError::Internal(format!("demonstration reader: {e}")))??;
+        let root = self.inner.settings.service.demos_root.as_deref();
+        let resolved = demos_root::resolve(root, &path)?;
+        let demos = tokio::task::spawn_blocking(move || demos_root::read(&resolved, agent as u32))
+            .await
+            .map_err(|e| ServiceError::Internal(format!("demonstration reader: {e}")))??;
         if demos.personal_dim != layout.personal_dim
             || demos.num_actions as usize != layout.num_actions
         {
