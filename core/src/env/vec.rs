@@ -230,11 +230,8 @@ impl VecEnv {
         state: SmaxState,
         out: &mut StepOutput,
     ) -> Result<(), EnvError> {
-        out.check(&self.spec, self.num_envs)?;
+        self.check_placement(env, out)?;
         let invalid = |reason: String| EnvError::InvalidPlacement { env, reason };
-        if env >= self.num_envs {
-            return Err(invalid(format!("the batch has {} envs", self.num_envs)));
-        }
         match &mut self.batch {
             Batch::Smax(b) => {
                 b.start_at(env, state, out);
@@ -245,6 +242,18 @@ impl VecEnv {
                 self.spec.name
             ))),
         }
+    }
+
+    /// That `out` fits this batch and `env` is one of its envs, before a placement.
+    fn check_placement(&self, env: usize, out: &StepOutput) -> Result<(), EnvError> {
+        out.check(&self.spec, self.num_envs)?;
+        if env >= self.num_envs {
+            return Err(EnvError::InvalidPlacement {
+                env,
+                reason: format!("the batch has {} envs", self.num_envs),
+            });
+        }
+        Ok(())
     }
 
     /// The gridworld map, if this is a gridworld.
@@ -263,11 +272,8 @@ impl VecEnv {
         positions: &[(usize, usize)],
         out: &mut StepOutput,
     ) -> Result<(), EnvError> {
-        out.check(&self.spec, self.num_envs)?;
+        self.check_placement(env, out)?;
         let invalid = |reason: String| EnvError::InvalidPlacement { env, reason };
-        if env >= self.num_envs {
-            return Err(invalid(format!("the batch has {} envs", self.num_envs)));
-        }
         match &mut self.batch {
             Batch::Grid(b) => {
                 b.place_agents(env, positions).map_err(invalid)?;
