@@ -154,7 +154,7 @@ impl<'a> ActorLoop<'a> {
             .expect("weights loaded before collect");
         self.worker
             .collect(policies, ActionSelection::Sample, &mut self.rollout)?;
-        rollout_chunk::write_payload(&self.rollout, self.worker.current_obs(), &mut self.payload)?;
+        rollout_chunk::write_payload(&self.rollout, &mut self.payload)?;
         Ok(())
     }
 

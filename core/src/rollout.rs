@@ -50,6 +50,10 @@ pub struct Rollout {
     pub personal: Vec<f32>,
     /// Personal state `s_i'` after each step (before auto-reset), `T·E·N·P`.
     pub next_personal: Vec<f32>,
+    /// Each agent's observation `o_i'` after each step (before auto-reset: where an episode
+    /// ended, the observation it reached), `T·E·N·O` — the next state of joint-view
+    /// discriminators.
+    pub next_obs: Vec<f32>,
     /// Global state reached where an episode ended (`T·E·G`; meaningful only at those rows) —
     /// bootstraps truncated episodes.
     pub terminal_global_state: Vec<f32>,
@@ -156,6 +160,7 @@ impl Rollout {
         self.truncated.resize(rows, false);
         self.personal.resize(rows * n * p, 0.0);
         self.next_personal.resize(rows * n * p, 0.0);
+        self.next_obs.resize(rows * n * o, 0.0);
         self.terminal_global_state.resize(rows * g, 0.0);
         self.bootstrap_global_state.resize(num_envs * g, 0.0);
         self.episodes = EpisodeStats::default();
@@ -226,12 +231,6 @@ impl RolloutWorker {
         self.env.num_envs()
     }
 
-    /// Every agent's current observation (`E·N·O`): after [`Self::collect`], the observation
-    /// after the rollout's last step.
-    pub fn current_obs(&self) -> &[f32] {
-        &self.out.obs
-    }
-
     /// Steps every env `rollout.steps` times (the rollout must be shaped for this worker) and
     /// records the transitions. Episodes continue across calls.
     pub fn collect(
@@ -280,8 +279,11 @@ impl RolloutWorker {
             rollout.truncated[row..row + e_count].copy_from_slice(&out.truncated);
             rollout.next_personal[row * n * p..(row + e_count) * n * p]
                 .copy_from_slice(&out.next_personal);
+            rollout.next_obs[row * n * o..(row + e_count) * n * o].copy_from_slice(&out.obs);
             for e in 0..e_count {
                 if out.done(e) {
+                    rollout.next_obs[(row + e) * n * o..(row + e + 1) * n * o]
+                        .copy_from_slice(&out.terminal_obs[e * n * o..(e + 1) * n * o]);
                     rollout.terminal_global_state[(row + e) * g..(row + e + 1) * g]
                         .copy_from_slice(&out.terminal_global_state[e * g..(e + 1) * g]);
                     rollout.episodes.add_ended(out, e);
@@ -332,6 +334,9 @@ mod tests {
                 let next = (t + 1) * e_count + e;
                 let s_next = &rollout.next_personal[i * n * p..(i + 1) * n * p];
                 let s_then = &rollout.personal[next * n * p..(next + 1) * n * p];
+                let o = spec.obs_dim;
+                let o_next = &rollout.next_obs[i * n * o..(i + 1) * n * o];
+                let o_then = &rollout.obs[next * n * o..(next + 1) * n * o];
                 if rollout.done(i) {
                     ended += 1;
                 } else {
@@ -339,8 +344,23 @@ mod tests {
                         s_next, s_then,
                         "row {i}: s' of a step is the s of the next one"
                     );
+                    assert_eq!(
+                        o_next, o_then,
+                        "row {i}: o' of a step is the o of the next one"
+                    );
                 }
             }
+        }
+        // At every row, ended episodes included, each agent's o' holds its s' where the
+        // scenario declares the personal state (the observation reached, not the reset one).
+        let o = spec.obs_dim;
+        for k in 0..rollout.rows() * n {
+            let range = spec.personal_range(k % n);
+            assert_eq!(
+                &rollout.next_obs[k * o..(k + 1) * o][range],
+                &rollout.next_personal[k * p..(k + 1) * p],
+                "agent row {k}"
+            );
         }
         // 150 steps with a 100-step limit: every env ended at least one episode.
         assert!(ended >= e_count, "ended = {ended}");

@@ -15,7 +15,8 @@ use crate::reward::{RewardParams, ShapedRows, eta_at, shape_batch};
 use crate::settings::ServiceSettings;
 use crate::state::{Snapshot, SnapshotCell, Training};
 use crate::validate::{self, CheckedShaped, Limits};
-use pegmarl_core::demo::{AgentDemos, DemoSet, with_goal_holds};
+use pegmarl_core::config::StateViewSetting;
+use pegmarl_core::demo::{AgentDemos, DemoSet, DemoView, with_goal_holds};
 use pegmarl_core::mode::{Mode, RewardForm};
 use pegmarl_proto::discriminator::v1 as pb;
 use rand::SeedableRng;
@@ -48,6 +49,8 @@ fn derived_rng(seed: u64, stream: u64, k: u64, agent: u64) -> Xoshiro256PlusPlus
 struct Inner {
     settings: ServiceSettings,
     layouts: Vec<AgentLayout>,
+    /// Each agent's state view, from its demonstration set (kept by every later load).
+    views: Vec<DemoView>,
     limits: Limits,
     snapshot: SnapshotCell,
     training: Arc<tokio::sync::Mutex<Training>>,
@@ -94,8 +97,31 @@ fn check_demos(settings: &ServiceSettings, demos: &DemoSet) -> Result<(), Servic
                 d.agent
             )));
         }
+        check_view(
+            settings.discriminator.view,
+            d.view,
+            &format!("agent {}", d.agent),
+        )?;
     }
-    Ok(())
+    pegmarl_core::demo::inspect::check_dims(demos)
+        .map_err(|e| ServiceError::Mismatch(e.to_string()))
+}
+
+/// Refuses demonstrations of a view other than the one `discriminator.view` insists on.
+fn check_view(setting: StateViewSetting, view: DemoView, whose: &str) -> Result<(), ServiceError> {
+    let wanted = match setting {
+        StateViewSetting::Auto => return Ok(()),
+        StateViewSetting::Personal => DemoView::Personal,
+        StateViewSetting::Observation => DemoView::Observation,
+    };
+    if view == wanted {
+        return Ok(());
+    }
+    Err(ServiceError::Mismatch(format!(
+        "{whose}'s demonstrations are in the `{}` view, discriminator.view = \"{}\"",
+        view.as_str(),
+        setting.as_str()
+    )))
 }
 
 /// `demos` with `discriminator.goal_hold_steps` "stay on the goal" rows after each episode that
@@ -132,6 +158,7 @@ impl Discriminator {
                 encoding: InputEncoding::of(&settings.discriminator),
             })
             .collect();
+        let views: Vec<DemoView> = demos.agents.iter().map(|d| d.view).collect();
         let restored = match &settings.service.checkpoint_dir {
             Some(dir) => persist::read_if_present(dir, &settings, &layouts)?,
             None => None,
@@ -179,6 +206,7 @@ impl Discriminator {
                     max_rows: settings.service.max_rows_per_request as usize,
                 },
                 layouts,
+                views,
                 snapshot,
                 training: Arc::new(tokio::sync::Mutex::new(training)),
                 scorers: Mutex::new(Vec::new()),
@@ -282,6 +310,7 @@ impl Discriminator {
                     num_actions: l.num_actions as u32,
                     demo_rows: c.rows,
                     demo_episodes: c.episodes,
+                    view: proto_view(self.inner.views[i]) as i32,
                 })
                 .collect(),
             scenario: s.scenario.clone(),
@@ -517,6 +546,18 @@ impl Discriminator {
         let demos = tokio::task::spawn_blocking(move || demos_root::read(&resolved, agent as u32))
             .await
             .map_err(|e| ServiceError::Internal(format!("demonstration reader: {e}")))??;
+        let view = self.inner.views[agent];
+        if demos.view != view {
+            return Err(ServiceError::invalid(
+                "path",
+                None,
+                format!(
+                    "agent {agent} of {path} is in the `{}` view; the service's agent {agent} takes `{}` states",
+                    demos.view.as_str(),
+                    view.as_str()
+                ),
+            ));
+        }
         if demos.personal_dim != layout.personal_dim
             || demos.num_actions as usize != layout.num_actions
         {
@@ -556,6 +597,7 @@ impl Discriminator {
             layout.num_actions as u32,
             "inline",
         );
+        d.view = self.inner.views[agent];
         d.states = batch.states;
         d.actions = batch.actions;
         d.next_states = batch.next_states;
@@ -580,6 +622,14 @@ fn proto_stats(agent: usize, rows: usize, s: &UpdateStats) -> pb::AgentUpdateSta
         gradient_steps: s.gradient_steps,
         behavior_gradient_penalty: s.behavior.gradient_penalty,
         transition_gradient_penalty: s.transition.gradient_penalty,
+    }
+}
+
+/// The wire form of a state view.
+pub fn proto_view(v: DemoView) -> pb::StateView {
+    match v {
+        DemoView::Personal => pb::StateView::Personal,
+        DemoView::Observation => pb::StateView::Observation,
     }
 }
 

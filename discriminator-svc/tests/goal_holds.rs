@@ -40,12 +40,17 @@ fn a_scenario_without_a_stay_action_refuses_goal_holds() {
     let mut s = settings();
     s.scenario = "coopnav-wall".into();
     s.discriminator.goal_hold_steps = 3;
-    let mut agent = AgentDemos::new("coopnav-wall", 0, 8, 5, "test");
-    agent.push_step(&[0.0; 8], 0, &[0.0; 8], 1.0, true);
+    let agents = (0..2)
+        .map(|i| {
+            let mut agent = AgentDemos::new("coopnav-wall", i, 8, 5, "test");
+            agent.push_step(&[0.0; 8], 0, &[0.0; 8], 1.0, true);
+            agent
+        })
+        .collect();
     let set = DemoSet {
         scenario: "coopnav-wall".into(),
         source: "test".into(),
-        agents: vec![agent],
+        agents,
     };
     let err = Discriminator::new(s, set).unwrap_err();
     assert!(matches!(err, ServiceError::Mismatch(_)), "{err}");

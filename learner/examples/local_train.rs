@@ -27,8 +27,14 @@ async fn main() -> anyhow::Result<()> {
         tokio::spawn(serve(d, listener, std::future::pending()));
         let spec = pegmarl_core::env::scenario_spec(&scenario)?;
         Some(
-            DiscriminatorClient::connect(&format!("http://{addr}"), &config.service, &spec, mode)
-                .await?,
+            DiscriminatorClient::connect(
+                &format!("http://{addr}"),
+                &config.service,
+                &spec,
+                mode,
+                config.discriminator.view,
+            )
+            .await?,
         )
     } else {
         None

@@ -4,7 +4,8 @@
 //! the service's row limit).
 
 use crate::mappo::TrainRewards;
-use pegmarl_core::config::{MAX_MESSAGE_LIMIT, ServiceConfig};
+use pegmarl_core::config::{MAX_MESSAGE_LIMIT, ServiceConfig, StateViewSetting};
+use pegmarl_core::demo::DemoView;
 use pegmarl_core::env::ScenarioSpec;
 use pegmarl_core::mode::Mode;
 use pegmarl_core::rollout::Rollout;
@@ -92,6 +93,11 @@ pub struct DiscriminatorClient {
     /// The run's agents and mode, checked against `Info` at connect and after every reconnect.
     spec: ScenarioSpec,
     mode: Mode,
+    /// `discriminator.view`: the state view the run insists on, or `auto`.
+    view_setting: StateViewSetting,
+    /// Each agent's state view, as the service's `Info` declares it (from its demonstrations):
+    /// which of a rollout's states the requests carry.
+    views: Vec<DemoView>,
     reconnect: Reconnect,
 }
 
@@ -120,12 +126,15 @@ fn is_transient(status: &tonic::Status) -> bool {
 
 impl DiscriminatorClient {
     /// Connects, asks `Info` and checks that the service serves `mode` for the agents of `spec`
-    /// (agent count, personal dims, action counts), so a mismatch fails at start.
+    /// (agent count, state views and their dims, action counts), so a mismatch fails at start.
+    /// The state view of each agent is the one its demonstrations declare; `view` (the run's
+    /// `discriminator.view`) may insist on one, and a service with another is refused.
     pub async fn connect(
         endpoint: &str,
         service: &ServiceConfig,
         spec: &ScenarioSpec,
         mode: Mode,
+        view: StateViewSetting,
     ) -> Result<Self, ShapingError> {
         let connect_error = |message: String| ShapingError::Connect {
             endpoint: endpoint.to_owned(),
@@ -145,7 +154,8 @@ impl DiscriminatorClient {
             .transpose()?;
         // The service's own limit for these agents (the same rule, unless set); `verify` then
         // takes the one the service reports.
-        let max_message_bytes = service.message_limit(spec.num_agents, spec.personal_dim);
+        let max_message_bytes =
+            service.message_limit(spec.num_agents, spec.personal_dim.max(spec.obs_dim));
         let channel = pegmarl_proto::tls::client_endpoint(
             endpoint,
             "service.tls",
@@ -167,9 +177,13 @@ impl DiscriminatorClient {
             info: pb::InfoResponse::default(),
             spec: spec.clone(),
             mode,
+            view_setting: view,
+            views: Vec::new(),
             reconnect: Reconnect::default(),
         };
         this.verify().await?;
+        let views: Vec<&str> = this.views.iter().map(|v| v.as_str()).collect();
+        tracing::info!(endpoint, views = ?views, "discriminator state views, from the demonstration set");
         Ok(this)
     }
 
@@ -177,7 +191,7 @@ impl DiscriminatorClient {
     /// count, personal dims, action counts); takes its row limit.
     async fn verify(&mut self) -> Result<(), ShapingError> {
         let info = self.call_info().await?;
-        check_info(&info, &self.spec, self.mode)?;
+        self.views = check_info(&info, &self.spec, self.mode, self.view_setting)?;
         self.max_rows = info.max_rows_per_request.max(1) as usize;
         let limit = usize::try_from(info.max_message_bytes)
             .unwrap_or(MAX_MESSAGE_LIMIT)
@@ -305,7 +319,9 @@ impl DiscriminatorClient {
         rollouts: &[&Rollout],
     ) -> Result<(TrainRewards, DiscriminatorStats), ShapingError> {
         let n = rollouts.first().map_or(0, |r| r.num_agents);
-        let batches: Vec<pb::TransitionBatch> = (0..n).map(|a| agent_batch(rollouts, a)).collect();
+        let batches: Vec<pb::TransitionBatch> = (0..n)
+            .map(|a| agent_batch(rollouts, a, self.views[a]))
+            .collect();
         let mut stats = DiscriminatorStats::default();
         self.update(&batches, &mut stats).await?;
         // The team reward is every agent's environment reward.
@@ -481,12 +497,14 @@ fn per_rollout(shaped: &[Vec<f32>], rollouts: &[&Rollout]) -> TrainRewards {
     rewards
 }
 
-/// Checks the service's `Info` against the learner's scenario and mode.
+/// Checks the service's `Info` against the learner's scenario, mode and view setting; returns
+/// each agent's state view.
 fn check_info(
     info: &pb::InfoResponse,
     spec: &ScenarioSpec,
     mode: Mode,
-) -> Result<(), ShapingError> {
+    view_setting: StateViewSetting,
+) -> Result<Vec<DemoView>, ShapingError> {
     let service_mode = pb::Mode::try_from(info.mode).unwrap_or(pb::Mode::Unspecified);
     let expected_mode = match mode {
         Mode::Mappo => pb::Mode::Mappo,
@@ -508,28 +526,83 @@ fn check_info(
             spec.num_agents
         )));
     }
-    for a in &info.agents {
-        if a.personal_dim as usize != spec.personal_dim {
-            return Err(ShapingError::Mismatch(format!(
-                "agent {}: demonstrations have personal_dim {}, scenario `{}` has {}",
-                a.agent, a.personal_dim, spec.name, spec.personal_dim
-            )));
-        }
-        if a.num_actions as usize != spec.num_actions {
-            return Err(ShapingError::Mismatch(format!(
-                "agent {}: demonstrations have {} actions, scenario `{}` has {}",
-                a.agent, a.num_actions, spec.name, spec.num_actions
-            )));
-        }
-    }
-    Ok(())
+    info.agents
+        .iter()
+        .map(|a| check_agent_info(a, spec, view_setting))
+        .collect()
 }
 
-/// Agent `agent`'s `(s_i, a_i, s_i')` rows of every rollout, in rollout order: what the learner
-/// sends the service for that agent.
-pub fn agent_batch(rollouts: &[&Rollout], agent: usize) -> pb::TransitionBatch {
+/// One agent of `Info`: its view (what `view_setting` accepts), the state length that view has
+/// in `spec`, and the action count.
+fn check_agent_info(
+    a: &pb::AgentInfo,
+    spec: &ScenarioSpec,
+    view_setting: StateViewSetting,
+) -> Result<DemoView, ShapingError> {
+    let view = match pb::StateView::try_from(a.view) {
+        Ok(pb::StateView::Observation) => DemoView::Observation,
+        Ok(pb::StateView::Personal | pb::StateView::Unspecified) => DemoView::Personal,
+        Err(_) => {
+            return Err(ShapingError::Mismatch(format!(
+                "agent {}: the service declares an unknown state view {}",
+                a.agent, a.view
+            )));
+        }
+    };
+    let insisted = match view_setting {
+        StateViewSetting::Auto => None,
+        StateViewSetting::Personal => Some(DemoView::Personal),
+        StateViewSetting::Observation => Some(DemoView::Observation),
+    };
+    if let Some(wanted) = insisted.filter(|&w| w != view) {
+        return Err(ShapingError::Mismatch(format!(
+            "agent {}: the service's demonstrations are in the `{}` view ({} states), the learner takes `{}` states (discriminator.view = \"{}\"); set discriminator.view = \"auto\" or \"{}\", or load a {} demonstration set",
+            a.agent,
+            view.as_str(),
+            if view == DemoView::Observation {
+                "joint"
+            } else {
+                "personalized"
+            },
+            wanted.as_str(),
+            view_setting.as_str(),
+            view.as_str(),
+            if wanted == DemoView::Observation {
+                "joint"
+            } else {
+                "personalized"
+            },
+        )));
+    }
+    let dim = view.state_dim(spec);
+    if a.personal_dim as usize != dim {
+        return Err(ShapingError::Mismatch(format!(
+            "agent {}: demonstrations have {}-view states of {} dims, scenario `{}` has {dim}",
+            a.agent,
+            view.as_str(),
+            a.personal_dim,
+            spec.name
+        )));
+    }
+    if a.num_actions as usize != spec.num_actions {
+        return Err(ShapingError::Mismatch(format!(
+            "agent {}: demonstrations have {} actions, scenario `{}` has {}",
+            a.agent, a.num_actions, spec.name, spec.num_actions
+        )));
+    }
+    Ok(view)
+}
+
+/// Agent `agent`'s `(s_i, a_i, s_i')` rows of every rollout in `view` (personal states, or
+/// full observations for joint demonstrations), in rollout order: what the learner sends the
+/// service for that agent.
+pub fn agent_batch(rollouts: &[&Rollout], agent: usize, view: DemoView) -> pb::TransitionBatch {
     let rows: usize = rollouts.iter().map(|r| r.rows()).sum();
-    let p = rollouts.first().map_or(0, |r| r.personal_dim);
+    let dim = |r: &Rollout| match view {
+        DemoView::Personal => r.personal_dim,
+        DemoView::Observation => r.obs_dim,
+    };
+    let p = rollouts.first().map_or(0, |r| dim(r));
     let mut batch = pb::TransitionBatch {
         agent: agent as u32,
         states: Vec::with_capacity(rows * p),
@@ -538,14 +611,16 @@ pub fn agent_batch(rollouts: &[&Rollout], agent: usize) -> pb::TransitionBatch {
     };
     for r in rollouts {
         let n = r.num_agents;
+        let (states, next) = match view {
+            DemoView::Personal => (&r.personal, &r.next_personal),
+            DemoView::Observation => (&r.obs, &r.next_obs),
+        };
         for i in 0..r.rows() {
             let k = i * n + agent;
-            batch
-                .states
-                .extend_from_slice(&r.personal[k * p..(k + 1) * p]);
+            batch.states.extend_from_slice(&states[k * p..(k + 1) * p]);
             batch
                 .next_states
-                .extend_from_slice(&r.next_personal[k * p..(k + 1) * p]);
+                .extend_from_slice(&next[k * p..(k + 1) * p]);
             batch.actions.push(u32::from(r.actions[k]));
         }
     }
@@ -577,10 +652,15 @@ mod tests {
         let endpoint = first.endpoint();
         let addr = endpoint.trim_start_matches("http://").to_owned();
         let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
-        let mut client =
-            DiscriminatorClient::connect(&endpoint, &config.service, &spec, config.mode)
-                .await
-                .unwrap();
+        let mut client = DiscriminatorClient::connect(
+            &endpoint,
+            &config.service,
+            &spec,
+            config.mode,
+            Default::default(),
+        )
+        .await
+        .unwrap();
         first.stop().await;
 
         // The same run's service restarted on the address: accepted again.
@@ -613,7 +693,14 @@ mod tests {
                 token: token.map(str::to_owned),
                 ..ServiceConfig::default()
             };
-            DiscriminatorClient::connect(&endpoint, &service, &spec, config.mode).await
+            DiscriminatorClient::connect(
+                &endpoint,
+                &service,
+                &spec,
+                config.mode,
+                Default::default(),
+            )
+            .await
         };
         for token in [None, Some("wrong")] {
             match connect(token).await {
@@ -653,7 +740,8 @@ mod tests {
         let endpoint = service.endpoint();
         let spec = pegmarl_core::env::scenario_spec(&config.scenario).unwrap();
         let connect = async |service: &ServiceConfig| {
-            DiscriminatorClient::connect(&endpoint, service, &spec, config.mode).await
+            DiscriminatorClient::connect(&endpoint, service, &spec, config.mode, Default::default())
+                .await
         };
 
         // The run's own config: the self-signed certificate is what the learner trusts.

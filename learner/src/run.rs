@@ -75,12 +75,18 @@ pub async fn run_with_listener(
     let stop = Arc::new(AtomicBool::new(false));
     let client = match (&options.discriminator, config.mode.uses_discriminator()) {
         (Some(endpoint), true) => Some(
-            DiscriminatorClient::connect(endpoint, &config.service, &spec, config.mode)
-                .await?
-                .with_reconnect(
-                    Duration::from_millis(config.service.reconnect_timeout_ms),
-                    stop.clone(),
-                ),
+            DiscriminatorClient::connect(
+                endpoint,
+                &config.service,
+                &spec,
+                config.mode,
+                config.discriminator.view,
+            )
+            .await?
+            .with_reconnect(
+                Duration::from_millis(config.service.reconnect_timeout_ms),
+                stop.clone(),
+            ),
         ),
         _ => None,
     };

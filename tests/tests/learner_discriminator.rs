@@ -44,10 +44,15 @@ async fn update_and_shape_returns_a_reward_per_agent_and_row() {
     let service = start_service("lava-2", Mode::Pegmarl).await;
     let endpoint = service.endpoint();
     let spec = scenario_spec("lava-2").unwrap();
-    let mut client =
-        DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &spec, Mode::Pegmarl)
-            .await
-            .unwrap();
+    let mut client = DiscriminatorClient::connect(
+        &endpoint,
+        &ServiceConfig::default(),
+        &spec,
+        Mode::Pegmarl,
+        Default::default(),
+    )
+    .await
+    .unwrap();
     let (a, b) = (rollout("lava-2", 4, 50), rollout("lava-2", 2, 30));
     let (rewards, stats) = client.update_and_shape(&[&a, &b]).await.unwrap();
     assert_eq!(rewards.per_rollout.len(), 2);
@@ -84,7 +89,7 @@ async fn update_and_shape_returns_a_reward_per_agent_and_row() {
         .await
         .unwrap();
     for agent in 0..2 {
-        let batch = agent_batch(&[&a, &b], agent);
+        let batch = agent_batch(&[&a, &b], agent, pegmarl_core::demo::DemoView::Personal);
         let rows = batch.actions.len();
         let response = raw
             .shaped_reward(pb::ShapedRewardRequest {
@@ -111,27 +116,43 @@ async fn a_service_for_other_dimensions_or_mode_is_refused_at_connect() {
     let service = start_service("lava-2", Mode::Pegmarl).await;
     let endpoint = service.endpoint();
     let lava3 = scenario_spec("lava-3").unwrap();
-    let err =
-        DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &lava3, Mode::Pegmarl)
-            .await
-            .unwrap_err();
+    let err = DiscriminatorClient::connect(
+        &endpoint,
+        &ServiceConfig::default(),
+        &lava3,
+        Mode::Pegmarl,
+        Default::default(),
+    )
+    .await
+    .unwrap_err();
     assert!(
         matches!(&err, ShapingError::Mismatch(m) if m.contains("2 agents") && m.contains("lava-3")),
         "{err}"
     );
     let coop = scenario_spec("coopnav-wall").unwrap();
-    let err =
-        DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &coop, Mode::Pegmarl)
-            .await
-            .unwrap_err();
+    let err = DiscriminatorClient::connect(
+        &endpoint,
+        &ServiceConfig::default(),
+        &coop,
+        Mode::Pegmarl,
+        Default::default(),
+    )
+    .await
+    .unwrap_err();
     assert!(
-        matches!(&err, ShapingError::Mismatch(m) if m.contains("personal_dim")),
+        matches!(&err, ShapingError::Mismatch(m) if m.contains("personal-view states of 2 dims")),
         "{err}"
     );
     let lava2 = scenario_spec("lava-2").unwrap();
-    let err = DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &lava2, Mode::Dm2)
-        .await
-        .unwrap_err();
+    let err = DiscriminatorClient::connect(
+        &endpoint,
+        &ServiceConfig::default(),
+        &lava2,
+        Mode::Dm2,
+        Default::default(),
+    )
+    .await
+    .unwrap_err();
     assert!(
         matches!(&err, ShapingError::Mismatch(m) if m.contains("mode")),
         "{err}"
@@ -148,10 +169,15 @@ async fn an_unreachable_service_is_retried_until_the_timeout_or_a_stop() {
     let endpoint = service.endpoint();
     let spec = scenario_spec("lava-2").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
-    let client =
-        DiscriminatorClient::connect(&endpoint, &ServiceConfig::default(), &spec, Mode::Pegmarl)
-            .await
-            .unwrap();
+    let client = DiscriminatorClient::connect(
+        &endpoint,
+        &ServiceConfig::default(),
+        &spec,
+        Mode::Pegmarl,
+        Default::default(),
+    )
+    .await
+    .unwrap();
     service.stop().await;
     let r = rollout("lava-2", 2, 10);
 
@@ -172,4 +198,123 @@ async fn an_unreachable_service_is_retried_until_the_timeout_or_a_stop() {
     let err = stopping.update_and_shape(&[&r]).await.unwrap_err();
     assert!(matches!(err, ShapingError::Stopped), "{err}");
     assert_eq!(stopping.retries(), 1);
+}
+
+/// A joint lava-2 set (full observations, 4 dims) from two policies acting together.
+fn joint_set() -> pegmarl_core::demo::DemoSet {
+    let spec = scenario_spec("lava-2").unwrap();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+    let mlp = MlpSpec {
+        input: spec.obs_dim,
+        hidden: vec![8],
+        output: spec.num_actions,
+        activation: Activation::Tanh,
+    };
+    let mut policies = PolicySet::new(
+        (0..spec.num_agents)
+            .map(|_| Mlp::new(mlp.clone(), 1.0, 0.01, &mut rng))
+            .collect(),
+    );
+    pegmarl_core::demo::collect_joint(
+        "lava-2",
+        &mut policies,
+        ActionSelection::Sample,
+        4,
+        2,
+        4,
+        "joint co-trained test",
+    )
+    .unwrap()
+}
+
+/// The state view comes from the set's manifest, once at start: a joint set makes the learner
+/// send full observations (`o_i`, `o_i'`, the observation reached where an episode ended), a
+/// learner set to the personal view is refused naming both views, and a personalized set
+/// with `discriminator.view = "observation"` likewise.
+#[tokio::test]
+async fn the_state_view_is_the_sets_and_a_learner_insisting_on_another_is_refused() {
+    use pegmarl_core::config::StateViewSetting;
+    use pegmarl_core::demo::DemoView;
+    let config = RunConfig::preset("lava-2", Mode::Pegmarl);
+    let service = LocalService::start(
+        pegmarl_discriminator::settings::ServiceSettings::from_run_config(&config),
+        joint_set(),
+    )
+    .await;
+    let endpoint = service.endpoint();
+    let spec = scenario_spec("lava-2").unwrap();
+    let service_config = ServiceConfig::default();
+
+    // Refused at connect: the learner insists on personal states.
+    let err = DiscriminatorClient::connect(
+        &endpoint,
+        &service_config,
+        &spec,
+        Mode::Pegmarl,
+        StateViewSetting::Personal,
+    )
+    .await
+    .unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, ShapingError::Mismatch(_)), "{text}");
+    assert!(
+        text.contains("`observation` view")
+            && text.contains("discriminator.view = \"personal\"")
+            && text.contains("agent 0"),
+        "{text}"
+    );
+
+    // Auto (and observation) take the set's view: the service reports it, and the learner's
+    // requests carry observations, which the service accepts (4 values a row).
+    for setting in [StateViewSetting::Auto, StateViewSetting::Observation] {
+        let mut client =
+            DiscriminatorClient::connect(&endpoint, &service_config, &spec, Mode::Pegmarl, setting)
+                .await
+                .unwrap();
+        let r = rollout("lava-2", 4, 120);
+        let (shaped, stats) = client.update_and_shape(&[&r]).await.unwrap();
+        assert_eq!(shaped.per_rollout.len(), 1);
+        assert_eq!(shaped.per_rollout[0].len(), r.rows() * 2);
+        assert!(stats.model_version >= 1, "{stats:?}");
+    }
+    let mut raw = pb::discriminator_service_client::DiscriminatorServiceClient::connect(endpoint)
+        .await
+        .unwrap();
+    let info = raw.info(pb::InfoRequest {}).await.unwrap().into_inner();
+    for a in &info.agents {
+        assert_eq!(a.view, pb::StateView::Observation as i32);
+        assert_eq!(a.personal_dim as usize, spec.obs_dim);
+    }
+    // The batch of the observation view is o_i, o_i' of every row.
+    let r = rollout("lava-2", 2, 110);
+    let batch = agent_batch(&[&r], 1, DemoView::Observation);
+    let o = spec.obs_dim;
+    assert_eq!(batch.states.len(), r.rows() * o);
+    for i in 0..r.rows() {
+        let k = i * 2 + 1;
+        assert_eq!(batch.states[i * o..(i + 1) * o], r.obs[k * o..(k + 1) * o]);
+        assert_eq!(
+            batch.next_states[i * o..(i + 1) * o],
+            r.next_obs[k * o..(k + 1) * o]
+        );
+    }
+    service.stop().await;
+
+    // A personalized set with a learner insisting on observations: refused the other way.
+    let personal = start_service("lava-2", Mode::Pegmarl).await;
+    let err = DiscriminatorClient::connect(
+        &personal.endpoint(),
+        &service_config,
+        &spec,
+        Mode::Pegmarl,
+        StateViewSetting::Observation,
+    )
+    .await
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("`personal` view") && err.contains("discriminator.view = \"observation\""),
+        "{err}"
+    );
+    personal.stop().await;
 }

@@ -46,10 +46,8 @@ pub fn dims_of(rollout: &Rollout) -> ChunkDims {
 }
 
 /// Writes `rollout` into `payload` (resized to the layout's length) in wire order.
-/// `bootstrap_obs` (`E·N·O`) is the observation after the last step.
 pub fn write_payload(
     rollout: &Rollout,
-    bootstrap_obs: &[f32],
     payload: &mut Vec<f32>,
 ) -> Result<ChunkLayout, LayoutError> {
     let layout = ChunkLayout::new(dims_of(rollout))?;
@@ -81,7 +79,7 @@ pub fn write_payload(
     s.next_personal.copy_from_slice(&rollout.next_personal);
     s.bootstrap_global_state
         .copy_from_slice(&rollout.bootstrap_global_state);
-    s.bootstrap_obs.copy_from_slice(bootstrap_obs);
+    s.next_obs.copy_from_slice(&rollout.next_obs);
     Ok(layout)
 }
 
@@ -137,6 +135,7 @@ pub fn read_view(view: &ChunkView<'_>, rollout: &mut Rollout) {
     }
     copy(&mut rollout.personal, s.personal);
     copy(&mut rollout.next_personal, s.next_personal);
+    copy(&mut rollout.next_obs, s.next_obs);
     copy(&mut rollout.terminal_global_state, s.global_state);
     debug_assert_eq!(rollout.terminal_global_state.len(), rows * g);
     copy(
@@ -144,4 +143,67 @@ pub fn read_view(view: &ChunkView<'_>, rollout: &mut Rollout) {
         s.bootstrap_global_state,
     );
     rollout.episodes = EpisodeStats::default();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ChunkFlags, ChunkHeader, ExpectedChunks, run_id_hash};
+    use pegmarl_core::config::PpoConfig;
+    use pegmarl_core::policy::{ActionSelection, PolicySet};
+    use pegmarl_core::rollout::RolloutWorker;
+
+    /// A rollout with ended episodes (150 steps, 100-step limit) comes back from its chunk with
+    /// every section the learner uses, the observations before and after each step included;
+    /// only the critic's terminal global states, which the chunk does not carry, differ.
+    #[test]
+    fn rollout_round_trips_through_a_chunk_with_its_observations() {
+        let mut worker = RolloutWorker::new("lava-2", 3, 4).unwrap();
+        let spec = worker.spec().clone();
+        let mlp = PpoConfig::default().policy_spec(spec.obs_dim, spec.num_actions);
+        let weights = vec![0.0; spec.num_agents * mlp.num_params()];
+        let mut policies = PolicySet::from_weights(&mlp, spec.num_agents, &weights).unwrap();
+        let mut sent = Rollout::new(&spec, 3, 150);
+        worker
+            .collect(&mut policies, ActionSelection::Sample, &mut sent)
+            .unwrap();
+        assert!((0..sent.rows()).any(|i| sent.done(i)), "episodes ended");
+
+        let mut payload = Vec::new();
+        let layout = write_payload(&sent, &mut payload).unwrap();
+        let header = ChunkHeader::for_chunk(
+            run_id_hash("run"),
+            0,
+            0,
+            1,
+            ChunkFlags::END_OF_SHARE,
+            &layout,
+            EpisodeSummary::from(&sent.episodes),
+        );
+        let expected = ExpectedChunks {
+            run_id_hash: run_id_hash("run"),
+            dims: layout.dims(),
+            policy_versions: 1..=1,
+        };
+        let view = ChunkView::parse(&header, &payload, &expected).unwrap();
+        let mut received = Rollout::default();
+        read_view(&view, &mut received);
+
+        assert_eq!(received.obs, sent.obs);
+        assert_eq!(received.next_obs, sent.next_obs);
+        assert_eq!(received.personal, sent.personal);
+        assert_eq!(received.next_personal, sent.next_personal);
+        assert_eq!(received.actions, sent.actions);
+        assert_eq!(received.avail_actions, sent.avail_actions);
+        assert_eq!(received.log_probs, sent.log_probs);
+        assert_eq!(received.rewards, sent.rewards);
+        assert_eq!(received.terminated, sent.terminated);
+        assert_eq!(received.truncated, sent.truncated);
+        assert_eq!(received.global_state, sent.global_state);
+        assert_eq!(received.bootstrap_global_state, sent.bootstrap_global_state);
+        assert_eq!(
+            (received.steps, received.num_envs, received.obs_dim),
+            (sent.steps, sent.num_envs, sent.obs_dim)
+        );
+    }
 }

@@ -96,6 +96,35 @@ pub struct DiscriminatorConfig {
     /// as demonstrated. 0 = the sets as they are. Needs a scenario with a stay action
     /// (gridworlds). Default `0`; the gridworld presets use 3.
     pub goal_hold_steps: u32,
+    /// Which view of the environment the discriminators take: `auto` (the view the
+    /// demonstration set declares in its manifest — personal states for personalized sets, the
+    /// agent's full observation for joint sets), or `personal` / `observation` to insist on one
+    /// (a set of the other view is then refused at start, naming both). Default `auto`.
+    pub view: StateViewSetting,
+}
+
+/// `discriminator.view`: the state view a run's discriminators take.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StateViewSetting {
+    /// The view the demonstration set declares.
+    #[default]
+    Auto,
+    /// Personal states `s_i` only (personalized demonstrations).
+    Personal,
+    /// Full observations `o_i` only (joint demonstrations).
+    Observation,
+}
+
+impl StateViewSetting {
+    /// `auto`, `personal` or `observation`, as in config files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StateViewSetting::Auto => "auto",
+            StateViewSetting::Personal => "personal",
+            StateViewSetting::Observation => "observation",
+        }
+    }
 }
 
 /// How `s'` enters the transition discriminator `D_φ̄(s, a, ·)`.
@@ -129,6 +158,7 @@ impl Default for DiscriminatorConfig {
             transition_input: TransitionInput::NextState,
             state_scale: 1.0,
             goal_hold_steps: 0,
+            view: StateViewSetting::Auto,
         }
     }
 }

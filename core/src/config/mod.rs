@@ -19,7 +19,9 @@ mod valid;
 
 pub use actor::ActorConfig;
 pub use demos::{DemosConfig, SolveConfig, SuboptimalConfig};
-pub use discriminator::{DiscriminatorConfig, EtaSchedule, MAX_ETA, TransitionInput};
+pub use discriminator::{
+    DiscriminatorConfig, EtaSchedule, MAX_ETA, StateViewSetting, TransitionInput,
+};
 pub use env::{
     CoopNavConfig, CoopNavPersonalConfig, EnvConfig, PersonalTask, SmaxConfig, SmaxReward,
 };

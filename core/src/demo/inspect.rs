@@ -142,10 +142,7 @@ pub fn check_dims(set: &DemoSet) -> Result<(), InspectError> {
         )));
     }
     for d in &set.agents {
-        let expected = match d.view {
-            DemoView::Personal => spec.personal_dim,
-            DemoView::Observation => spec.obs_dim,
-        };
+        let expected = d.view.state_dim(&spec);
         if d.personal_dim != expected || d.num_actions as usize != spec.num_actions {
             return Err(mismatch(format!(
                 "agent {}: {} states of {} dims and {} actions, the scenario has {expected} and {}",

@@ -101,6 +101,15 @@ impl DemoView {
             DemoView::Observation => "observation",
         }
     }
+
+    /// Length of an agent's states in this view of `spec`: its personal dim, or its observation
+    /// length.
+    pub fn state_dim(self, spec: &crate::env::ScenarioSpec) -> usize {
+        match self {
+            DemoView::Personal => spec.personal_dim,
+            DemoView::Observation => spec.obs_dim,
+        }
+    }
 }
 
 /// Metadata of one agent's demonstrations (`agent<i>.meta.json`).

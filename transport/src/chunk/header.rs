@@ -8,7 +8,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const CHUNK_MAGIC: u32 = u32::from_le_bytes(*b"PMTC");
 
 /// Version of the header and section layout; bumped on any change to either.
-pub const CHUNK_LAYOUT_VERSION: u32 = 2;
+pub const CHUNK_LAYOUT_VERSION: u32 = 3;
 
 /// The header iceoryx2 carries next to the payload of every trajectory chunk.
 ///

@@ -118,8 +118,9 @@ pub enum Section {
     NextPersonal,
     /// Global state after the last step, for the GAE bootstrap, `[E][G]`.
     BootstrapGlobalState,
-    /// Observations after the last step, `[E][N][O]`.
-    BootstrapObs,
+    /// Each agent's observation `o_i'` after each step (before any reset: where an episode
+    /// ended, the observation it reached), `[T][E][N][O]`.
+    NextObs,
 }
 
 impl Section {
@@ -135,7 +136,7 @@ impl Section {
         Section::Personal,
         Section::NextPersonal,
         Section::BootstrapGlobalState,
-        Section::BootstrapObs,
+        Section::NextObs,
     ];
 
     /// The section's name in docs, logs and errors.
@@ -151,7 +152,7 @@ impl Section {
             Section::Personal => "personal",
             Section::NextPersonal => "next_personal",
             Section::BootstrapGlobalState => "bootstrap_global_state",
-            Section::BootstrapObs => "bootstrap_obs",
+            Section::NextObs => "next_obs",
         }
     }
 
@@ -256,7 +257,7 @@ impl ChunkLayout {
             ten.checked_mul(p)?,
             ten.checked_mul(p)?,
             e.checked_mul(g)?,
-            e.checked_mul(n)?.checked_mul(o)?,
+            ten.checked_mul(o)?,
         ])
     }
 
@@ -294,7 +295,7 @@ impl ChunkLayout {
             personal: s(Section::Personal),
             next_personal: s(Section::NextPersonal),
             bootstrap_global_state: s(Section::BootstrapGlobalState),
-            bootstrap_obs: s(Section::BootstrapObs),
+            next_obs: s(Section::NextObs),
         })
     }
 
@@ -322,7 +323,7 @@ impl ChunkLayout {
             personal,
             next_personal,
             bootstrap_global_state,
-            bootstrap_obs,
+            next_obs,
         ] = parts;
         Some(ChunkSectionsMut {
             global_state,
@@ -335,7 +336,7 @@ impl ChunkLayout {
             personal,
             next_personal,
             bootstrap_global_state,
-            bootstrap_obs,
+            next_obs,
         })
     }
 }
@@ -363,8 +364,8 @@ pub struct ChunkSections<'a> {
     pub next_personal: &'a [f32],
     /// `[E][G]`.
     pub bootstrap_global_state: &'a [f32],
-    /// `[E][N][O]`.
-    pub bootstrap_obs: &'a [f32],
+    /// `[T][E][N][O]`.
+    pub next_obs: &'a [f32],
 }
 
 impl<'a> ChunkSections<'a> {
@@ -381,7 +382,7 @@ impl<'a> ChunkSections<'a> {
             Section::Personal => self.personal,
             Section::NextPersonal => self.next_personal,
             Section::BootstrapGlobalState => self.bootstrap_global_state,
-            Section::BootstrapObs => self.bootstrap_obs,
+            Section::NextObs => self.next_obs,
         }
     }
 }
@@ -409,6 +410,6 @@ pub struct ChunkSectionsMut<'a> {
     pub next_personal: &'a mut [f32],
     /// `[E][G]`.
     pub bootstrap_global_state: &'a mut [f32],
-    /// `[E][N][O]`.
-    pub bootstrap_obs: &'a mut [f32],
+    /// `[T][E][N][O]`.
+    pub next_obs: &'a mut [f32],
 }

@@ -72,7 +72,9 @@ fn filled(layout: &ChunkLayout) -> Vec<f32> {
     for (i, v) in s.dones.iter_mut().enumerate() {
         *v = [Done::Running, Done::Terminated, Done::Truncated][i % 3].as_f32();
     }
-    s.bootstrap_obs.fill(9.0);
+    for (i, v) in s.next_obs.iter_mut().enumerate() {
+        *v = 9.0 + i as f32 * 1e-3;
+    }
     payload
 }
 
@@ -186,7 +188,7 @@ fn section_offsets_golden() {
     // E = 2, T = 3, N = 2, G = 4, O = 3, P = 2, A = 5 (hand-computed):
     // global 3*2*4 = 24, obs 3*2*2*3 = 36, avail_actions 3*2*2*5 = 60, actions 12,
     // log_probs 12, rewards 6, dones 6, personal 24, next_personal 24,
-    // bootstrap_global 2*4 = 8, bootstrap_obs 2*2*3 = 12.
+    // bootstrap_global 2*4 = 8, next_obs 36.
     let layout = ChunkLayout::new(ChunkDims {
         num_envs: 2,
         steps_per_env: 3,
@@ -211,18 +213,18 @@ fn section_offsets_golden() {
             156..180,
             180..204,
             204..212,
-            212..224
+            212..248
         ]
     );
-    assert_eq!(layout.total_len(), 224);
+    assert_eq!(layout.total_len(), 248);
 }
 
 #[test]
 fn lava4_benchmark_chunk_size() {
-    // 16 envs x 256 steps: per (t, e) 8 + 32 + 20 + 4 + 4 + 1 + 1 + 8 + 8 = 86 values, plus
-    // the bootstrap 16 * (8 + 32) = 640.
+    // 16 envs x 256 steps: per (t, e) 8 + 32 + 20 + 4 + 4 + 1 + 1 + 8 + 8 + 32 = 118 values,
+    // plus the bootstrap global state 16 * 8 = 128.
     let layout = ChunkLayout::new(lava4(16, 256)).unwrap();
-    assert_eq!(layout.total_len(), 86 * 16 * 256 + 640);
+    assert_eq!(layout.total_len(), 118 * 16 * 256 + 128);
 }
 
 #[test]
@@ -264,7 +266,10 @@ fn round_trip_through_sections() {
     let s = view.sections();
     assert_eq!(s.global_state.len(), 4 * 3 * 8);
     assert_eq!(s.global_state[5], 2.5);
-    assert_eq!(s.bootstrap_obs, &[9.0; 3 * 4 * 8][..]);
+    // next_obs is [T][E][N][O] = 4 * 3 * 4 * 8, the same shape as obs.
+    assert_eq!(s.next_obs.len(), s.obs.len());
+    assert_eq!(s.next_obs.len(), 4 * 3 * 4 * 8);
+    assert_eq!(s.next_obs[100], 9.0 + 100.0 * 1e-3);
     // Element (t = 1, e = 2, agent = 3) of the actions is index (1 * 3 + 2) * 4 + 3 = 23.
     assert_eq!(view.action(1, 2, 3), 23 % 5);
     assert_eq!(view.done(0, 1), Done::Terminated);
@@ -378,7 +383,7 @@ fn rejects_non_finite_naming_section_and_index() {
     for (section, bad) in [
         (Section::Rewards, f32::NAN),
         (Section::NextPersonal, f32::INFINITY),
-        (Section::BootstrapObs, f32::NEG_INFINITY),
+        (Section::NextObs, f32::NEG_INFINITY),
     ] {
         let r = rejection(|_| {}, |layout, p| p[layout.range(section).start + 1] = bad);
         match r {
