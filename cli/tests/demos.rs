@@ -354,6 +354,38 @@ fn joint_demos_come_from_one_run_or_one_run_per_agent() {
             .contains("non-co-trained"),
         "{collected}"
     );
+    // Which weights acted: non-co-trained agent 0 has the co-trained set's agent-0 network
+    // (both from run 1), agent 1 run 2's own — not run 1's.
+    let record = |dir: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("collection.json")).unwrap())
+            .unwrap()
+    };
+    let (co_rec, nonco_rec) = (record(&co), record(&nonco));
+    let fingerprint = |r: &serde_json::Value, i: usize| {
+        r["agents"][i]["policy_fingerprint"]
+            .as_str()
+            .unwrap()
+            .to_owned()
+    };
+    assert_eq!(fingerprint(&nonco_rec, 0), fingerprint(&co_rec, 0));
+    assert_ne!(fingerprint(&nonco_rec, 1), fingerprint(&co_rec, 1));
+    for i in 0..2 {
+        assert_eq!(
+            nonco_rec["agents"][i]["policy_from"]["run_dir"],
+            p(&runs[i]),
+            "{nonco_rec}"
+        );
+        assert_eq!(co_rec["agents"][i]["policy_from"]["run_dir"], p(&runs[0]));
+    }
+    let rate = nonco_rec["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate), "{nonco_rec}");
+    // `demos inspect` reports the set's success (win) rate from its collection record.
+    let inspected = ok_json(pegmarl(["demos", "inspect", p(&nonco), "--json"]));
+    assert_eq!(
+        inspected["success_rate"].as_f64(),
+        Some(rate),
+        "{inspected}"
+    );
     // A run of another scenario is refused, naming it.
     let err = failed(pegmarl([
         "demos",

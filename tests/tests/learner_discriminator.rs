@@ -225,6 +225,7 @@ fn joint_set() -> pegmarl_core::demo::DemoSet {
         "joint co-trained test",
     )
     .unwrap()
+    .set
 }
 
 /// The state view comes from the set's manifest, once at start: a joint set makes the learner

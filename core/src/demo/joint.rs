@@ -14,8 +14,18 @@
 use super::{AgentDemos, DemoSet, DemoView};
 use crate::env::{EnvError, make_vec_env, scenario_spec};
 use crate::policy::{ActionSelection, PolicySet};
+use crate::rollout::EpisodeStats;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// A joint set and the outcomes of its episodes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointCollection {
+    /// The demonstrations.
+    pub set: DemoSet,
+    /// The recorded episodes' returns, successes (a combat map's wins) and lengths.
+    pub episodes: EpisodeStats,
+}
 
 /// Records `episodes` episodes of `policies` (one per agent) in the joint `scenario` with
 /// `num_envs` envs at once, seeded with `seed`.
@@ -27,7 +37,7 @@ pub fn collect_joint(
     seed: u64,
     num_envs: usize,
     source: &str,
-) -> Result<DemoSet, EnvError> {
+) -> Result<JointCollection, EnvError> {
     let spec = scenario_spec(scenario)?;
     if spec.is_personalized() {
         return Err(EnvError::NotJoint {
@@ -44,13 +54,17 @@ pub fn collect_joint(
             d
         })
         .collect();
+    let mut stats = EpisodeStats::default();
     let set = |agents| DemoSet {
         scenario: spec.name.clone(),
         source: source.to_owned(),
         agents,
     };
     if episodes == 0 {
-        return Ok(set(agents));
+        return Ok(JointCollection {
+            set: set(agents),
+            episodes: stats,
+        });
     }
     let num_envs = num_envs.clamp(1, episodes);
     let mut env = make_vec_env(scenario, num_envs, seed)?;
@@ -93,6 +107,7 @@ pub fn collect_joint(
                 if quota[e] > 0 {
                     quota[e] -= 1;
                     recorded += 1;
+                    stats.add_ended(&out, e);
                     for a in 0..n {
                         append_episode(&mut agents[a], &buffers[e * n + a]);
                     }
@@ -103,7 +118,10 @@ pub fn collect_joint(
             }
         }
     }
-    Ok(set(agents))
+    Ok(JointCollection {
+        set: set(agents),
+        episodes: stats,
+    })
 }
 
 /// Appends the one episode held in `episode` to `demos`.
@@ -155,8 +173,13 @@ mod tests {
     fn joint_rows_hold_full_observations_chained_within_episodes() {
         for (name, obs_dim, agents) in [("lava-3", 6, 3), ("coopnav-wall", 12, 2)] {
             let mut policies = random_policies(obs_dim, agents);
-            let set =
+            let collected =
                 collect_joint(name, &mut policies, ActionSelection::Sample, 6, 2, 4, "t").unwrap();
+            let set = collected.set;
+            assert_eq!(collected.episodes.count, 6);
+            // The outcomes are the recorded episodes' own: the same returns.
+            let stored: f64 = set.agents[0].episode_returns().iter().sum();
+            assert!((collected.episodes.return_sum - stored).abs() < 1e-3 * (1.0 + stored.abs()));
             assert_eq!(set.agents.len(), agents);
             let returns0 = set.agents[0].episode_returns();
             for d in &set.agents {

@@ -41,7 +41,7 @@ pub use format::{
 };
 pub use hold::with_goal_holds;
 pub use inspect::{InspectError, SetReport, inspect_set};
-pub use joint::collect_joint;
+pub use joint::{JointCollection, collect_joint};
 pub use plain::import_plain;
 pub use quality::{
     AgentCollection, EpsilonSearch, Quality, Recipe, SuboptimalMethod, collect_agent, collect_set,

@@ -1,19 +1,20 @@
 //! `pegmarl demos collect`.
 
-use crate::cmd::eval::load_run_policies;
+use crate::cmd::eval::{RunPolicies, load_run_policies};
 use anyhow::{Context, bail, ensure};
 use clap::{Args, ValueEnum};
 use pegmarl_core::config::DemosConfig;
-use pegmarl_core::demo::collect_joint;
 use pegmarl_core::demo::{
     AgentCollection, BfsPolicy, CollectError, CollectPlan, DemoPolicy, DemoSet, NetworkPolicy,
     Quality, Recipe, ReturnBand, SuboptimalMethod, collect_set, evaluate_permdp, write_demo_set,
     write_provenance,
 };
-use pegmarl_core::env::{ScenarioKind, scenario_spec, scenario_spec_with};
+use pegmarl_core::demo::{JointCollection, collect_joint};
+use pegmarl_core::env::{ScenarioKind, ScenarioSpec, scenario_spec, scenario_spec_with};
 use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_learner::permdp::train_until_solved;
 use pegmarl_learner::suboptimal::earliest_checkpoint_in_band;
+use pegmarl_nn::Mlp;
 use std::path::{Path, PathBuf};
 
 /// Where demonstrations come from.
@@ -180,41 +181,9 @@ fn collect_joint_set(
         "--source joint needs a joint scenario, got `{}`",
         a.scenario
     );
-    let n = spec.num_agents;
-    ensure!(
-        a.policy.len() == 1 || a.policy.len() == n,
-        "--policy takes one run directory (co-trained) or {n} (one per agent, non-co-trained), got {}",
-        a.policy.len()
-    );
-    let mut policies = Vec::with_capacity(n);
-    let mut runs = Vec::new();
-    for (k, dir) in a.policy.iter().enumerate() {
-        let run = load_run_policies(dir)
-            .with_context(|| format!("loading the policies of {}", dir.display()))?;
-        ensure!(
-            run.config.scenario == spec.name,
-            "{} is a run of `{}`, not `{}`",
-            dir.display(),
-            run.config.scenario,
-            spec.name
-        );
-        runs.push(serde_json::json!({
-            "run_dir": dir.display().to_string(),
-            "mode": run.config.mode.as_str(),
-            "seed": run.config.seed,
-            "policy_version": run.version,
-        }));
-        if a.policy.len() == 1 {
-            policies = run.policies;
-        } else {
-            policies.push(run.policies[k].clone());
-        }
-    }
-    ensure!(
-        policies.windows(2).all(|w| w[0].spec() == w[1].spec()),
-        "the runs' policy networks differ in shape ([ppo] hidden/activation); they cannot act as one set"
-    );
-    let kind = if a.policy.len() == 1 {
+    let runs = load_joint_runs(&a.policy, &spec)?;
+    let policies = joint_policies(&runs, spec.num_agents)?;
+    let kind = if runs.len() == 1 {
         "co-trained"
     } else {
         "non-co-trained"
@@ -230,35 +199,130 @@ fn collect_joint_set(
         a.episodes,
         a.seed
     );
-    let set = collect_joint(
+    let collected = collect_joint(
         &spec.name,
-        &mut PolicySet::new(policies),
+        &mut PolicySet::new(policies.clone()),
         selection,
         a.episodes,
         a.seed,
         config.envs as usize,
         &source,
     )?;
-    let agents: Vec<serde_json::Value> = set
-        .agents
+    let record = joint_record(a, &spec.name, kind, &runs, &policies, &collected);
+    Ok((collected.set, record))
+}
+
+/// The `--policy` run directories, each checked to be a run of `spec`.
+fn load_joint_runs(dirs: &[PathBuf], spec: &ScenarioSpec) -> anyhow::Result<Vec<JointRun>> {
+    let n = spec.num_agents;
+    ensure!(
+        dirs.len() == 1 || dirs.len() == n,
+        "--policy takes one run directory (co-trained) or {n} (one per agent, non-co-trained), got {}",
+        dirs.len()
+    );
+    dirs.iter()
+        .map(|dir| {
+            let run = load_run_policies(dir)
+                .with_context(|| format!("loading the policies of {}", dir.display()))?;
+            ensure!(
+                run.config.scenario == spec.name,
+                "{} is a run of `{}`, not `{}`",
+                dir.display(),
+                run.config.scenario,
+                spec.name
+            );
+            Ok(JointRun {
+                dir: dir.clone(),
+                run,
+            })
+        })
+        .collect()
+}
+
+/// A run directory of `--policy` and its policies.
+pub(crate) struct JointRun {
+    dir: PathBuf,
+    run: RunPolicies,
+}
+
+/// The policies that act together: one run's own (co-trained), or agent `i`'s policy from the
+/// `i`-th run (non-co-trained). Refuses networks of different shapes.
+pub(crate) fn joint_policies(runs: &[JointRun], n: usize) -> anyhow::Result<Vec<Mlp>> {
+    let policies: Vec<Mlp> = if runs.len() == 1 {
+        runs[0].run.policies.clone()
+    } else {
+        (0..n).map(|i| runs[i].run.policies[i].clone()).collect()
+    };
+    ensure!(
+        policies.windows(2).all(|w| w[0].spec() == w[1].spec()),
+        "the runs' policy networks differ in shape ([ppo] hidden/activation); they cannot act as one set"
+    );
+    Ok(policies)
+}
+
+/// FNV-1a over a network's parameters' bits: which weights acted, for the collection record.
+pub(crate) fn policy_fingerprint(policy: &Mlp) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in policy.params() {
+        for b in v.to_bits().to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
+
+/// `collection.json` of a joint set: the runs, which run and agent each policy came from (with
+/// its fingerprint), the recorded episodes' win (success) rate, return and length.
+fn joint_record(
+    a: &CollectArgs,
+    scenario: &str,
+    kind: &str,
+    runs: &[JointRun],
+    policies: &[Mlp],
+    collected: &JointCollection,
+) -> serde_json::Value {
+    let run_json: Vec<serde_json::Value> = runs
         .iter()
-        .map(|d| {
-            let m = d.meta();
-            serde_json::json!({"agent": m.agent, "rows": m.rows, "episodes": m.episodes, "returns": m.returns})
+        .map(|r| {
+            serde_json::json!({
+                "run_dir": r.dir.display().to_string(),
+                "mode": r.run.config.mode.as_str(),
+                "seed": r.run.config.seed,
+                "policy_version": r.run.version,
+            })
         })
         .collect();
-    let record = serde_json::json!({
-        "scenario": spec.name,
+    let agents: Vec<serde_json::Value> = collected
+        .set
+        .agents
+        .iter()
+        .zip(policies)
+        .enumerate()
+        .map(|(i, (d, policy))| {
+            let m = d.meta();
+            let from = if runs.len() == 1 { &runs[0] } else { &runs[i] };
+            serde_json::json!({
+                "agent": m.agent, "rows": m.rows, "episodes": m.episodes, "returns": m.returns,
+                "policy_from": {"run_dir": from.dir.display().to_string(), "agent": i},
+                "policy_fingerprint": policy_fingerprint(policy),
+            })
+        })
+        .collect();
+    let e = &collected.episodes;
+    serde_json::json!({
+        "scenario": scenario,
         "source": "joint",
         "kind": kind,
         "view": "observation",
         "greedy": a.greedy,
         "episodes": a.episodes,
         "seed": a.seed,
-        "runs": runs,
+        "runs": run_json,
         "agents": agents,
-    });
-    Ok((set, record))
+        "success_rate": e.success_rate(),
+        "mean_return": e.mean_return(),
+        "mean_length": if e.count == 0 { f64::NAN } else { e.length_sum as f64 / e.count as f64 },
+    })
 }
 
 /// `--source ppo`: per agent, PPO in its personalized MDP — until solved, then its rollouts
@@ -439,4 +503,76 @@ fn write_set(out: &Path, set: &DemoSet, record: &serde_json::Value) -> anyhow::R
         serde_json::json!({"manifest": set.manifest(), "agents": returns})
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pegmarl_core::config::RunConfig;
+    use pegmarl_nn::{Activation, MlpSpec};
+    use rand::SeedableRng;
+
+    /// A run of `n` agents whose policies have weights of their own (seeded with `seed`).
+    fn run(seed: u64, n: usize) -> JointRun {
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+        let spec = MlpSpec {
+            input: 4,
+            hidden: vec![8],
+            output: 5,
+            activation: Activation::Tanh,
+        };
+        JointRun {
+            dir: PathBuf::from(format!("runs/seed{seed}")),
+            run: RunPolicies {
+                config: RunConfig::default(),
+                policies: (0..n)
+                    .map(|_| Mlp::new(spec.clone(), 1.0, 1.0, &mut rng))
+                    .collect(),
+                version: seed,
+            },
+        }
+    }
+
+    /// Non-co-trained: agent i acts with run i's agent-i weights, never another run's or
+    /// another agent's; co-trained: every agent with its own run's weights.
+    #[test]
+    fn non_co_trained_takes_agent_i_from_run_i() {
+        let runs: Vec<JointRun> = (1..=3).map(|s| run(s, 3)).collect();
+        let acting = joint_policies(&runs, 3).unwrap();
+        for (i, policy) in acting.iter().enumerate() {
+            for (k, r) in runs.iter().enumerate() {
+                for (j, theirs) in r.run.policies.iter().enumerate() {
+                    let same = policy.params() == theirs.params();
+                    assert_eq!(same, k == i && j == i, "agent {i} vs run {k} agent {j}");
+                }
+            }
+            assert_eq!(
+                policy_fingerprint(policy),
+                policy_fingerprint(&runs[i].run.policies[i])
+            );
+        }
+        let fingerprints: std::collections::HashSet<String> =
+            acting.iter().map(policy_fingerprint).collect();
+        assert_eq!(fingerprints.len(), 3, "three different networks act");
+
+        let co = joint_policies(&runs[1..2], 3).unwrap();
+        for (i, policy) in co.iter().enumerate() {
+            assert_eq!(policy.params(), runs[1].run.policies[i].params());
+        }
+    }
+
+    #[test]
+    fn policies_of_different_shapes_cannot_act_together() {
+        let mut runs: Vec<JointRun> = (1..=2).map(|s| run(s, 2)).collect();
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(9);
+        let wider = MlpSpec {
+            input: 4,
+            hidden: vec![16],
+            output: 5,
+            activation: Activation::Tanh,
+        };
+        runs[1].run.policies[1] = Mlp::new(wider, 1.0, 1.0, &mut rng);
+        let err = joint_policies(&runs, 2).unwrap_err().to_string();
+        assert!(err.contains("differ in shape"), "{err}");
+    }
 }

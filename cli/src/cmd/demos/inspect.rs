@@ -1,11 +1,14 @@
 //! `pegmarl demos inspect`: size and returns of every agent of a set, and a visitation heatmap.
 
+use anyhow::Context;
 use clap::Args;
 use pegmarl_core::config::DemosConfig;
+use pegmarl_core::demo::format::PROVENANCE;
 use pegmarl_core::demo::{inspect_set, read_demo_set};
+use pegmarl_core::env::{ScenarioKind, scenario_spec};
 use pegmarl_viz::demo_heatmap::visitation_heatmap;
 use pegmarl_viz::render::png::write_png;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `pegmarl demos inspect`.
 #[derive(Debug, Args)]
@@ -35,12 +38,19 @@ pub fn run(a: InspectArgs) -> anyhow::Result<()> {
     let report = inspect_set(&set, &config.env)?;
     let heatmap = a.heatmap.unwrap_or_else(|| a.dir.join("heatmap.png"));
     write_png(&visitation_heatmap(&set)?, &heatmap)?;
+    let success_rate = recorded_success_rate(&a.dir)?;
     if a.json {
         let mut value = serde_json::to_value(&report)?;
         value["heatmap"] = serde_json::json!(heatmap.display().to_string());
+        value["success_rate"] = serde_json::json!(success_rate);
         println!("{value}");
     } else {
         println!("{} ({})", report.scenario, report.source);
+        if let Some(rate) = success_rate {
+            let combat = matches!(scenario_spec(&report.scenario)?.kind, ScenarioKind::Combat);
+            let what = if combat { "win rate" } else { "success rate" };
+            println!("{what} of the recorded episodes: {:.1} %", 100.0 * rate);
+        }
         println!("agent  view         dims  actions  samples  episodes  mean return  min     max");
         for r in &report.agents {
             println!(
@@ -59,4 +69,20 @@ pub fn run(a: InspectArgs) -> anyhow::Result<()> {
         eprintln!("wrote {}", heatmap.display());
     }
     Ok(())
+}
+
+/// The success (a combat map's win) rate of the set's episodes, where its collection recorded
+/// one (`collection.json`'s `success_rate`: joint sets); `None` otherwise.
+fn recorded_success_rate(dir: &Path) -> anyhow::Result<Option<f64>> {
+    let path = dir.join(PROVENANCE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let record: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not valid JSON", path.display()))?;
+    Ok(record["success_rate"]
+        .as_f64()
+        .filter(|r| (0.0..=1.0).contains(r)))
 }
