@@ -401,3 +401,87 @@ fn joint_demos_come_from_one_run_or_one_run_per_agent() {
     ]));
     assert!(err.contains("is a run of `lava-2`"), "{err}");
 }
+
+/// `--target-win-rate` chooses among the kept checkpoints of `checkpoint_history = true`: the
+/// one whose evaluated success rate is closest to the target, recorded with every candidate; a
+/// run that keeps none is refused, saying how to keep them.
+#[test]
+fn target_win_rate_takes_the_kept_checkpoint_closest_to_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "scenario = \"lava-2\"\nmode = \"mappo\"\nseed = 3\ntotal_env_steps = 12288\n\
+             checkpoint_every = 1\ncheckpoint_history = true\n\
+             [actors]\ncount = 1\nenvs_per_actor = 8\n\
+             [transport]\nprefix = \"t{}_target\"\nrun_id = \"target\"\n",
+            std::process::id()
+        ),
+    )
+    .unwrap();
+    let run_dir = dir.path().join("run");
+    train(&config, &run_dir, &[]);
+    let kept: Vec<_> = std::fs::read_dir(run_dir.join("checkpoints/history"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert!(
+        kept.contains(&"learner-00000001.ckpt".to_owned()) && kept.len() >= 3,
+        "{kept:?}"
+    );
+    let out = dir.path().join("set");
+    ok_json(pegmarl([
+        "demos",
+        "collect",
+        "--scenario",
+        "lava-2",
+        "--source",
+        "joint",
+        "--policy",
+        p(&run_dir),
+        "--target-win-rate",
+        "0.3",
+        "--target-eval-episodes",
+        "20",
+        "--episodes",
+        "5",
+        "--out",
+        p(&out),
+    ]));
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("collection.json")).unwrap())
+            .unwrap();
+    let choice = &record["runs"][0]["target_win_rate_choice"];
+    let candidates = choice["candidates"].as_array().unwrap();
+    assert_eq!(candidates.len(), kept.len(), "{choice}");
+    let distance = |c: &serde_json::Value| (c[1].as_f64().unwrap() - 0.3).abs();
+    let best = candidates
+        .iter()
+        .map(distance)
+        .fold(f64::INFINITY, f64::min);
+    let chosen = candidates
+        .iter()
+        .find(|c| c[0] == choice["iteration"])
+        .unwrap();
+    assert_eq!(distance(chosen), best, "{choice}");
+    assert_eq!(record["runs"][0]["policy_version"], choice["iteration"]);
+
+    // A run without kept checkpoints is refused, naming the setting.
+    std::fs::remove_dir_all(run_dir.join("checkpoints/history")).unwrap();
+    let err = failed(pegmarl([
+        "demos",
+        "collect",
+        "--scenario",
+        "lava-2",
+        "--source",
+        "joint",
+        "--policy",
+        p(&run_dir),
+        "--target-win-rate",
+        "0.3",
+        "--out",
+        p(&dir.path().join("never")),
+    ]));
+    assert!(err.contains("checkpoint_history=true"), "{err}");
+}

@@ -15,11 +15,48 @@ pub fn checkpoint_path(run_dir: &Path) -> PathBuf {
     run_dir.join("checkpoints").join(CHECKPOINT_FILE)
 }
 
+/// Directory of the kept checkpoints (`checkpoint_history = true`) in a run directory.
+pub fn history_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints").join("history")
+}
+
+/// Path of the kept checkpoint of `iteration` in a run directory.
+pub fn history_checkpoint_path(run_dir: &Path, iteration: u64) -> PathBuf {
+    history_dir(run_dir).join(format!("learner-{iteration:08}.ckpt"))
+}
+
+/// The kept checkpoints of a run directory as `(iteration, path)`, oldest first (empty without
+/// a history).
+pub fn history_checkpoints(run_dir: &Path) -> std::io::Result<Vec<(u64, PathBuf)>> {
+    let dir = history_dir(run_dir);
+    let entries = match std::fs::read_dir(&dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e),
+    };
+    let mut kept = Vec::new();
+    for entry in entries {
+        let path = entry?.path();
+        let iteration = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix("learner-")?.strip_suffix(".ckpt"))
+            .and_then(|k| k.parse::<u64>().ok());
+        if let Some(k) = iteration {
+            kept.push((k, path));
+        }
+    }
+    kept.sort();
+    Ok(kept)
+}
+
 /// A prepared run directory.
 #[derive(Debug, Clone)]
 pub struct RunDir {
     path: PathBuf,
     checkpoint: PathBuf,
+    /// `checkpoint_history`: keep a copy of every checkpoint.
+    keep_history: bool,
 }
 
 impl RunDir {
@@ -37,6 +74,10 @@ impl RunDir {
             source,
         };
         std::fs::create_dir_all(path.join("checkpoints")).map_err(io)?;
+        let keep_history = trainer.config().checkpoint_history;
+        if keep_history {
+            std::fs::create_dir_all(history_dir(path)).map_err(io)?;
+        }
         trainer
             .config()
             .write_toml(&path.join("config.toml"))
@@ -44,6 +85,7 @@ impl RunDir {
         Ok(RunDir {
             path: path.to_path_buf(),
             checkpoint: checkpoint_path(path),
+            keep_history,
         })
     }
 
@@ -86,6 +128,13 @@ impl RunDir {
         handle: &tokio::runtime::Handle,
     ) -> Result<(), LearnerError> {
         trainer.save_checkpoint(&self.checkpoint)?;
+        if self.keep_history {
+            let kept = history_checkpoint_path(&self.path, trainer.iteration());
+            std::fs::copy(&self.checkpoint, &kept).map_err(|source| LearnerError::RunDir {
+                path: kept.clone(),
+                source,
+            })?;
+        }
         handle.block_on(trainer.checkpoint_discriminator());
         Ok(())
     }

@@ -44,10 +44,15 @@ pub struct RunPolicies {
 
 /// Reads a `pegmarl train` run directory's latest policies.
 pub fn load_run_policies(run_dir: &Path) -> anyhow::Result<RunPolicies> {
+    load_run_policies_from(run_dir, &pegmarl_learner::run_dir::checkpoint_path(run_dir))
+}
+
+/// A run directory's policies from one of its checkpoints, `ckpt_path` (the latest, or a kept
+/// one of `checkpoints/history/`).
+pub fn load_run_policies_from(run_dir: &Path, ckpt_path: &Path) -> anyhow::Result<RunPolicies> {
     let config = RunConfig::load(&run_dir.join("config.toml"))?;
     let spec = scenario_spec(&config.scenario)?;
-    let ckpt_path = pegmarl_learner::run_dir::checkpoint_path(run_dir);
-    let ckpt = Checkpoint::read(&ckpt_path)?;
+    let ckpt = Checkpoint::read(ckpt_path)?;
     let mlp = config.ppo.policy_spec(spec.obs_dim, spec.num_actions);
     let policies = (0..spec.num_agents)
         .map(|a| ckpt.mlp(&pegmarl_learner::trainer::policy_section(a), &mlp))

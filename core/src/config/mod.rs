@@ -6,6 +6,7 @@
 //! changes. [`RunConfig::load`] parses and validates; its errors name the file and the field.
 
 mod actor;
+mod combat_preset;
 mod demos;
 mod discriminator;
 pub(crate) mod env;
@@ -62,6 +63,10 @@ pub struct RunConfig {
     pub demos: Option<PathBuf>,
     /// Write a checkpoint every this many iterations (and at the end). Default `10`.
     pub checkpoint_every: u64,
+    /// Also keep every checkpoint the learner writes, as
+    /// `checkpoints/history/learner-<iteration>.ckpt` (what `pegmarl demos collect --source
+    /// joint --target-win-rate` chooses from). Default `false`.
+    pub checkpoint_history: bool,
     /// MAPPO hyperparameters.
     pub ppo: PpoConfig,
     /// Discriminators and reward shaping.
@@ -85,6 +90,7 @@ impl Default for RunConfig {
             total_env_steps: 2_000_000,
             demos: None,
             checkpoint_every: 10,
+            checkpoint_history: false,
             ppo: PpoConfig::default(),
             discriminator: DiscriminatorConfig::default(),
             service: ServiceConfig::default(),
@@ -178,7 +184,9 @@ impl RunConfig {
     /// The preset for a paper scenario and mode: the defaults with the scenario family's η
     /// ([`DiscriminatorConfig::default_eta`]), goal holds
     /// ([`DiscriminatorConfig::preset_goal_hold_steps`]), PPO learning rate
-    /// ([`PpoConfig::preset_lr`]) and entropy coefficient ([`PpoConfig::preset_entropy_coef`]). Validation of the scenario name happens where the registry is
+    /// ([`PpoConfig::preset_lr`]) and entropy coefficient ([`PpoConfig::preset_entropy_coef`]);
+    /// the SMAX combat maps take the DM2 values of the paper's Tables instead
+    /// (`combat_preset.rs`). Validation of the scenario name happens where the registry is
     /// consulted.
     pub fn preset(scenario: &str, mode: Mode) -> Self {
         let mut config = RunConfig {
@@ -191,6 +199,7 @@ impl RunConfig {
             DiscriminatorConfig::preset_goal_hold_steps(scenario);
         config.ppo.lr = PpoConfig::preset_lr(scenario);
         config.ppo.entropy_coef = PpoConfig::preset_entropy_coef(scenario);
+        combat_preset::apply(&mut config);
         config
     }
 

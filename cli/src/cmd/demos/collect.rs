@@ -1,6 +1,6 @@
 //! `pegmarl demos collect`.
 
-use crate::cmd::eval::{RunPolicies, load_run_policies};
+use crate::cmd::eval::{RunPolicies, evaluate, load_run_policies, load_run_policies_from};
 use anyhow::{Context, bail, ensure};
 use clap::{Args, ValueEnum};
 use pegmarl_core::config::DemosConfig;
@@ -99,6 +99,14 @@ pub struct CollectArgs {
     /// `--source joint`: take each policy's most probable action instead of sampling.
     #[arg(long)]
     greedy: bool,
+    /// `--source joint`: instead of each run's latest policies, take the kept checkpoint
+    /// (`checkpoint_history = true` in the run's config) whose win (success) rate, evaluated with
+    /// the run's own team, is closest to this; the paper's joint SMAC demonstrations had ≈ 0.3.
+    #[arg(long)]
+    target_win_rate: Option<f64>,
+    /// `--target-win-rate`: evaluation episodes per kept checkpoint.
+    #[arg(long, default_value_t = 200)]
+    target_eval_episodes: u64,
     /// Output directory (created).
     #[arg(long)]
     out: PathBuf,
@@ -114,6 +122,10 @@ pub fn run(a: CollectArgs) -> anyhow::Result<()> {
     ensure!(
         a.source == Source::Joint || a.policy.is_empty(),
         "--policy is only for --source joint"
+    );
+    ensure!(
+        a.source == Source::Joint || a.target_win_rate.is_none(),
+        "--target-win-rate is only for --source joint"
     );
     let method = suboptimal_method(&a)?;
     let (set, collections, training) = match a.source {
@@ -181,7 +193,25 @@ fn collect_joint_set(
         "--source joint needs a joint scenario, got `{}`",
         a.scenario
     );
-    let runs = load_joint_runs(&a.policy, &spec)?;
+    let target = match a.target_win_rate {
+        Some(rate) => {
+            ensure!(
+                (0.0..=1.0).contains(&rate),
+                "--target-win-rate must lie in [0, 1], got {rate}"
+            );
+            ensure!(
+                a.target_eval_episodes >= 1,
+                "--target-eval-episodes must be at least 1"
+            );
+            Some(TargetRate {
+                rate,
+                episodes: a.target_eval_episodes,
+                seed: a.seed,
+            })
+        }
+        None => None,
+    };
+    let runs = load_joint_runs(&a.policy, &spec, target)?;
     let policies = joint_policies(&runs, spec.num_agents)?;
     let kind = if runs.len() == 1 {
         "co-trained"
@@ -212,8 +242,13 @@ fn collect_joint_set(
     Ok((collected.set, record))
 }
 
-/// The `--policy` run directories, each checked to be a run of `spec`.
-fn load_joint_runs(dirs: &[PathBuf], spec: &ScenarioSpec) -> anyhow::Result<Vec<JointRun>> {
+/// The `--policy` run directories, each checked to be a run of `spec`, with their latest
+/// policies or, for `target` = `(win rate, eval episodes)`, their kept checkpoint closest to it.
+fn load_joint_runs(
+    dirs: &[PathBuf],
+    spec: &ScenarioSpec,
+    target: Option<TargetRate>,
+) -> anyhow::Result<Vec<JointRun>> {
     let n = spec.num_agents;
     ensure!(
         dirs.len() == 1 || dirs.len() == n,
@@ -231,9 +266,17 @@ fn load_joint_runs(dirs: &[PathBuf], spec: &ScenarioSpec) -> anyhow::Result<Vec<
                 run.config.scenario,
                 spec.name
             );
+            let (run, chosen) = match target {
+                Some(t) => {
+                    let (run, chosen) = checkpoint_at_rate(dir, t)?;
+                    (run, Some(chosen))
+                }
+                None => (run, None),
+            };
             Ok(JointRun {
                 dir: dir.clone(),
                 run,
+                chosen,
             })
         })
         .collect()
@@ -243,6 +286,70 @@ fn load_joint_runs(dirs: &[PathBuf], spec: &ScenarioSpec) -> anyhow::Result<Vec<
 pub(crate) struct JointRun {
     dir: PathBuf,
     run: RunPolicies,
+    /// The checkpoint choice of `--target-win-rate`, if asked.
+    chosen: Option<ChosenCheckpoint>,
+}
+
+/// `--target-win-rate` and its evaluation budget.
+#[derive(Debug, Clone, Copy)]
+struct TargetRate {
+    rate: f64,
+    episodes: u64,
+    seed: u64,
+}
+
+/// The kept checkpoint a run contributes: its iteration, its win rate, and every candidate's.
+#[derive(Debug, Clone, serde::Serialize)]
+pub(crate) struct ChosenCheckpoint {
+    iteration: u64,
+    win_rate: f64,
+    /// `(iteration, win rate)` of every kept checkpoint evaluated.
+    candidates: Vec<(u64, f64)>,
+}
+
+/// Among `dir`'s kept checkpoints, the one whose win (success) rate with the run's own team —
+/// `target.episodes` sampled episodes — is closest to `target.rate` (the earliest on a tie).
+fn checkpoint_at_rate(
+    dir: &Path,
+    target: TargetRate,
+) -> anyhow::Result<(RunPolicies, ChosenCheckpoint)> {
+    let kept = pegmarl_learner::run_dir::history_checkpoints(dir)
+        .with_context(|| format!("listing the kept checkpoints of {}", dir.display()))?;
+    ensure!(
+        !kept.is_empty(),
+        "{} keeps no checkpoints to choose from (--target-win-rate): train it with `--set checkpoint_history=true`",
+        dir.display()
+    );
+    let mut best: Option<(f64, RunPolicies, u64, f64)> = None;
+    let mut candidates = Vec::with_capacity(kept.len());
+    for (iteration, path) in kept {
+        let run = load_run_policies_from(dir, &path)
+            .with_context(|| format!("loading {}", path.display()))?;
+        let stats = evaluate(
+            &run.config.scenario,
+            &run.config.env,
+            &mut PolicySet::new(run.policies.clone()),
+            ActionSelection::Sample,
+            target.episodes,
+            target.seed,
+        )?;
+        let rate = stats.success_rate();
+        candidates.push((iteration, rate));
+        let distance = (rate - target.rate).abs();
+        if best.as_ref().is_none_or(|b| distance < b.0) {
+            best = Some((distance, run, iteration, rate));
+        }
+    }
+    let (_, run, iteration, win_rate) = best.expect("at least one kept checkpoint");
+    tracing::info!(run_dir = %dir.display(), iteration, win_rate, "checkpoint at the target win rate");
+    Ok((
+        run,
+        ChosenCheckpoint {
+            iteration,
+            win_rate,
+            candidates,
+        },
+    ))
 }
 
 /// The policies that act together: one run's own (co-trained), or agent `i`'s policy from the
@@ -289,6 +396,7 @@ fn joint_record(
                 "mode": r.run.config.mode.as_str(),
                 "seed": r.run.config.seed,
                 "policy_version": r.run.version,
+                "target_win_rate_choice": r.chosen,
             })
         })
         .collect();
@@ -522,6 +630,7 @@ mod tests {
             activation: Activation::Tanh,
         };
         JointRun {
+            chosen: None,
             dir: PathBuf::from(format!("runs/seed{seed}")),
             run: RunPolicies {
                 config: RunConfig::default(),
