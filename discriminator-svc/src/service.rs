@@ -117,10 +117,17 @@ fn check_view(setting: StateViewSetting, view: DemoView, whose: &str) -> Result<
     if view == wanted {
         return Ok(());
     }
+    let kind = |v: DemoView| match v {
+        DemoView::Personal => "personalized",
+        DemoView::Observation => "joint",
+    };
     Err(ServiceError::Mismatch(format!(
-        "{whose}'s demonstrations are in the `{}` view, discriminator.view = \"{}\"",
+        "{whose}'s demonstrations are in the `{}` view (a {} set), discriminator.view = \"{}\": set it to \"auto\" or \"{}\", or load a {} set",
         view.as_str(),
-        setting.as_str()
+        kind(view),
+        setting.as_str(),
+        view.as_str(),
+        kind(wanted)
     )))
 }
 
