@@ -485,3 +485,47 @@ fn target_win_rate_takes_the_kept_checkpoint_closest_to_it() {
     ]));
     assert!(err.contains("checkpoint_history=true"), "{err}");
 }
+
+/// A combat map's joint set is inspected like any other (no heatmap: the battlefield has
+/// none), with the win rate of its recorded episodes.
+#[test]
+fn a_combat_joint_set_is_inspected_with_its_win_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "scenario = \"smax-3s_vs_4z\"\nmode = \"mappo\"\nseed = 2\ntotal_env_steps = 2048\n\
+             [ppo]\nbuffer_steps = 2048\n\
+             [actors]\ncount = 1\nenvs_per_actor = 8\n\
+             [transport]\nprefix = \"t{}_smaxjoint\"\nrun_id = \"smaxjoint\"\n",
+            std::process::id()
+        ),
+    )
+    .unwrap();
+    let run_dir = dir.path().join("run");
+    train(&config, &run_dir, &[]);
+    let set = dir.path().join("set");
+    ok_json(pegmarl([
+        "demos",
+        "collect",
+        "--scenario",
+        "smax-3s_vs_4z",
+        "--source",
+        "joint",
+        "--policy",
+        p(&run_dir),
+        "--episodes",
+        "4",
+        "--out",
+        p(&set),
+    ]));
+    let report = ok_json(pegmarl(["demos", "inspect", p(&set), "--json"]));
+    assert!(report["heatmap"].is_null(), "{report}");
+    let rate = report["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate), "{report}");
+    for a in report["agents"].as_array().unwrap() {
+        assert_eq!(a["view"], "observation");
+        assert_eq!(a["episodes"], 4);
+    }
+}

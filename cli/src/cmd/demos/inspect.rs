@@ -19,7 +19,7 @@ pub struct InspectArgs {
     /// "min_return", "max_return", ...}]}`) instead of a table.
     #[arg(long)]
     json: bool,
-    /// Heatmap PNG to write; default DIR/heatmap.png.
+    /// Heatmap PNG to write; default DIR/heatmap.png (none for the combat maps).
     #[arg(long)]
     heatmap: Option<PathBuf>,
     /// The collection settings the set was made with (`demos collect --config`): its `[env]`
@@ -36,18 +36,25 @@ pub fn run(a: InspectArgs) -> anyhow::Result<()> {
     };
     let set = read_demo_set(&a.dir)?;
     let report = inspect_set(&set, &config.env)?;
-    let heatmap = a.heatmap.unwrap_or_else(|| a.dir.join("heatmap.png"));
-    write_png(&visitation_heatmap(&set)?, &heatmap)?;
+    // Combat maps have no heatmap (their units move on a continuous battlefield the heatmaps do
+    // not draw); every other scenario gets one.
+    let combat = matches!(scenario_spec(&set.scenario)?.kind, ScenarioKind::Combat);
+    let heatmap = if combat {
+        None
+    } else {
+        let path = a.heatmap.unwrap_or_else(|| a.dir.join("heatmap.png"));
+        write_png(&visitation_heatmap(&set)?, &path)?;
+        Some(path)
+    };
     let success_rate = recorded_success_rate(&a.dir)?;
     if a.json {
         let mut value = serde_json::to_value(&report)?;
-        value["heatmap"] = serde_json::json!(heatmap.display().to_string());
+        value["heatmap"] = serde_json::json!(heatmap.as_ref().map(|h| h.display().to_string()));
         value["success_rate"] = serde_json::json!(success_rate);
         println!("{value}");
     } else {
         println!("{} ({})", report.scenario, report.source);
         if let Some(rate) = success_rate {
-            let combat = matches!(scenario_spec(&report.scenario)?.kind, ScenarioKind::Combat);
             let what = if combat { "win rate" } else { "success rate" };
             println!("{what} of the recorded episodes: {:.1} %", 100.0 * rate);
         }
@@ -66,7 +73,10 @@ pub fn run(a: InspectArgs) -> anyhow::Result<()> {
                 r.max_return
             );
         }
-        eprintln!("wrote {}", heatmap.display());
+        match &heatmap {
+            Some(path) => eprintln!("wrote {}", path.display()),
+            None => eprintln!("no heatmap for a combat map"),
+        }
     }
     Ok(())
 }
