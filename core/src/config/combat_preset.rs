@@ -3,16 +3,20 @@
 //!
 //! What maps one to one: PPO epochs (10 on 5m_vs_6m, 15 on 3s_vs_4z), clip (0.05 / 0.2), the
 //! policy head's init gain 0.01, Adam's learning rate 5e-4 (DM2: lr and critic lr 5e-4), one
-//! minibatch per epoch (DM2 trains on 1,023 of its 1,024 buffered samples at once), γ 0.99, the
+//! minibatch per epoch (DM2 trains on 1,023 of its 1,024 buffered episodes at once), γ 0.99, the
 //! max gradient norm 10, η = the GAIL reward coefficient (0.3 / 0.05).
 //!
-//! What cannot map one to one, and how it is mapped: DM2 keeps a buffer of 1,024 *episodes* and
-//! updates GAIL with 120 epochs of 64-episode batches. Here an iteration is `ppo.buffer_steps`
-//! env steps (4,096, about 60–100 episodes of these maps), and the discriminators train
-//! `discriminator.epochs` full passes over that iteration's rows: 120 epochs with one batch of
-//! the whole iteration (`discriminator.batch_size` = `ppo.buffer_steps`) is 120 gradient steps
-//! per iteration on about as many rows as DM2's 64 episodes. That is ~120× the gridworlds'
-//! discriminator work per iteration; docs/RESULTS.md gives the budgets it allows.
+//! What DM2 counts in episodes is mapped to env steps with ≈ 50 steps per episode (20 joint
+//! episodes of the 3s_vs_4z check of scripts/experiments/joint.sh had 1,029 rows):
+//! - DM2's IPPO updates once its buffer holds 1,024 episodes: `ppo.buffer_steps` = 51,200.
+//! - Each update, DM2's GAIL takes `gail_epoch` = 120 gradient steps, each on a random batch of
+//!   64 policy and 64 expert episodes (≈ 3,200 rows each) — about 7.5 passes over an
+//!   iteration's 51,200 policy rows: `discriminator.epochs` = 8 with `discriminator.batch_size`
+//!   = 3,200 (128 gradient steps per iteration).
+//!
+//! Not mapped: DM2's recurrent (GRU) policies (here MLPs of `ppo.hidden`), and its state-only
+//! discriminator `D(s)` on 5m_vs_6m (`gail_state_discrim: True`; here dm2's behavior
+//! discriminator is `D(s, a)` on both maps).
 
 use super::RunConfig;
 use crate::mode::Mode;
@@ -43,6 +47,7 @@ pub(super) fn apply(config: &mut RunConfig) -> bool {
         Map::ThreeStalkersVsFourZealots => (15, 0.2, 0.05),
     };
     let ppo = &mut config.ppo;
+    ppo.buffer_steps = DM2_BUFFER_EPISODES * STEPS_PER_EPISODE;
     ppo.epochs = epochs;
     ppo.clip = clip;
     ppo.policy_head_gain = 0.01;
@@ -56,10 +61,20 @@ pub(super) fn apply(config: &mut RunConfig) -> bool {
     if matches!(config.mode, Mode::Pegmarl | Mode::Dm2) {
         d.eta = eta;
     }
-    d.epochs = 120;
-    d.batch_size = u32::try_from(config.ppo.buffer_steps).unwrap_or(u32::MAX);
+    d.batch_size = (DM2_GAIL_BATCH_EPISODES * STEPS_PER_EPISODE) as u32;
+    // 120 gradient steps of `batch_size` rows, as full passes over the iteration's rows.
+    d.epochs = (DM2_GAIL_EPOCHS * u64::from(d.batch_size)).div_ceil(config.ppo.buffer_steps) as u32;
     true
 }
+
+/// Episodes DM2's IPPO buffers before each update.
+const DM2_BUFFER_EPISODES: u64 = 1024;
+/// Episodes of each of DM2's GAIL gradient steps (`gail_batch_size`).
+const DM2_GAIL_BATCH_EPISODES: u64 = 64;
+/// DM2's GAIL gradient steps per update (`gail_epoch`).
+const DM2_GAIL_EPOCHS: u64 = 120;
+/// Env steps per episode of these maps, to convert DM2's episode counts.
+const STEPS_PER_EPISODE: u64 = 50;
 
 #[cfg(test)]
 mod tests {
@@ -82,8 +97,10 @@ mod tests {
                 assert_eq!(c.ppo.policy_head_gain, 0.01);
                 assert_eq!(c.ppo.lr, 5e-4);
                 assert_eq!(c.ppo.minibatches, 1);
-                assert_eq!(c.discriminator.epochs, 120);
-                assert_eq!(u64::from(c.discriminator.batch_size), c.ppo.buffer_steps);
+                // 1,024 episodes of ≈ 50 steps per update; 120 steps of 64-episode batches.
+                assert_eq!(c.ppo.buffer_steps, 51_200);
+                assert_eq!(c.discriminator.batch_size, 3_200);
+                assert_eq!(c.discriminator.epochs, 8);
                 assert_eq!(c.discriminator.goal_hold_steps, 0);
                 c.validate().unwrap();
             }
