@@ -26,9 +26,10 @@
 # OUT_DIR/runs/smax-<map>/{pegmarl,pegmarl-diff,dm2,dm2-diff}/seed<N>/,
 # OUT_DIR/runs/smax-<map>-{win,return}.png, OUT_DIR/summary.md.
 # Needs `cargo build --release -p pegmarl` (or PEGMARL=path/to/pegmarl).
-#   e.g. a tiny end-to-end check (minutes, nothing learned):
-#   scripts/experiments/joint.sh runs/joint-check --maps 3s_vs_4z --seeds 1 --steps 20000 \
-#       --source-steps 20000 --episodes 20 -- --set discriminator.epochs=2
+#   e.g. a tiny end-to-end check (one 51,200-step iteration per run, about 3 minutes, nothing
+#   learned):
+#   scripts/experiments/joint.sh runs/joint-check --maps 3s_vs_4z --seeds 1 --steps 51200 \
+#       --source-steps 51200 --episodes 20
 set -euo pipefail
 usage() { sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//' >&2; exit 2; }
 out=${1:-}
