@@ -47,6 +47,6 @@ fn bench_train_prints_one_json_object_with_every_figure() {
     let discriminator_s = figures["discriminator_s"].as_f64().unwrap();
     assert!((0.0..1e-3).contains(&discriminator_s), "{figures}");
     // lava-2 share: 16 envs x 128 steps of (G=4, N=2, O=4, P=2, A=5):
-    // 128*16*(4 + 8 + 10 + 4 + 2 + 8) + 16*(4 + 8).
-    assert_eq!(figures["chunk_bytes"], 104 + 4 * (128 * 16 * 36 + 16 * 12));
+    // 128*16*(4 + 8 + 10 + 4 + 2 + 8 + 8) + 16*4 (layout 3: o and o' per row).
+    assert_eq!(figures["chunk_bytes"], 104 + 4 * (128 * 16 * 44 + 16 * 4));
 }

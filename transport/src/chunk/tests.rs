@@ -310,12 +310,13 @@ fn rejects_wrong_magic() {
 
 #[test]
 fn rejects_wrong_layout_version() {
-    let r = rejection(|h| h.layout_version = 1, no_payload_edit);
+    // An actor of the previous layout (version 2, before `next_obs`).
+    let r = rejection(|h| h.layout_version = 2, no_payload_edit);
     assert_eq!(
         r,
         ChunkRejected::WrongLayoutVersion {
-            expected: 2,
-            got: 1
+            expected: 3,
+            got: 2
         }
     );
 }
