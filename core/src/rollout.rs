@@ -417,4 +417,50 @@ mod tests {
             );
         }
     }
+
+    /// Every scenario (joint ones and every personalized MDP) stays inside the value bounds it declares — rewards, observations before and after a step,
+    /// personal and global states, episode lengths — over 16 envs × 1,200 steps of uniform
+    /// random play (several episodes each, ended ones included).
+    #[test]
+    fn rollouts_stay_inside_the_declared_value_bounds() {
+        for name in crate::env::registry::scenario_names() {
+            let mut worker = RolloutWorker::new(&name, 16, 5).unwrap();
+            let spec = worker.spec().clone();
+            let b = spec.value_bounds;
+            let mut policies = uniform_policies(&spec);
+            let mut r = Rollout::new(&spec, 16, 300);
+            for _ in 0..4 {
+                worker
+                    .collect(&mut policies, ActionSelection::Sample, &mut r)
+                    .unwrap();
+                for (i, &x) in r.rewards.iter().enumerate() {
+                    assert!(
+                        (b.reward_min..=b.reward_max).contains(&x),
+                        "{name}: reward {x} at row {i} outside {b:?}"
+                    );
+                }
+                for (what, values, bound) in [
+                    ("obs", &r.obs, b.obs_abs),
+                    ("next_obs", &r.next_obs, b.obs_abs),
+                    ("personal", &r.personal, b.obs_abs),
+                    ("next_personal", &r.next_personal, b.obs_abs),
+                    ("global_state", &r.global_state, b.state_abs),
+                    (
+                        "bootstrap_global_state",
+                        &r.bootstrap_global_state,
+                        b.state_abs,
+                    ),
+                ] {
+                    let worst = values.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                    assert!(worst <= bound, "{name}: {what} reaches {worst} > {bound}");
+                }
+                let e = &r.episodes;
+                assert!(
+                    e.length_sum <= e.count * u64::from(b.max_episode_length),
+                    "{name}: {e:?} with episodes of at most {}",
+                    b.max_episode_length
+                );
+            }
+        }
+    }
 }

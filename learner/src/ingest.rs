@@ -492,6 +492,15 @@ mod tests {
         }
     }
 
+    /// The summary of a [`payload`]: its one truncated row ends one one-step episode.
+    fn one_episode() -> EpisodeSummary {
+        EpisodeSummary {
+            episodes: 1,
+            length_sum: 1,
+            ..EpisodeSummary::default()
+        }
+    }
+
     fn payload(layout: &ChunkLayout) -> Vec<f32> {
         let mut data: Vec<f32> = (0..layout.total_len()).map(|i| i as f32 * 0.25).collect();
         let s = layout.sections_mut(&mut data).unwrap();
@@ -527,7 +536,14 @@ mod tests {
                 .unwrap();
             let config = transport(test);
             let node = TransportNode::create(&config, 2, "learner").unwrap();
-            let mut endpoint = LearnerEndpoint::create(&node, dims(), 0..=0, NUM_PARAMS).unwrap();
+            let mut endpoint = LearnerEndpoint::create(
+                &node,
+                dims(),
+                0..=0,
+                NUM_PARAMS,
+                pegmarl_core::env::ValueBounds::ANY,
+            )
+            .unwrap();
             let inbox = endpoint.open_remote_inbox(4).unwrap();
             let listener = runtime.block_on(TcpListener::bind("127.0.0.1:0")).unwrap();
             let server = IngestServer::start(
@@ -696,7 +712,7 @@ mod tests {
                 0,
                 ChunkFlags::END_OF_SHARE,
                 &layout,
-                EpisodeSummary::default(),
+                one_episode(),
             )
         };
         let mut wrong_version = header(0);
@@ -713,7 +729,7 @@ mod tests {
             0,
             ChunkFlags::END_OF_SHARE,
             &wrong_dims_layout,
-            EpisodeSummary::default(),
+            one_episode(),
         );
         wrong_dims.obs_dim = 9;
         let forwarded = f
@@ -776,7 +792,7 @@ mod tests {
                 0,
                 ChunkFlags::END_OF_SHARE,
                 &layout,
-                EpisodeSummary::default(),
+                one_episode(),
             )
         };
         // A stream that delivers one chunk, then dies without ending (the actor was killed).
@@ -821,7 +837,14 @@ mod tests {
         let config = transport("limit");
         let _release = pegmarl_transport::DomainRelease::new(&config);
         let node = TransportNode::create(&config, 1, "learner").unwrap();
-        let mut endpoint = LearnerEndpoint::create(&node, dims(), 0..=0, NUM_PARAMS).unwrap();
+        let mut endpoint = LearnerEndpoint::create(
+            &node,
+            dims(),
+            0..=0,
+            NUM_PARAMS,
+            pegmarl_core::env::ValueBounds::ANY,
+        )
+        .unwrap();
         let payload_len = ChunkLayout::new(dims()).unwrap().total_len();
         let needed = chunk_message_bytes(payload_len);
         let start = |limit: usize, endpoint: &mut LearnerEndpoint| {

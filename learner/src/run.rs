@@ -245,8 +245,11 @@ impl Links {
         let node = TransportNode::create(&config.transport, config.actors.count, "learner")?;
         let version = trainer.iteration();
         let weights_len = trainer.policy_weights().len();
+        // Chunks whose rewards, states or episode summaries no env of the scenario could have
+        // produced are rejected (and counted) like malformed ones.
+        let values = trainer.spec().value_bounds;
         let mut endpoint =
-            LearnerEndpoint::create(&node, max_dims, version..=version, weights_len)?;
+            LearnerEndpoint::create(&node, max_dims, version..=version, weights_len, values)?;
         let remote = match grpc {
             Some(listener) => Some(IngestServer::start(
                 handle,

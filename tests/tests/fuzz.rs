@@ -213,6 +213,7 @@ fn fuzz_chunk_parse() {
             run_id_hash: run_id_hash("fuzz"),
             dims,
             policy_versions: 3..=3,
+            values: pegmarl_core::env::ValueBounds::ANY,
         };
         match ChunkView::parse(&header, &payload, &expected) {
             Ok(view) => check_accepted(&view)?,

@@ -8,6 +8,7 @@ use super::node::TransportNode;
 use super::remote::RemoteChunkSender;
 use super::trajectory::{ReceivedChunk, TrajectoryReceiver};
 use super::weights::PolicyPublisher;
+use pegmarl_core::env::ValueBounds;
 use std::ops::RangeInclusive;
 use std::time::Duration;
 
@@ -19,16 +20,18 @@ pub struct LearnerEndpoint {
 }
 
 impl LearnerEndpoint {
-    /// Subscribes to chunks of `dims` (largest chunk) collected with `policy_versions`, and
-    /// publishes weight vectors of `num_params` values.
+    /// Subscribes to chunks of `dims` (largest chunk) collected with `policy_versions` whose
+    /// values lie in `values` (the scenario's [`ValueBounds`]), and publishes weight vectors of
+    /// `num_params` values.
     pub fn create(
         node: &TransportNode,
         dims: ChunkDims,
         policy_versions: RangeInclusive<u64>,
         num_params: usize,
+        values: ValueBounds,
     ) -> Result<LearnerEndpoint, TransportError> {
         Ok(LearnerEndpoint {
-            trajectories: TrajectoryReceiver::create(node, dims, policy_versions)?,
+            trajectories: TrajectoryReceiver::create(node, dims, policy_versions, values)?,
             policy: PolicyPublisher::create(node, num_params)?,
         })
     }

@@ -184,6 +184,7 @@ mod tests {
             run_id_hash: run_id_hash("run"),
             dims: layout.dims(),
             policy_versions: 1..=1,
+            values: spec.value_bounds,
         };
         let view = ChunkView::parse(&header, &payload, &expected).unwrap();
         let mut received = Rollout::default();

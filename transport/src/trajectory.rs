@@ -33,6 +33,7 @@ use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use pegmarl_core::env::ValueBounds;
 use std::collections::BTreeMap;
 use std::ops::RangeInclusive;
 use std::sync::Arc;
@@ -378,11 +379,14 @@ pub struct TrajectoryReceiver {
 
 impl TrajectoryReceiver {
     /// Subscribes to the run's trajectories. `dims.steps_per_env` is the largest chunk
-    /// accepted; `policy_versions` the versions accepted until [`Self::set_policy_versions`].
+    /// accepted; `policy_versions` the versions accepted until [`Self::set_policy_versions`];
+    /// `values` the scenario's value ranges ([`ValueBounds::ANY`] only where nothing trains on
+    /// the chunks).
     pub fn create(
         node: &TransportNode,
         dims: ChunkDims,
         policy_versions: RangeInclusive<u64>,
+        values: ValueBounds,
     ) -> Result<TrajectoryReceiver, TransportError> {
         ChunkLayout::new(dims)?;
         let (factory, service) = trajectory_service(node)?;
@@ -408,6 +412,7 @@ impl TrajectoryReceiver {
                 run_id_hash: node.run_id_hash(),
                 dims,
                 policy_versions,
+                values,
             },
             counters: ReceiverCounters::default(),
             origins: BTreeMap::new(),

@@ -4,9 +4,9 @@
 use pegmarl_core::config::TransportConfig;
 use pegmarl_transport::{
     CHUNK_LAYOUT_VERSION, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected,
-    ChunkRoute, DomainRelease, Done, EpisodeSummary, LearnerEndpoint, PolicySubscriber, RejectKind,
-    RemoteChunk, Section, TrajectoryPublisher, TrajectoryReceiver, TransportError, TransportNode,
-    run_id_hash,
+    ChunkRoute, DomainRelease, Done, EpisodeSummary, LearnerEndpoint, OutgoingChunk,
+    PolicySubscriber, RejectKind, RemoteChunk, Section, TrajectoryPublisher, TrajectoryReceiver,
+    TransportError, TransportNode, run_id_hash,
 };
 use std::thread;
 use std::time::{Duration, Instant};
@@ -59,7 +59,8 @@ fn payload(layout: &ChunkLayout, tag: f32) -> Vec<f32> {
         *a = (i % 5) as f32;
     }
     s.log_probs.fill(-1.6);
-    s.dones[0] = Done::Terminated.as_f32();
+    // No episode ends: `publish` sends an empty episode summary, which the learner checks
+    // against the dones.
     data
 }
 
@@ -79,7 +80,14 @@ fn thousand_chunks_arrive_in_order_through_a_slow_learner() {
     let cfg = config("thousand_chunks");
     let _release = DomainRelease::new(&cfg);
     let learner_node = node(&cfg, "learner");
-    let mut learner = LearnerEndpoint::create(&learner_node, dims(4), 0..=0, 16).unwrap();
+    let mut learner = LearnerEndpoint::create(
+        &learner_node,
+        dims(4),
+        0..=0,
+        16,
+        pegmarl_core::env::ValueBounds::ANY,
+    )
+    .unwrap();
 
     let actor_cfg = cfg.clone();
     let actor = thread::spawn(move || {
@@ -144,7 +152,9 @@ fn full_learner_queue_blocks_the_actor_and_a_retry_keeps_the_sequence() {
     };
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver = TrajectoryReceiver::create(&n, dims(3), 0..=0).unwrap();
+    let mut receiver =
+        TrajectoryReceiver::create(&n, dims(3), 0..=0, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     let mut publisher = TrajectoryPublisher::create(&n, 5, dims(3)).unwrap();
     // The learner connects to a new publisher on its next receive.
     assert!(receiver.try_recv().unwrap().is_none());
@@ -213,7 +223,9 @@ fn chunk_without_a_learner_is_not_delivered_and_can_be_retried() {
     assert_eq!(publisher.counters().not_delivered, 1);
     assert_eq!(publisher.counters().published, 0);
 
-    let mut receiver = TrajectoryReceiver::create(&n, dims(2), 0..=0).unwrap();
+    let mut receiver =
+        TrajectoryReceiver::create(&n, dims(2), 0..=0, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     assert_eq!(publisher.publish(2, &data, 0, ChunkFlags::NONE).unwrap(), 0);
     let chunk = receiver.recv_timeout(PATIENCE).unwrap().unwrap();
     assert_eq!(chunk.header().sequence, 0);
@@ -224,7 +236,9 @@ fn shorter_chunk_round_trip_and_size_limit() {
     let cfg = config("round_trip");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver = TrajectoryReceiver::create(&n, dims(6), 3..=3).unwrap();
+    let mut receiver =
+        TrajectoryReceiver::create(&n, dims(6), 3..=3, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     let mut publisher = TrajectoryPublisher::create(&n, 2, dims(6)).unwrap();
     let too_long = ChunkLayout::new(dims(7)).unwrap();
     assert!(matches!(
@@ -253,7 +267,21 @@ fn shorter_chunk_round_trip_and_size_limit() {
         s.next_personal.fill(0.25);
         s.bootstrap_global_state.fill(0.5);
     }
-    assert_eq!(publisher.publish(4, &data, 3, ChunkFlags::NONE).unwrap(), 0);
+    // One episode ended (the truncated row), as the header's summary says.
+    let summary = EpisodeSummary {
+        episodes: 1,
+        length_sum: 7,
+        return_sum: -1.0,
+        ..EpisodeSummary::default()
+    };
+    let chunk = OutgoingChunk {
+        steps_per_env: 4,
+        payload: &data,
+        policy_version: 3,
+        flags: ChunkFlags::NONE,
+        summary,
+    };
+    assert_eq!(publisher.publish_chunk(chunk).unwrap(), 0);
     let chunk = receiver.recv_timeout(PATIENCE).unwrap().unwrap();
     let view = chunk.view();
     let s = view.sections();
@@ -274,7 +302,9 @@ fn bad_chunks_are_rejected_counted_and_the_next_good_one_arrives() {
     let cfg = config("rejections");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver = TrajectoryReceiver::create(&n, dims(3), 1..=1).unwrap();
+    let mut receiver =
+        TrajectoryReceiver::create(&n, dims(3), 1..=1, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     let layout = ChunkLayout::new(dims(3)).unwrap();
     let good = payload(&layout, 1.0);
 
@@ -350,7 +380,9 @@ fn remote_inbox_wakes_the_receiver_and_validates_like_shared_memory() {
     let cfg = config("remote_inbox");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver = TrajectoryReceiver::create(&n, dims(3), 1..=1).unwrap();
+    let mut receiver =
+        TrajectoryReceiver::create(&n, dims(3), 1..=1, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     let inbox = receiver.open_remote_inbox(2).unwrap();
     let layout = ChunkLayout::new(dims(3)).unwrap();
     let good = payload(&layout, 4.0);
@@ -418,7 +450,9 @@ fn a_new_remote_stream_for_an_actor_counts_as_a_restart() {
     let cfg = config("remote_restart");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver = TrajectoryReceiver::create(&n, dims(2), 0..=0).unwrap();
+    let mut receiver =
+        TrajectoryReceiver::create(&n, dims(2), 0..=0, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     let inbox = receiver.open_remote_inbox(4).unwrap();
     let layout = ChunkLayout::new(dims(2)).unwrap();
     let runtime = tokio::runtime::Builder::new_current_thread()
@@ -455,7 +489,9 @@ fn recv_timeout_returns_none_when_nothing_is_sent() {
     let cfg = config("recv_timeout");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut learner = LearnerEndpoint::create(&n, dims(2), 0..=0, 4).unwrap();
+    let mut learner =
+        LearnerEndpoint::create(&n, dims(2), 0..=0, 4, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     let timeout = Duration::from_millis(50);
     let start = Instant::now();
     assert!(learner.recv_timeout(timeout).unwrap().is_none());
@@ -473,7 +509,14 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     let cfg = config("late_policy");
     let _release = DomainRelease::new(&cfg);
     let learner_node = node(&cfg, "learner");
-    let mut learner = LearnerEndpoint::create(&learner_node, dims(2), 3..=3, PARAMS).unwrap();
+    let mut learner = LearnerEndpoint::create(
+        &learner_node,
+        dims(2),
+        3..=3,
+        PARAMS,
+        pegmarl_core::env::ValueBounds::ANY,
+    )
+    .unwrap();
     for version in 1..=3 {
         // Nobody listens yet: not an error, the history keeps the last one.
         assert_eq!(
@@ -537,7 +580,14 @@ fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
     let mut policy = PolicySubscriber::create(&actor_node, PARAMS).unwrap();
     let stamp = {
         let learner_node = node(&cfg, "learner");
-        let mut learner = LearnerEndpoint::create(&learner_node, dims(2), 5..=5, PARAMS).unwrap();
+        let mut learner = LearnerEndpoint::create(
+            &learner_node,
+            dims(2),
+            5..=5,
+            PARAMS,
+            pegmarl_core::env::ValueBounds::ANY,
+        )
+        .unwrap();
         learner.publish_policy(5, &[1.0; PARAMS]).unwrap();
         let used = policy.wait_for_newer(None, PATIENCE).unwrap().unwrap();
         assert_eq!(used.version(), 5);
@@ -557,7 +607,14 @@ fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
     // A learner resumed from the checkpoint of version 5 publishes version 5 again; the
     // actor must collect for it (the new learner waits for exactly that version).
     let learner_node = node(&cfg, "learner-resumed");
-    let mut learner = LearnerEndpoint::create(&learner_node, dims(2), 5..=5, PARAMS).unwrap();
+    let mut learner = LearnerEndpoint::create(
+        &learner_node,
+        dims(2),
+        5..=5,
+        PARAMS,
+        pegmarl_core::env::ValueBounds::ANY,
+    )
+    .unwrap();
     learner.publish_policy(5, &[2.0; PARAMS]).unwrap();
     let resumed = policy
         .wait_for_newer(Some(&stamp), PATIENCE)
@@ -576,7 +633,9 @@ fn foreign_publisher_with_another_layout_version_is_rejected() {
     let cfg = config("foreign_publisher");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver = TrajectoryReceiver::create(&n, dims(3), 0..=0).unwrap();
+    let mut receiver =
+        TrajectoryReceiver::create(&n, dims(3), 0..=0, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     let layout = ChunkLayout::new(dims(3)).unwrap();
     let good = payload(&layout, 1.0);
     // What another implementation of the wire format would do, through iceoryx2 directly.
@@ -655,7 +714,9 @@ fn waiting_learner_and_actor_do_not_burn_cpu() {
     let cfg = config("no_busy_wait");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut learner = LearnerEndpoint::create(&n, dims(2), 0..=0, 4).unwrap();
+    let mut learner =
+        LearnerEndpoint::create(&n, dims(2), 0..=0, 4, pegmarl_core::env::ValueBounds::ANY)
+            .unwrap();
     let mut actor = PolicySubscriber::create(&n, 4).unwrap();
     let wait = Duration::from_millis(400);
     let before = thread_cpu_ticks();

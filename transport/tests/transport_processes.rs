@@ -116,7 +116,14 @@ fn learner() {
     // Released last: after the learner's node and the actors (the killed one's resources too).
     let _release = DomainRelease::new(&config(prefix.clone()));
     let node = TransportNode::create(&config(prefix.clone()), 1, "learner").unwrap();
-    let mut learner = LearnerEndpoint::create(&node, dims(), 1..=1, PARAMS).unwrap();
+    let mut learner = LearnerEndpoint::create(
+        &node,
+        dims(),
+        1..=1,
+        PARAMS,
+        pegmarl_core::env::ValueBounds::ANY,
+    )
+    .unwrap();
     learner.publish_policy(1, &weights(1)).unwrap();
 
     let mut doomed = spawn_actor(&prefix, true);

@@ -19,7 +19,7 @@
 //!   seeded RNG (the joint scenario has no randomness: its seed has no effect).
 
 use super::output::{StepOutput, env_rngs};
-use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec};
+use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec, ValueBounds};
 use crate::config::{CoopNavConfig, PersonalTask};
 use rand::Rng;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -54,6 +54,9 @@ pub const CONTACT_MARGIN: f32 = 1e-3;
 pub const REWARD_RADIUS: f32 = 0.3;
 /// Reward lost by an agent per agent it is in contact with.
 pub const COLLISION_PENALTY: f32 = 1.0;
+/// Largest magnitude of a coopnav position, velocity or distance a learner accepts (its
+/// [`ValueBounds`]).
+pub const COOPNAV_VALUE_BOUND: f32 = 1000.0;
 /// Observation length per agent.
 pub const COOPNAV_OBS_DIM: usize = 12;
 /// Personal state length: own velocity, own position, landmarks relative to self.
@@ -161,6 +164,26 @@ impl CoopNavLayout {
             episode_limit: self.episode_steps,
             kind: ScenarioKind::Continuous,
             oracle_return: None,
+            value_bounds: self.value_bounds(n),
+        }
+    }
+
+    /// The value ranges of `n` simulated agents. Rewards: at most every landmark and agent
+    /// within the reward radius, times `n`; at least every pair in contact and every agent
+    /// colliding with itself, or minus the distance to a landmark (the own-landmark task).
+    /// The plane has no border, so positions, velocities and distances are bounded by
+    /// [`COOPNAV_VALUE_BOUND`] — about 200 times the largest magnitude random play reaches
+    /// (4.7 in 160,000 steps).
+    fn value_bounds(&self, n: usize) -> ValueBounds {
+        let n_f = n as f32;
+        let contacts = n_f * (n_f - 1.0) + n_f;
+        ValueBounds {
+            reward_min: -(contacts * COLLISION_PENALTY)
+                .max(2.0 * std::f32::consts::SQRT_2 * COOPNAV_VALUE_BOUND),
+            reward_max: n_f * (LANDMARKS.len() as f32 + n_f) * REWARD_RADIUS,
+            obs_abs: COOPNAV_VALUE_BOUND,
+            state_abs: COOPNAV_VALUE_BOUND,
+            max_episode_length: self.episode_steps as u32,
         }
     }
 

@@ -17,7 +17,7 @@
 //! `cell × action → cell` table. Nothing is allocated per step.
 
 use super::output::{StepOutput, env_rngs};
-use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec};
+use super::spec::{EnvError, MAX_AGENTS, NUM_ACTIONS, ScenarioKind, ScenarioSpec, ValueBounds};
 use rand::RngCore;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -142,6 +142,15 @@ impl GridLayout {
                 cols: self.cols,
             },
             oracle_return: self.oracle_return,
+            // A step's reward is 0, the collision penalty or a success reward below
+            // `SUCCESS_BASE`; every state value is a coordinate normalised to [0, 1].
+            value_bounds: ValueBounds {
+                reward_min: COLLISION_PENALTY,
+                reward_max: SUCCESS_BASE,
+                obs_abs: 1.0,
+                state_abs: 1.0,
+                max_episode_length: self.episode_limit as u32,
+            },
         }
     }
 

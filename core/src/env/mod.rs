@@ -55,5 +55,5 @@ pub use output::StepOutput;
 pub use registry::{
     make_vec_env, make_vec_env_with, scenario_names, scenario_spec, scenario_spec_with,
 };
-pub use spec::{EnvError, ScenarioKind, ScenarioSpec};
+pub use spec::{EnvError, ScenarioKind, ScenarioSpec, ValueBounds};
 pub use vec::{Snapshot, VecEnv, episode_quotas};

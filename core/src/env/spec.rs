@@ -70,6 +70,43 @@ pub struct ScenarioSpec {
     pub kind: ScenarioKind,
     /// Best achievable team return of the joint scenario, where the paper states one.
     pub oracle_return: Option<f32>,
+    /// The ranges every value of a valid rollout lies in: what a learner accepts from outside.
+    pub value_bounds: ValueBounds,
+}
+
+/// The ranges a scenario declares for the values of its rollouts, so that a learner can reject
+/// a trajectory no environment of the scenario could have produced (a finite but absurd reward
+/// poisons a run as surely as a NaN). Each environment derives them from its rules; a test
+/// steps every scenario and checks that its values stay inside.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ValueBounds {
+    /// Smallest team reward of one step.
+    pub reward_min: f32,
+    /// Largest team reward of one step.
+    pub reward_max: f32,
+    /// Largest magnitude of an observation or personal-state value (before and after a step).
+    pub obs_abs: f32,
+    /// Largest magnitude of a global-state value.
+    pub state_abs: f32,
+    /// Longest episode, in steps.
+    pub max_episode_length: u32,
+}
+
+impl ValueBounds {
+    /// No bound beyond finiteness: for tools and tests that check a chunk's shape only, never
+    /// for a learner's intake.
+    pub const ANY: ValueBounds = ValueBounds {
+        reward_min: f32::MIN,
+        reward_max: f32::MAX,
+        obs_abs: f32::MAX,
+        state_abs: f32::MAX,
+        max_episode_length: u32::MAX,
+    };
+
+    /// Largest magnitude of a step's reward.
+    pub fn reward_abs(&self) -> f32 {
+        self.reward_min.abs().max(self.reward_max.abs())
+    }
 }
 
 impl ScenarioSpec {

@@ -23,10 +23,15 @@ fn expected(dims: ChunkDims) -> ExpectedChunks {
         run_id_hash: run_id_hash("run-a"),
         dims,
         policy_versions: 3..=3,
+        values: pegmarl_core::env::ValueBounds::ANY,
     }
 }
 
+/// The header of a [`filled`] payload: its summary counts one episode of one step per done row
+/// (the dones cycle running, terminated, truncated).
 fn header_for(dims: ChunkDims, layout: &ChunkLayout) -> ChunkHeader {
+    let rows = dims.num_envs * dims.steps_per_env;
+    let ended = (0..rows).filter(|i| i % 3 != 0).count() as u32;
     ChunkHeader {
         magic: CHUNK_MAGIC,
         layout_version: CHUNK_LAYOUT_VERSION,
@@ -42,12 +47,12 @@ fn header_for(dims: ChunkDims, layout: &ChunkLayout) -> ChunkHeader {
         obs_dim: dims.obs_dim,
         personal_dim: dims.personal_dim,
         num_actions: dims.num_actions,
-        episodes: 0,
+        episodes: ended,
         payload_len: layout.total_len() as u64,
         successes: 0,
         collision_steps: 0,
         return_sum: 0.0,
-        length_sum: 0,
+        length_sum: u64::from(ended),
     }
 }
 
@@ -525,4 +530,124 @@ fn done_codes_round_trip() {
     }
     assert_eq!(Done::from_f32(3.0), None);
     assert!(Done::Truncated.is_done() && !Done::Running.is_done());
+}
+
+/// lava-4's own value bounds, as the learner's intake uses them.
+fn lava4_bounds() -> pegmarl_core::env::ValueBounds {
+    pegmarl_core::env::scenario_spec("lava-4")
+        .unwrap()
+        .value_bounds
+}
+
+/// A [`filled`] payload brought inside lava-4's ranges (states in [0, 1], rewards 0), parsed
+/// with lava-4's bounds after `edit_header` and `edit_payload`.
+fn bounded_parse(
+    edit_header: impl FnOnce(&mut ChunkHeader),
+    edit_payload: impl FnOnce(&ChunkLayout, &mut Vec<f32>),
+) -> Result<(), ChunkRejected> {
+    let dims = lava4(2, 3);
+    let layout = ChunkLayout::new(dims).unwrap();
+    let mut payload = filled(&layout);
+    {
+        let s = layout.sections_mut(&mut payload).unwrap();
+        for section in [
+            &mut *s.global_state,
+            &mut *s.obs,
+            &mut *s.personal,
+            &mut *s.next_personal,
+            &mut *s.bootstrap_global_state,
+            &mut *s.next_obs,
+        ] {
+            for v in section.iter_mut() {
+                *v = v.fract().abs();
+            }
+        }
+        s.rewards.fill(0.0);
+    }
+    let mut header = header_for(dims, &layout);
+    edit_header(&mut header);
+    edit_payload(&layout, &mut payload);
+    let expected = ExpectedChunks {
+        values: lava4_bounds(),
+        ..expected(dims)
+    };
+    ChunkView::parse(&header, &payload, &expected).map(|_| ())
+}
+
+fn set(layout: &ChunkLayout, payload: &mut [f32], section: Section, index: usize, value: f32) {
+    payload[layout.range(section).start + index] = value;
+}
+
+#[test]
+fn a_chunk_inside_the_scenarios_ranges_is_accepted() {
+    bounded_parse(|_| {}, no_payload_edit).unwrap();
+}
+
+/// The probe's poisoned chunk: a finite reward of 3.0e38 passes `non_finite`, and is rejected
+/// by the scenario's reward range; so is a state value beyond its magnitude bound.
+#[test]
+fn rewards_and_states_outside_the_scenarios_ranges_are_rejected() {
+    let r = bounded_parse(|_| {}, |l, p| set(l, p, Section::Rewards, 4, 3.0e38)).unwrap_err();
+    assert_eq!(r.kind(), RejectKind::OutOfBounds);
+    assert_eq!(
+        r,
+        ChunkRejected::OutOfBounds {
+            section: Section::Rewards,
+            index: 4,
+            value: 3.0e38,
+            min: -1.0,
+            max: 10.0
+        }
+    );
+    assert!(r.to_string().contains("allowed = [-1, 10]"), "{r}");
+    for section in [
+        Section::GlobalState,
+        Section::Obs,
+        Section::Personal,
+        Section::NextPersonal,
+        Section::BootstrapGlobalState,
+        Section::NextObs,
+    ] {
+        let r = bounded_parse(|_| {}, |l, p| set(l, p, section, 1, -1.5)).unwrap_err();
+        assert!(
+            matches!(r, ChunkRejected::OutOfBounds { section: s, index: 1, .. } if s == section),
+            "{section}: {r}"
+        );
+    }
+}
+
+/// Forged summaries: more successes than episodes (the probe's success rate of 1000), episode
+/// counts the dones contradict, lengths and returns no episode of the scenario can have.
+#[test]
+fn episode_summaries_the_rows_contradict_are_rejected() {
+    // The payload ends 4 episodes (6 rows, dones cycling running/terminated/truncated).
+    let cases: [(&str, fn(&mut ChunkHeader)); 6] = [
+        ("successes = 1000 > episodes = 4", |h| h.successes = 1000),
+        ("episodes = 0, but 4 rows", |h| {
+            h.episodes = 0;
+            h.length_sum = 0
+        }),
+        ("episodes = 5, but 4 rows", |h| h.episodes = 5),
+        ("length_sum = 401 outside [4, 400]", |h| h.length_sum = 401),
+        ("collision_steps = 5 > length_sum = 4", |h| {
+            h.collision_steps = 5
+        }),
+        ("return_sum = 1000 beyond", |h| h.return_sum = 1000.0),
+    ];
+    for (want, edit) in cases {
+        let r = bounded_parse(edit, no_payload_edit).unwrap_err();
+        assert_eq!(r.kind(), RejectKind::InvalidSummary, "{want}: {r}");
+        assert!(r.to_string().contains(want), "{want}: {r}");
+    }
+    // Within the ranges (4 successful episodes of 100 steps, a return below 400 steps of the
+    // largest reward): accepted.
+    bounded_parse(
+        |h| {
+            h.successes = 4;
+            h.length_sum = 400;
+            h.return_sum = 39.0;
+        },
+        no_payload_edit,
+    )
+    .unwrap();
 }

@@ -1,13 +1,14 @@
 //! What the learner accepts and why it rejects: [`ChunkView::parse`] checks a header and payload
 //! against [`ExpectedChunks`] and returns a typed [`ChunkRejected`], never panicking.
 
-use super::header::{CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkFlags, ChunkHeader};
+use super::header::{CHUNK_LAYOUT_VERSION, CHUNK_MAGIC, ChunkFlags, ChunkHeader, EpisodeSummary};
 use super::layout::{ChunkDims, ChunkLayout, ChunkSections, Done, Section};
+use pegmarl_core::env::ValueBounds;
 use std::ops::RangeInclusive;
 
 /// What the learner accepts: its run, its dims (with `steps_per_env` as the largest chunk) and
 /// the window of policy versions that are still on-policy enough.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ExpectedChunks {
     /// [`run_id_hash`] of the learner's run id.
     pub run_id_hash: u64,
@@ -15,6 +16,9 @@ pub struct ExpectedChunks {
     pub dims: ChunkDims,
     /// Policy versions accepted; older ones are stale, newer ones cannot exist yet.
     pub policy_versions: RangeInclusive<u64>,
+    /// The scenario's value ranges (`ScenarioSpec::value_bounds`): a reward or state outside
+    /// them, or an episode summary the rows contradict, is rejected.
+    pub values: ValueBounds,
 }
 
 /// The kind of a [`ChunkRejected`], for counting.
@@ -46,11 +50,15 @@ pub enum RejectKind {
     InvalidAvailActions,
     /// [`ChunkRejected::UnavailableAction`].
     UnavailableAction,
+    /// [`ChunkRejected::OutOfBounds`].
+    OutOfBounds,
+    /// [`ChunkRejected::InvalidSummary`].
+    InvalidSummary,
 }
 
 impl RejectKind {
     /// Every kind, in counter order.
-    pub const ALL: [RejectKind; 13] = [
+    pub const ALL: [RejectKind; 15] = [
         RejectKind::WrongMagic,
         RejectKind::WrongLayoutVersion,
         RejectKind::WrongRun,
@@ -64,6 +72,8 @@ impl RejectKind {
         RejectKind::InvalidDone,
         RejectKind::InvalidAvailActions,
         RejectKind::UnavailableAction,
+        RejectKind::OutOfBounds,
+        RejectKind::InvalidSummary,
     ];
 
     /// Position in [`Self::ALL`].
@@ -87,6 +97,8 @@ impl RejectKind {
             RejectKind::InvalidDone => "invalid_done",
             RejectKind::InvalidAvailActions => "invalid_avail_actions",
             RejectKind::UnavailableAction => "unavailable_action",
+            RejectKind::OutOfBounds => "out_of_bounds",
+            RejectKind::InvalidSummary => "invalid_summary",
         }
     }
 }
@@ -232,6 +244,28 @@ pub enum ChunkRejected {
         /// The action.
         action: usize,
     },
+    /// A reward or state value outside the scenario's declared range.
+    #[error(
+        "value outside the scenario's range: section = {section}, index = {index}, value = {value}, allowed = [{min}, {max}]"
+    )]
+    OutOfBounds {
+        /// The section.
+        section: Section,
+        /// Element index within the section.
+        index: usize,
+        /// The value found.
+        value: f32,
+        /// Smallest allowed value.
+        min: f32,
+        /// Largest allowed value.
+        max: f32,
+    },
+    /// The header's episode summary contradicts the chunk's rows.
+    #[error("episode summary contradicts the chunk: {reason}")]
+    InvalidSummary {
+        /// What does not add up.
+        reason: String,
+    },
 }
 
 impl ChunkRejected {
@@ -255,6 +289,8 @@ impl ChunkRejected {
                 RejectKind::InvalidAvailActions
             }
             ChunkRejected::UnavailableAction { .. } => RejectKind::UnavailableAction,
+            ChunkRejected::OutOfBounds { .. } => RejectKind::OutOfBounds,
+            ChunkRejected::InvalidSummary { .. } => RejectKind::InvalidSummary,
         }
     }
 }
@@ -353,6 +389,8 @@ impl<'a> ChunkView<'a> {
             .ok_or_else(|| length_error(layout.total_len()))?;
         check_values(&sections, got.num_actions)?;
         check_masks(&sections, got)?;
+        check_bounds(&sections, &expected.values)?;
+        check_summary(&header.episode_summary(), &sections, &expected.values)?;
         Ok(ChunkView {
             header: *header,
             layout,
@@ -500,6 +538,91 @@ fn check_masks(sections: &ChunkSections<'_>, dims: ChunkDims) -> Result<(), Chun
                 action,
             });
         }
+    }
+    Ok(())
+}
+
+/// Rejects a reward outside the scenario's step range and a state value beyond its magnitude
+/// bound (run after [`check_values`]: every value is finite). One vectorised pass per section;
+/// the offending index is searched only once a pass failed.
+fn check_bounds(sections: &ChunkSections<'_>, b: &ValueBounds) -> Result<(), ChunkRejected> {
+    let rewards = sections.rewards;
+    let in_range = |v: f32| v >= b.reward_min && v <= b.reward_max;
+    if !rewards.iter().fold(true, |ok, &v| ok & in_range(v)) {
+        let index = rewards.iter().position(|&v| !in_range(v)).unwrap_or(0);
+        return Err(ChunkRejected::OutOfBounds {
+            section: Section::Rewards,
+            index,
+            value: rewards[index],
+            min: b.reward_min,
+            max: b.reward_max,
+        });
+    }
+    for (section, bound) in [
+        (Section::Obs, b.obs_abs),
+        (Section::NextObs, b.obs_abs),
+        (Section::Personal, b.obs_abs),
+        (Section::NextPersonal, b.obs_abs),
+        (Section::GlobalState, b.state_abs),
+        (Section::BootstrapGlobalState, b.state_abs),
+    ] {
+        let values = sections.get(section);
+        if !values.iter().fold(true, |ok, &v| ok & (v.abs() <= bound)) {
+            let index = values.iter().position(|v| v.abs() > bound).unwrap_or(0);
+            return Err(ChunkRejected::OutOfBounds {
+                section,
+                index,
+                value: values[index],
+                min: -bound,
+                max: bound,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Rejects an episode summary the chunk's own rows contradict: one episode per done row,
+/// successes and collision steps no more than the episodes' steps, lengths between 1 and the
+/// scenario's longest episode, and a return sum no larger than those steps' largest rewards.
+fn check_summary(
+    s: &EpisodeSummary,
+    sections: &ChunkSections<'_>,
+    b: &ValueBounds,
+) -> Result<(), ChunkRejected> {
+    let ended = sections.dones.iter().filter(|&&d| d != 0.0).count() as u64;
+    let episodes = u64::from(s.episodes);
+    let invalid = |reason: String| Err(ChunkRejected::InvalidSummary { reason });
+    if episodes != ended {
+        return invalid(format!(
+            "episodes = {episodes}, but {ended} rows of the chunk end an episode"
+        ));
+    }
+    if s.successes > s.episodes {
+        return invalid(format!(
+            "successes = {} > episodes = {}",
+            s.successes, s.episodes
+        ));
+    }
+    let longest = episodes.saturating_mul(u64::from(b.max_episode_length));
+    if s.length_sum < episodes || s.length_sum > longest {
+        return invalid(format!(
+            "length_sum = {} outside [{episodes}, {longest}] for {episodes} episodes of at most {} steps",
+            s.length_sum, b.max_episode_length
+        ));
+    }
+    if u64::from(s.collision_steps) > s.length_sum {
+        return invalid(format!(
+            "collision_steps = {} > length_sum = {}",
+            s.collision_steps, s.length_sum
+        ));
+    }
+    // f32 rewards summed in f32 per episode: allow their rounding.
+    let largest = s.length_sum as f64 * f64::from(b.reward_abs());
+    if !s.return_sum.is_finite() || s.return_sum.abs() > largest * (1.0 + 1e-4) + 1e-3 {
+        return invalid(format!(
+            "return_sum = {} beyond ±{largest} ({} steps of rewards within [{}, {}])",
+            s.return_sum, s.length_sum, b.reward_min, b.reward_max
+        ));
     }
     Ok(())
 }

@@ -309,7 +309,8 @@ fn iceoryx2_deliveries(
     let config = bench_transport(tag, "shm");
     let _release = pegmarl_transport::DomainRelease::new(&config);
     let node = TransportNode::create(&config, 1, "bench")?;
-    let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
+    let mut learner =
+        LearnerEndpoint::create(&node, dims, 0..=0, 1, pegmarl_core::env::ValueBounds::ANY)?;
     let mut actor = TrajectoryPublisher::create(&node, 0, dims)?;
     let times = time_deliveries(&mut learner, deliveries, "iceoryx2", || {
         actor.publish_chunk(end_of_share(dims, payload))?;
@@ -337,7 +338,8 @@ fn grpc_deliveries(
     let config = bench_transport(tag, "grpc");
     let _release = pegmarl_transport::DomainRelease::new(&config);
     let node = TransportNode::create(&config, 1, "bench")?;
-    let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
+    let mut learner =
+        LearnerEndpoint::create(&node, dims, 0..=0, 1, pegmarl_core::env::ValueBounds::ANY)?;
     let inbox = learner.open_remote_inbox(config.learner_queue_chunks)?;
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
     let server = IngestServer::start(

@@ -74,13 +74,9 @@ pub(crate) fn chunk_payload(layout: &ChunkLayout, rng: &mut Xoshiro256PlusPlus) 
     for l in s.log_probs.iter_mut() {
         *l = -rng.random_range(0.0..3.0f32);
     }
-    for d in s.dones.iter_mut() {
-        *d = if rng.random_range(0..100) == 0 {
-            Done::Terminated.as_f32()
-        } else {
-            Done::Running.as_f32()
-        };
-    }
+    // No episode ends inside: the benchmarks send the empty episode summary, which the learner
+    // checks against the dones.
+    s.dones.fill(Done::Running.as_f32());
     data
 }
 
@@ -106,7 +102,8 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
         let config = bench_config("one");
         let _release = pegmarl_transport::DomainRelease::new(&config);
         let node = TransportNode::create(&config, 1, "bench")?;
-        let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
+        let mut learner =
+            LearnerEndpoint::create(&node, dims, 0..=0, 1, pegmarl_core::env::ValueBounds::ANY)?;
         let mut actor = TrajectoryPublisher::create(&node, 0, dims)?;
         let mut failure = None;
         let m = measure(args.seconds, || {
@@ -146,7 +143,8 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
         let config = bench_config("stream");
         let _release = pegmarl_transport::DomainRelease::new(&config);
         let node = TransportNode::create(&config, 1, "bench-learner")?;
-        let mut learner = LearnerEndpoint::create(&node, dims, 0..=0, 1)?;
+        let mut learner =
+            LearnerEndpoint::create(&node, dims, 0..=0, 1, pegmarl_core::env::ValueBounds::ANY)?;
         let budget = Duration::from_secs_f64(args.seconds);
         let actor_payload = payload.clone();
         let steps = args.steps;
@@ -212,6 +210,7 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
             run_id_hash: run_id_hash("bench"),
             dims,
             policy_versions: 0..=0,
+            values: pegmarl_core::env::ValueBounds::ANY,
         };
         ChunkView::parse(&header, &payload, &expected)?;
         let m = measure(args.seconds, || {
@@ -253,6 +252,7 @@ mod tests {
             run_id_hash: 7,
             dims,
             policy_versions: 0..=0,
+            values: pegmarl_core::env::ValueBounds::ANY,
         };
         ChunkView::parse(&header, &payload, &expected).unwrap();
     }

@@ -44,7 +44,7 @@ pub use battle::{BattleStep, SmaxBattle};
 pub use units::{SMAX_MAPS, SmaxMap, UnitType};
 pub use world::{SmaxRules, SmaxState};
 
-use super::spec::{EnvError, ScenarioKind, ScenarioSpec};
+use super::spec::{EnvError, ScenarioKind, ScenarioSpec, ValueBounds};
 use crate::config::{SmaxConfig, SmaxReward};
 
 /// A resolved SMAX scenario: its rules and reward.
@@ -91,6 +91,33 @@ impl SmaxLayout {
             episode_limit: rules.max_steps as usize + 1,
             kind: ScenarioKind::Combat,
             oracle_return: None,
+            value_bounds: self.value_bounds(),
+        }
+    }
+
+    /// The value ranges of this map. Rewards are never negative (damage taken does not count);
+    /// SMAC's scaled episode return is at most [`reward::SMAC_REWARD_SCALE_RATE`], SMAX's step
+    /// reward at most 1 (all enemy health) plus the win bonus. Observations are fractions,
+    /// relative positions over the sight range, moves and one-hot types: magnitude at most 1.
+    /// The world state holds raw positions (up to the map size), type ids and raw cooldowns,
+    /// which fall by the world steps' time while a unit is idle: at most an episode's worth
+    /// below zero, plus 10 s of margin for the weapon cooldown above it.
+    fn value_bounds(&self) -> ValueBounds {
+        let rules = &self.rules;
+        let steps = rules.max_steps as f32 + 1.0;
+        let idle = steps * units::WORLD_STEPS_PER_ENV_STEP as f32 * units::TIME_PER_STEP;
+        ValueBounds {
+            reward_min: 0.0,
+            reward_max: match self.reward {
+                SmaxReward::Smac => reward::SMAC_REWARD_SCALE_RATE,
+                SmaxReward::Smax => 1.0 + reward::SMAX_WON_BATTLE_BONUS,
+            },
+            obs_abs: 1.0,
+            state_abs: units::MAP_WIDTH
+                .max(units::MAP_HEIGHT)
+                .max(units::NUM_UNIT_TYPES as f32)
+                .max(idle + 10.0),
+            max_episode_length: rules.max_steps + 1,
         }
     }
 }
