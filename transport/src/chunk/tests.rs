@@ -621,7 +621,8 @@ fn rewards_and_states_outside_the_scenarios_ranges_are_rejected() {
 #[test]
 fn episode_summaries_the_rows_contradict_are_rejected() {
     // The payload ends 4 episodes (6 rows, dones cycling running/terminated/truncated).
-    let cases: [(&str, fn(&mut ChunkHeader)); 6] = [
+    type Edit = fn(&mut ChunkHeader);
+    let cases: [(&str, Edit); 6] = [
         ("successes = 1000 > episodes = 4", |h| h.successes = 1000),
         ("episodes = 0, but 4 rows", |h| {
             h.episodes = 0;
