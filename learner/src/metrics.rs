@@ -120,6 +120,9 @@ metrics_columns! {
     /// Policy gradient norm before clipping.
     #[serde(deserialize_with = "nan_if_null")]
     policy_grad_norm: f64 = F,
+    /// PPO minibatch steps skipped this iteration, over all agents (non-finite loss or a
+    /// gradient norm above `ppo.skip_grad_norm`; parameters unchanged).
+    ppo_skipped_steps: u64 = U,
     /// Mean reward PPO optimised (shaped or environment reward).
     #[serde(deserialize_with = "nan_if_null")]
     train_reward_mean: f64 = F,
@@ -219,6 +222,7 @@ impl IterationMetrics {
         self.clip_fraction = f64::from(stats.clip_fraction);
         self.explained_variance = f64::from(stats.explained_variance);
         self.policy_grad_norm = f64::from(stats.policy_grad_norm);
+        self.ppo_skipped_steps = u64::from(stats.skipped_steps);
     }
 
     /// Sets the discriminator health columns from an iteration's service statistics.

@@ -7,6 +7,7 @@
 use crate::discriminator_client::{DiscriminatorClient, ShapingError};
 use crate::mappo::{Mappo, TrainRewards};
 use crate::metrics::IterationMetrics;
+use crate::ppo::update::UpdateStats;
 use pegmarl_core::checkpoint::{Checkpoint, CheckpointError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::{EnvError, ScenarioSpec, scenario_spec_with};
@@ -47,6 +48,25 @@ pub enum TrainerError {
         /// What differs.
         reason: String,
     },
+    /// Every PPO step of every agent was skipped for `ppo.max_skipped_iterations` iterations
+    /// in a row: the rollouts or rewards give only non-finite losses or exploding gradients.
+    #[error(
+        "every PPO step of the last {iterations} iterations was skipped (non-finite loss or gradient norm above ppo.skip_grad_norm = {limit}): the rollouts or shaped rewards cannot be learned from; see the WARN lines of the learner log"
+    )]
+    Poisoned {
+        /// The consecutive iterations.
+        iterations: u32,
+        /// `ppo.skip_grad_norm`.
+        limit: f64,
+    },
+    /// A network holds a non-finite value; no checkpoint is written with one.
+    #[error("refusing to checkpoint: {section} holds a non-finite value at index {index}")]
+    NonFiniteWeights {
+        /// The checkpoint section.
+        section: String,
+        /// Index of the first non-finite parameter.
+        index: usize,
+    },
 }
 
 /// Wall-time the caller spent producing an iteration's rollouts.
@@ -77,6 +97,8 @@ pub struct Trainer {
     weights: Vec<f32>,
     /// Whether to ask the service to checkpoint with the learner (off once it said it cannot).
     discriminator_checkpoints: bool,
+    /// Consecutive iterations whose every PPO step was skipped.
+    skipped_iterations: u32,
 }
 
 impl Trainer {
@@ -105,6 +127,7 @@ impl Trainer {
             started: Instant::now(),
             weights,
             discriminator_checkpoints: true,
+            skipped_iterations: 0,
         })
     }
 
@@ -179,6 +202,7 @@ impl Trainer {
         let stats = self.mappo.update(rollouts, &rewards, &mut self.rng).mean();
         self.mappo.write_policy_weights(&mut self.weights);
         let ppo_s = ppo_start.elapsed().as_secs_f64();
+        self.count_skips(&stats)?;
 
         self.iteration += 1;
         self.env_steps += steps;
@@ -215,9 +239,42 @@ impl Trainer {
         Ok(m)
     }
 
+    /// Counts an update whose every step was skipped; fails once
+    /// `ppo.max_skipped_iterations` of them come in a row.
+    fn count_skips(&mut self, stats: &UpdateStats) -> Result<(), TrainerError> {
+        if !stats.all_skipped() {
+            self.skipped_iterations = 0;
+            return Ok(());
+        }
+        self.skipped_iterations += 1;
+        tracing::warn!(
+            iteration = self.iteration + 1,
+            consecutive = self.skipped_iterations,
+            "every PPO step of this iteration was skipped"
+        );
+        if self.skipped_iterations >= self.config.ppo.max_skipped_iterations {
+            return Err(TrainerError::Poisoned {
+                iterations: self.skipped_iterations,
+                limit: self.config.ppo.skip_grad_norm,
+            });
+        }
+        Ok(())
+    }
+
     /// Writes every agent's networks and optimiser state, the counters and the RNG seed stream
-    /// position to `path` atomically.
+    /// position to `path` atomically. Refuses (and writes nothing) if any network holds a
+    /// non-finite value, so a checkpoint can always be resumed.
     pub fn save_checkpoint(&self, path: &Path) -> Result<(), TrainerError> {
+        for (a, nets) in self.mappo.agents().iter().enumerate() {
+            for (section, params) in [
+                (policy_section(a), nets.policy.params()),
+                (format!("agent{a}/critic"), nets.critic.params()),
+            ] {
+                if let Some(index) = params.iter().position(|v| !v.is_finite()) {
+                    return Err(TrainerError::NonFiniteWeights { section, index });
+                }
+            }
+        }
         let meta = serde_json::json!({
             "scenario": self.config.scenario,
             "mode": self.config.mode.as_str(),
@@ -314,5 +371,75 @@ impl Trainer {
         );
         self.mappo.write_policy_weights(&mut self.weights);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pegmarl_core::mode::Mode;
+    use pegmarl_core::policy::{ActionSelection, PolicySet};
+    use pegmarl_core::rollout::RolloutWorker;
+
+    /// A chunk-poisoned run: rewards of 1e15 (finite) make every PPO step's critic gradient
+    /// explode; each iteration is skipped and counted, weights stay finite (a checkpoint can be
+    /// written), and after `ppo.max_skipped_iterations` such iterations the trainer stops with
+    /// the reason.
+    #[tokio::test]
+    async fn a_run_fed_only_unlearnable_rewards_stops_with_the_reason() {
+        let mut config = RunConfig::preset("lava-2", Mode::Mappo);
+        config.ppo.max_skipped_iterations = 3;
+        let mut trainer = Trainer::new(config.clone(), None).unwrap();
+        let spec = trainer.spec().clone();
+        let mut worker = RolloutWorker::new("lava-2", 4, 1).unwrap();
+        let mut policies = PolicySet::from_weights(
+            &trainer.mappo().policy_spec(),
+            spec.num_agents,
+            trainer.policy_weights(),
+        )
+        .unwrap();
+        let mut rollout = Rollout::new(&spec, 4, 64);
+        worker
+            .collect(&mut policies, ActionSelection::Sample, &mut rollout)
+            .unwrap();
+        rollout.rewards.fill(1e15);
+        let steps = u64::from(config.ppo.epochs * config.ppo.minibatches) * 2;
+        let dir = tempfile::tempdir().unwrap();
+        for _ in 0..2 {
+            let m = trainer
+                .iterate(
+                    &[&rollout],
+                    &EpisodeStats::default(),
+                    RolloutTimings::default(),
+                )
+                .await
+                .unwrap();
+            assert_eq!(m.ppo_skipped_steps, steps, "both agents' steps skipped");
+            trainer.save_checkpoint(&dir.path().join("c.ckpt")).unwrap();
+        }
+        let err = trainer
+            .iterate(
+                &[&rollout],
+                &EpisodeStats::default(),
+                RolloutTimings::default(),
+            )
+            .await
+            .unwrap_err();
+        assert!(
+            matches!(err, TrainerError::Poisoned { iterations: 3, .. }),
+            "{err}"
+        );
+        assert!(err.to_string().contains("ppo.skip_grad_norm"), "{err}");
+        // Sane rewards again: the trainer learns (nothing skipped) and the count restarts.
+        rollout.rewards.fill(0.0);
+        let m = trainer
+            .iterate(
+                &[&rollout],
+                &EpisodeStats::default(),
+                RolloutTimings::default(),
+            )
+            .await
+            .unwrap();
+        assert_eq!(m.ppo_skipped_steps, 0);
     }
 }

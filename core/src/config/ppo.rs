@@ -51,6 +51,16 @@ pub struct PpoConfig {
     pub normalize_advantages: bool,
     /// How an episode cut by the time limit enters the returns. Default `bootstrap`.
     pub time_limit: TimeLimit,
+    /// A minibatch step whose loss is not finite, or whose gradient norm (before clipping) is
+    /// not finite or above this, is skipped: parameters and optimiser state stay as they were,
+    /// and the skip is counted (`ppo_skipped_steps`) and logged. Healthy runs are far below it
+    /// (the mean policy gradient norm of the lava-2 runs in docs/RESULTS.md peaks at 0.31).
+    /// Default `1e6`.
+    pub skip_grad_norm: f64,
+    /// Consecutive iterations in which every step of every agent was skipped before the
+    /// learner stops with the reason (the run is being fed data it cannot learn from).
+    /// Default `5`.
+    pub max_skipped_iterations: u32,
 }
 
 /// How PPO's returns treat an episode that ended at the time limit (truncated, not terminated).
@@ -113,6 +123,8 @@ impl Default for PpoConfig {
             max_grad_norm: 0.5,
             normalize_advantages: true,
             time_limit: TimeLimit::Bootstrap,
+            skip_grad_norm: 1e6,
+            max_skipped_iterations: 5,
         }
     }
 }
@@ -160,5 +172,11 @@ impl PpoConfig {
         v.non_negative(self.entropy_coef, "ppo.entropy_coef");
         v.non_negative(self.value_coef, "ppo.value_coef");
         v.positive(self.max_grad_norm, "ppo.max_grad_norm");
+        v.positive(self.skip_grad_norm, "ppo.skip_grad_norm");
+        v.check(
+            self.max_skipped_iterations >= 1,
+            "ppo.max_skipped_iterations",
+            "must be >= 1",
+        );
     }
 }

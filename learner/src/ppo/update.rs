@@ -10,7 +10,7 @@ use rand::seq::SliceRandom;
 
 /// An agent's actor (policy over its observation) and centralised critic (value of the global
 /// state), each with its own Adam state.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct AgentNets {
     /// Policy network: observation → action logits.
     pub policy: Mlp,
@@ -98,6 +98,12 @@ pub struct UpdateStats {
     pub critic_grad_norm: f32,
     /// `1 − Var(R − V) / Var(R)` of the critic before the update.
     pub explained_variance: f32,
+    /// Minibatch steps skipped (non-finite loss, or gradient norm not finite or above
+    /// `ppo.skip_grad_norm`): summed, never averaged; the other fields are means over the
+    /// steps taken.
+    pub skipped_steps: u32,
+    /// Minibatch steps attempted (taken or skipped), summed like `skipped_steps`.
+    pub attempted_steps: u32,
 }
 
 impl UpdateStats {
@@ -121,6 +127,13 @@ impl UpdateStats {
         for (a, b) in self.fields_mut().into_iter().zip(other.fields_mut()) {
             *a += *b;
         }
+        self.skipped_steps += other.skipped_steps;
+        self.attempted_steps += other.attempted_steps;
+    }
+
+    /// Whether every attempted step was skipped (and at least one was attempted).
+    pub fn all_skipped(&self) -> bool {
+        self.attempted_steps > 0 && self.skipped_steps == self.attempted_steps
     }
 
     /// Every field divided by `n` (a mean from a sum).
@@ -210,6 +223,7 @@ pub fn ppo_update(
     ws.critic_grads.resize(nets.critic.num_params(), 0.0);
     let mut sum = UpdateStats::default();
     let mut steps = 0u32;
+    let mut skipped = 0u32;
     for _epoch in 0..config.epochs {
         ws.order.shuffle(rng);
         for mb in 0..minibatches {
@@ -226,26 +240,46 @@ pub fn ppo_update(
             if config.normalize_advantages {
                 normalize_advantages(&mut ws.mb_advantages, 1e-8);
             }
-            sum.add(&minibatch_step(nets, ws, mb_rows, params, config));
-            steps += 1;
+            match minibatch_step(nets, ws, mb_rows, params, config) {
+                Ok(step) => {
+                    sum.add(&step);
+                    steps += 1;
+                }
+                Err(step) => {
+                    tracing::warn!(
+                        policy_loss = step.policy_loss,
+                        value_loss = step.value_loss,
+                        policy_grad_norm = step.policy_grad_norm,
+                        critic_grad_norm = step.critic_grad_norm,
+                        skip_grad_norm = config.skip_grad_norm,
+                        "PPO step skipped: non-finite loss or exploding gradient (parameters unchanged)"
+                    );
+                    skipped += 1;
+                }
+            }
         }
     }
     let explained_variance = stats.explained_variance;
     stats = sum.divided(steps.max(1) as f32);
     stats.explained_variance = explained_variance;
+    stats.skipped_steps = skipped;
+    stats.attempted_steps = steps + skipped;
     stats
 }
 
 /// One PPO step on the gathered minibatch: actor (logits → masked to the available actions →
-/// clipped surrogate + entropy → backward), critic (value loss → backward), each gradient clipped to the global norm, then
-/// Adam. Returns the step's statistics (explained variance left at 0).
+/// clipped surrogate + entropy → backward), critic (value loss → backward), each gradient
+/// clipped to the global norm, then Adam. Returns the step's statistics (explained variance
+/// left at 0), or — for a non-finite loss or a gradient norm that is not finite or above
+/// `ppo.skip_grad_norm` — the same statistics as an error, with no parameter or optimiser
+/// state changed.
 fn minibatch_step(
     nets: &mut AgentNets,
     ws: &mut UpdateWorkspace,
     mb_rows: usize,
     params: PolicyLossParams,
     config: &PpoConfig,
-) -> UpdateStats {
+) -> Result<UpdateStats, UpdateStats> {
     let k = nets.policy.output_dim();
     ws.logits.clear();
     ws.logits
@@ -296,11 +330,7 @@ fn minibatch_step(
     let max_norm = config.max_grad_norm as f32;
     let pn = clip_grad_norm(&mut [ws.policy_grads.as_mut_slice()], max_norm);
     let cn = clip_grad_norm(&mut [ws.critic_grads.as_mut_slice()], max_norm);
-    nets.policy_opt
-        .step(nets.policy.params_mut(), &ws.policy_grads);
-    nets.critic_opt
-        .step(nets.critic.params_mut(), &ws.critic_grads);
-    UpdateStats {
+    let stats = UpdateStats {
         policy_loss: p.loss,
         value_loss: v,
         entropy: p.entropy,
@@ -309,7 +339,19 @@ fn minibatch_step(
         policy_grad_norm: pn,
         critic_grad_norm: cn,
         explained_variance: 0.0,
+        skipped_steps: 0,
+        attempted_steps: 0,
+    };
+    let limit = config.skip_grad_norm as f32;
+    let sane = |x: f32| x.is_finite();
+    if !(sane(p.loss) && sane(v) && sane(pn) && sane(cn) && pn <= limit && cn <= limit) {
+        return Err(stats);
     }
+    nets.policy_opt
+        .step(nets.policy.params_mut(), &ws.policy_grads);
+    nets.critic_opt
+        .step(nets.critic.params_mut(), &ws.critic_grads);
+    Ok(stats)
 }
 
 /// Row lengths of an agent's rollout.
@@ -497,5 +539,55 @@ mod tests {
         let (stats, moved) = run(&vec![1; rows * 5], &actions);
         assert!(stats.entropy > 2f32.ln() + 0.1, "{stats:?}");
         assert!(moved > 0.0);
+    }
+
+    /// A finite but huge target (returns of 1e15: a value loss of ~1e30, a critic gradient
+    /// far above `ppo.skip_grad_norm`) — every step is skipped and counted, and neither network
+    /// nor optimiser changes; the next update on sane targets trains as usual.
+    #[test]
+    fn a_step_with_an_exploding_gradient_is_skipped_and_training_continues() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let config = PpoConfig::default();
+        let mut nets = AgentNets::new(2, 2, 5, &config, &mut rng);
+        let rows = 64;
+        let obs: Vec<f32> = (0..rows * 2).map(|i| (i % 7) as f32 * 0.1).collect();
+        let avail = vec![1u8; rows * 5];
+        let actions: Vec<u8> = (0..rows).map(|r| (r % 5) as u8).collect();
+        let logp = vec![-(5.0f32).ln(); rows];
+        let advantages: Vec<f32> = (0..rows).map(|r| (r % 3) as f32 - 1.0).collect();
+        let mut ws = UpdateWorkspace::default();
+        let update = |nets: &mut AgentNets, returns: &[f32], ws: &mut UpdateWorkspace| {
+            let rollout = AgentRollout {
+                obs: &obs,
+                global_states: &obs,
+                avail_actions: &avail,
+                actions: &actions,
+                old_log_probs: &logp,
+                advantages: &advantages,
+                returns,
+            };
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+            ppo_update(nets, rollout, &config, &mut rng, ws)
+        };
+        let before = nets.clone();
+        let huge = vec![1e15f32; rows];
+        let stats = update(&mut nets, &huge, &mut ws);
+        let steps = config.epochs * config.minibatches;
+        assert_eq!((stats.skipped_steps, stats.attempted_steps), (steps, steps));
+        assert!(stats.all_skipped());
+        assert_eq!(
+            nets, before,
+            "a skipped step changes no parameter or optimiser state"
+        );
+
+        let sane: Vec<f32> = (0..rows).map(|r| (r % 2) as f32).collect();
+        let stats = update(&mut nets, &sane, &mut ws);
+        assert_eq!((stats.skipped_steps, stats.attempted_steps), (0, steps));
+        assert!(stats.value_loss.is_finite() && stats.policy_loss.is_finite());
+        assert_ne!(
+            nets.critic.params(),
+            before.critic.params(),
+            "training continued"
+        );
     }
 }
