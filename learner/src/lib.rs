@@ -39,6 +39,7 @@ pub mod report;
 pub mod run;
 pub mod run_dir;
 pub mod suboptimal;
+pub mod tensorboard;
 pub mod trainer;
 
 pub use error::LearnerError;

@@ -7,6 +7,7 @@
 //! `D_φ̄ < 0.5`, mean shaped reward) and the iteration's
 //! wall-time breakdown and transport counters.
 
+use crate::tensorboard::{EventFileError, EventWriter};
 use serde::{Deserialize, Serialize};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -299,7 +300,12 @@ pub struct MetricsWriter {
     csv: BufWriter<File>,
     jsonl_path: PathBuf,
     jsonl: BufWriter<File>,
+    /// `tb/`: the same rows as TensorBoard scalars (a new event file per process).
+    tensorboard: EventWriter,
 }
+
+/// Directory of a run's TensorBoard event files (`tensorboard --logdir runs` finds it).
+pub const TENSORBOARD_DIR: &str = "tb";
 
 impl MetricsWriter {
     /// Opens (or creates) the two files under `run_dir`.
@@ -327,11 +333,20 @@ impl MetricsWriter {
             })?
             .len()
             == 0;
+        let tensorboard =
+            EventWriter::create(&run_dir.join(TENSORBOARD_DIR)).map_err(|e| match e {
+                EventFileError::Io { path, source } => MetricsError { path, source },
+                EventFileError::Corrupt { path, reason, .. } => MetricsError {
+                    path,
+                    source: std::io::Error::other(reason),
+                },
+            })?;
         let mut writer = MetricsWriter {
             csv: BufWriter::new(csv_file),
             jsonl: BufWriter::new(open(&jsonl_path)?),
             csv_path,
             jsonl_path,
+            tensorboard,
         };
         if needs_header {
             let header = IterationMetrics::COLUMNS.join(",");
@@ -379,12 +394,36 @@ impl MetricsWriter {
     pub fn append(&mut self, row: &IterationMetrics) -> Result<(), MetricsError> {
         self.write_csv(&row.to_csv_line())?;
         // serde_json writes non-finite floats as `null`.
-        let json = serde_json::to_string(row).expect("metrics rows always serialise");
+        let json = serde_json::to_value(row).expect("metrics rows always serialise");
         writeln!(self.jsonl, "{json}")
             .and_then(|()| self.jsonl.flush())
             .map_err(|source| MetricsError {
                 path: self.jsonl_path.clone(),
                 source,
+            })?;
+        self.append_tensorboard(row, &json)
+    }
+
+    /// Every numeric column of `row` (its JSON form) but the step counters, as scalars at its
+    /// env steps.
+    fn append_tensorboard(
+        &mut self,
+        row: &IterationMetrics,
+        json: &serde_json::Value,
+    ) -> Result<(), MetricsError> {
+        let scalars: Vec<(&str, f64)> = json
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter(|(k, _)| !matches!(k.as_str(), "iteration" | "env_steps"))
+            .filter_map(|(k, v)| Some((k.as_str(), v.as_f64()?)))
+            .collect();
+        let step = i64::try_from(row.env_steps).unwrap_or(i64::MAX);
+        self.tensorboard
+            .scalars(step, &scalars)
+            .map_err(|e| MetricsError {
+                path: self.tensorboard.path().to_path_buf(),
+                source: std::io::Error::other(e.to_string()),
             })
     }
 }
@@ -482,6 +521,47 @@ fn rewrite_keeping(path: &Path, keep: impl Fn(&str, usize) -> bool) -> Result<us
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every row also lands in `tb/` as TensorBoard scalars at its env steps, and a resumed
+    /// writer starts a second event file next to the first.
+    #[test]
+    fn rows_are_tensorboard_scalars_at_their_env_steps() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = MetricsWriter::open(dir.path()).unwrap();
+        for i in 1..=2u64 {
+            let mut row = IterationMetrics::empty(i);
+            row.env_steps = 4096 * i;
+            row.mean_return = 0.5 * i as f64;
+            row.set_transition_below_half(&[0.25]);
+            w.append(&row).unwrap();
+        }
+        let events = crate::tensorboard::read_events(w.tensorboard.path()).unwrap();
+        assert_eq!(events.len(), 3, "file version, then one event per row");
+        for (k, e) in events[1..].iter().enumerate() {
+            let i = k as u64 + 1;
+            assert_eq!(e.step, (4096 * i) as i64);
+            let Some(crate::tensorboard::EventPayload::Summary(s)) = &e.payload else {
+                panic!("{e:?}");
+            };
+            let value = |tag: &str| {
+                s.value
+                    .iter()
+                    .find(|v| v.tag == tag)
+                    .map(|v| v.simple_value)
+            };
+            assert_eq!(value("mean_return"), Some(0.5 * i as f32));
+            assert_eq!(value("d_transition_below_half_agent0"), Some(0.25));
+            // Not produced (NaN) and the step counters are not curves.
+            assert_eq!(value("d_transition_below_half_agent1"), None);
+            assert_eq!(value("env_steps"), None);
+        }
+        drop(w);
+        drop(MetricsWriter::open(dir.path()).unwrap());
+        let files = std::fs::read_dir(dir.path().join(TENSORBOARD_DIR))
+            .unwrap()
+            .count();
+        assert_eq!(files, 2, "the reopened writer added a file");
+    }
 
     #[test]
     fn header_and_cells_line_up() {
