@@ -805,7 +805,10 @@ fn learner_killed_between_checkpoints_resumes_from_the_last_one() {
     let ckpt = run_dir.join("checkpoints/learner.ckpt");
     let (meta, _) = checkpoint_policy(&ckpt, 2);
     let saved = u(&meta["iteration"]);
-    assert!((6..iterations).contains(&saved) && saved % 3 == 0, "{meta}");
+    assert!(
+        (6..iterations).contains(&saved) && saved.is_multiple_of(3),
+        "{meta}"
+    );
 
     // The killed learner's ports are cleaned up by its successor (one learner per run).
     let mut second = LearnerRun::start(d, "learner-resumed", &config, &run_dir, &["--resume"]);
@@ -1006,4 +1009,90 @@ fn an_actor_with_the_wrong_ingest_token_is_refused_and_exits_with_the_reason() {
         stderr.contains("the learner refused the actor") && stderr.contains("transport.grpc_token"),
         "{stderr}"
     );
+}
+
+/// Runs `pegmarl ARGS` to completion; its exit status and stderr.
+fn run_to_end(args: &[&str]) -> (std::process::ExitStatus, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
+        .args(args)
+        .env("NO_COLOR", "1")
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap();
+    (
+        out.status,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A live run directory is locked: while a learner runs on it, `pegmarl train --resume` and a
+/// second `pegmarl learner --resume` on the same directory are refused at once, naming the
+/// holder, and the live run's metrics, config and checkpoints are untouched.
+#[test]
+fn a_second_learner_or_launcher_on_a_live_run_directory_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = write_config(d, "lock", &Settings::new("mappo", 8));
+    let _release = shared_memory_release("lock");
+    let run_dir = d.join("run");
+    let mut learner = LearnerRun::start(d, "learner", &config, &run_dir, &[]);
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    let actor1 = start_actor(d, "actor-1", &config, 1);
+    learner.row_where("two iterations", |r| u(&r["iteration"]) >= 2);
+    // Frozen actors: the learner waits, holding the directory, and writes nothing meanwhile.
+    actor0.signal(libc::SIGSTOP);
+    actor1.signal(libc::SIGSTOP);
+    let snapshot = |name: &str| std::fs::read(run_dir.join(name)).ok();
+    let before = (
+        snapshot("metrics.csv"),
+        snapshot("config.toml"),
+        snapshot("checkpoints/learner.ckpt"),
+    );
+    let (config, run) = (config.to_str().unwrap(), run_dir.to_str().unwrap());
+    let holder = format!("pid {}", learner.proc.pid());
+    for args in [
+        vec![
+            "train",
+            "--config",
+            config,
+            "--run-dir",
+            run,
+            "--resume",
+            "--no-progress",
+        ],
+        vec!["learner", "--config", config, "--run-dir", run, "--resume"],
+    ] {
+        let (status, stderr) = run_to_end(&args);
+        assert!(!status.success(), "{args:?} ran");
+        assert!(
+            stderr.contains("is in use by")
+                && stderr.contains(&holder)
+                && stderr.contains("learner"),
+            "{args:?}: {stderr}"
+        );
+    }
+    // The live learner may still finish the iteration whose shares arrived before the stop:
+    // its metrics may grow, never shrink; its config and checkpoint are its own.
+    let (metrics, config_toml, ckpt) = before;
+    let metrics_after = snapshot("metrics.csv").unwrap();
+    assert!(
+        metrics_after.starts_with(&metrics.unwrap()),
+        "the live run's metrics.csv was rewritten"
+    );
+    assert_eq!(
+        snapshot("config.toml"),
+        config_toml,
+        "config.toml was rewritten"
+    );
+    assert_eq!(
+        snapshot("checkpoints/learner.ckpt"),
+        ckpt,
+        "a checkpoint was written"
+    );
+    actor0.signal(libc::SIGCONT);
+    actor1.signal(libc::SIGCONT);
+    let report = learner.finish();
+    assert_eq!(u(&report["iterations"]), 8, "{report}");
+    // The run ended: its directory can be resumed again (the lock is free).
+    assert!(run_dir.join("run.lock").exists());
 }

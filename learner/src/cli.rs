@@ -36,6 +36,9 @@ pub struct LearnerArgs {
     /// Allow a non-loopback --grpc-bind without TLS (trusted networks only).
     #[arg(long)]
     pub grpc_allow_insecure_bind: bool,
+    /// Set by the `pegmarl train` launcher, which holds the run directory's lock itself.
+    #[arg(long, hide = true)]
+    pub run_dir_locked_by_launcher: bool,
 }
 
 /// Loads the config and runs the learner until done or `shutdown`.
@@ -54,6 +57,7 @@ pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> a
         discriminator: args.discriminator,
         resume: args.resume,
         progress_json: args.progress_json,
+        run_dir_locked: args.run_dir_locked_by_launcher,
     };
     let report = crate::run(config, options, shutdown).await?;
     if args.report_json {

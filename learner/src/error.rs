@@ -43,6 +43,17 @@ pub enum LearnerError {
         /// The directory.
         path: PathBuf,
     },
+    /// Another live process owns the run directory.
+    #[error(
+        "run directory {} is in use by {holder}; wait for it to finish or stop it (a second learner or launcher on a live run would overwrite its metrics and checkpoints)",
+        path.display()
+    )]
+    RunDirLocked {
+        /// The directory.
+        path: PathBuf,
+        /// Who holds it.
+        holder: String,
+    },
     /// The gRPC ingest address could not be bound.
     #[error("cannot bind the learner's grpc ingest: transport.grpc_bind = {addr}: {source}")]
     GrpcBind {

@@ -38,6 +38,7 @@ pub mod presence;
 pub mod report;
 pub mod run;
 pub mod run_dir;
+pub mod run_lock;
 pub mod suboptimal;
 pub mod tensorboard;
 pub mod trainer;

@@ -36,6 +36,9 @@ pub struct LearnerOptions {
     /// Print every metrics row as one JSON line on stdout (the `pegmarl train` launcher reads
     /// them for its progress bar), and first, when serving gRPC, `{"grpc_addr": "HOST:PORT"}`.
     pub progress_json: bool,
+    /// The process that started this learner holds the run directory's lock
+    /// ([`crate::run_lock`]); otherwise the learner takes it itself.
+    pub run_dir_locked: bool,
 }
 
 /// Runs the learner until the step budget is spent or `shutdown` resolves; writes a final
@@ -113,7 +116,12 @@ fn run_blocking(
     stop: &AtomicBool,
     handle: &tokio::runtime::Handle,
 ) -> Result<LearnerReport, LearnerError> {
-    let run_dir = RunDir::prepare(&options.run_dir, &trainer, options.resume)?;
+    let run_dir = RunDir::prepare(
+        &options.run_dir,
+        &trainer,
+        options.resume,
+        options.run_dir_locked,
+    )?;
     if options.resume {
         run_dir.resume(&mut trainer)?;
     }
@@ -131,14 +139,7 @@ fn run_blocking(
     }
     links.publish(trainer.iteration(), trainer.policy_weights())?;
     let mut metrics = MetricsWriter::open(run_dir.path())?;
-    tracing::info!(
-        scenario = %config.scenario,
-        mode = %config.mode,
-        actors = config.actors.count,
-        steps_per_env = config.share_steps_per_env(),
-        policy_version = trainer.iteration(),
-        "learner started"
-    );
+    log_start(&trainer);
 
     while !trainer.finished() {
         let version = trainer.iteration();
@@ -162,7 +163,7 @@ fn run_blocking(
         if !trainer.finished() {
             links.publish(trainer.iteration(), trainer.policy_weights())?;
         }
-        if trainer.iteration() % config.checkpoint_every == 0 {
+        if trainer.iteration().is_multiple_of(config.checkpoint_every) {
             run_dir.checkpoint_all(&mut trainer, handle)?;
         }
     }
@@ -182,6 +183,19 @@ fn run_blocking(
     );
     report.log();
     Ok(report)
+}
+
+/// The learner's start line: scenario, mode, actors, share size and the version it starts at.
+fn log_start(trainer: &Trainer) {
+    let config = trainer.config();
+    tracing::info!(
+        scenario = %config.scenario,
+        mode = %config.mode,
+        actors = config.actors.count,
+        steps_per_env = config.share_steps_per_env(),
+        policy_version = trainer.iteration(),
+        "learner started"
+    );
 }
 
 /// Shaped rewards and the MAPPO update of one iteration's shares. `None` when the learner was

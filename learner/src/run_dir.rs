@@ -4,6 +4,7 @@
 
 use crate::error::LearnerError;
 use crate::metrics::MetricsWriter;
+use crate::run_lock::RunDirLock;
 use crate::trainer::Trainer;
 use std::path::{Path, PathBuf};
 
@@ -57,13 +58,26 @@ pub struct RunDir {
     checkpoint: PathBuf,
     /// `checkpoint_history`: keep a copy of every checkpoint.
     keep_history: bool,
+    /// The directory's lock, unless the process that started this one holds it.
+    _lock: Option<std::sync::Arc<RunDirLock>>,
 }
 
 impl RunDir {
-    /// Creates `path/checkpoints/` and writes the run's `config.toml` (atomically: actors
-    /// started with this file may be reading it right now). A directory that already holds a
-    /// run is refused unless `resume`.
-    pub fn prepare(path: &Path, trainer: &Trainer, resume: bool) -> Result<RunDir, LearnerError> {
+    /// Takes the directory's lock (unless `locked`: the launcher that started this learner
+    /// holds it), creates `path/checkpoints/` and writes the run's `config.toml` (atomically:
+    /// actors started with this file may be reading it right now). A directory that already
+    /// holds a run is refused unless `resume`; one another live process owns, always.
+    pub fn prepare(
+        path: &Path,
+        trainer: &Trainer,
+        resume: bool,
+        locked: bool,
+    ) -> Result<RunDir, LearnerError> {
+        let lock = if locked {
+            None
+        } else {
+            Some(std::sync::Arc::new(RunDirLock::acquire(path, "learner")?))
+        };
         if !resume && path.join("metrics.csv").exists() {
             return Err(LearnerError::RunDirInUse {
                 path: path.to_path_buf(),
@@ -86,6 +100,7 @@ impl RunDir {
             path: path.to_path_buf(),
             checkpoint: checkpoint_path(path),
             keep_history,
+            _lock: lock,
         })
     }
 

@@ -40,7 +40,7 @@ fn max_and_log_sum(row: &[f32]) -> (f32, f32) {
 /// If `k == 0`, `logits.len()` is not a multiple of `k`, or `out` has a different length.
 pub fn log_softmax(logits: &[f32], k: usize, out: &mut [f32]) {
     assert!(
-        k > 0 && logits.len() % k == 0,
+        k > 0 && logits.len().is_multiple_of(k),
         "log_softmax: logits length not a multiple of k"
     );
     assert_eq!(out.len(), logits.len(), "log_softmax: out length");
@@ -84,7 +84,7 @@ pub fn sample(logits_row: &[f32], rng: &mut impl Rng) -> usize {
 /// If `k == 0` or the lengths do not match.
 pub fn sample_batch(logits: &[f32], k: usize, rng: &mut impl Rng, actions: &mut [usize]) {
     assert!(
-        k > 0 && logits.len() % k == 0,
+        k > 0 && logits.len().is_multiple_of(k),
         "sample_batch: logits length not a multiple of k"
     );
     assert_eq!(

@@ -77,6 +77,7 @@ async fn train_over_both_routes(
         discriminator: None,
         resume: false,
         progress_json: false,
+        run_dir_locked: false,
     };
     let learner = tokio::spawn(run_with_listener(
         ValidConfig::new(config.clone()).unwrap(),

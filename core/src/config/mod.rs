@@ -220,14 +220,14 @@ impl RunConfig {
         v.check(self.checkpoint_every > 0, "checkpoint_every", "must be > 0");
         self.ppo.validate(v);
         self.discriminator.validate(v);
-        if self.discriminator.goal_hold_steps > 0 {
-            if let Ok(spec) = crate::env::scenario_spec(&self.scenario) {
-                v.check(
-                    spec.stay_action().is_some(),
-                    "discriminator.goal_hold_steps",
-                    format!("must be 0 for `{}`: it has no stay action", self.scenario),
-                );
-            }
+        if self.discriminator.goal_hold_steps > 0
+            && let Ok(spec) = crate::env::scenario_spec(&self.scenario)
+        {
+            v.check(
+                spec.stay_action().is_some(),
+                "discriminator.goal_hold_steps",
+                format!("must be 0 for `{}`: it has no stay action", self.scenario),
+            );
         }
         self.service.validate(v);
         self.transport.validate(v);

@@ -1015,10 +1015,11 @@ mod tests {
                             q == p || q == expected,
                             "{name}: agent {a} moved off its action"
                         );
-                        if let Some(d) = &layout.door {
-                            if q == d.cell && p != d.cell {
-                                assert!(b.door_open, "{name}: entered the closed door");
-                            }
+                        if let Some(d) = &layout.door
+                            && q == d.cell
+                            && p != d.cell
+                        {
+                            assert!(b.door_open, "{name}: entered the closed door");
                         }
                         entered_lava |= layout.is_lava(q);
                     }

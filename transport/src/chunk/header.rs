@@ -72,7 +72,7 @@ pub fn payload_to_le_bytes(payload: &[f32], out: &mut Vec<u8>) {
 /// when the byte count is not a multiple of 4.
 pub fn payload_from_le_bytes(bytes: &[u8], out: &mut Vec<f32>) -> bool {
     out.clear();
-    if bytes.len() % 4 != 0 {
+    if !bytes.len().is_multiple_of(4) {
         return false;
     }
     out.resize(bytes.len() / 4, 0.0);

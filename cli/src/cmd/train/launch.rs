@@ -76,6 +76,8 @@ pub async fn launch(
             config.actors.count
         );
     }
+    // Before anything is written: a second launcher or learner on a live run is refused here.
+    let _lock = pegmarl_learner::run_lock::RunDirLock::acquire(run_dir, "pegmarl train")?;
     let files = RunFiles::prepare(config, run_dir)?;
     let discriminator = start_discriminator(&files, config, run_dir).await?;
     let endpoint = discriminator.as_ref().map(|(_, e)| e.clone());
@@ -168,6 +170,7 @@ fn start_learner(
         run_dir.display().to_string(),
         "--progress-json".into(),
         "--report-json".into(),
+        "--run-dir-locked-by-launcher".into(),
     ];
     if let Some(e) = endpoint {
         args.extend(["--discriminator".to_owned(), e]);

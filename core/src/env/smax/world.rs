@@ -97,7 +97,7 @@ fn movement_vectors() -> [[f32; 2]; NUM_MOVEMENT_ACTIONS] {
     let s = 1.0f32 / 2.0f32.sqrt();
     let mut moves = [[0.0; 2]; NUM_MOVEMENT_ACTIONS];
     for (a, m) in moves.iter_mut().enumerate().take(NUM_MOVEMENT_ACTIONS - 1) {
-        let sign = |p: usize| if p % 2 == 0 { 1.0f32 } else { -1.0 };
+        let sign = |p: usize| if p.is_multiple_of(2) { 1.0f32 } else { -1.0 };
         let v = [sign(a / 2) * s, sign(a / 2 + a % 2) * s];
         *m = [s * v[0] + -s * v[1], s * v[0] + s * v[1]];
     }
