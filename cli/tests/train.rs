@@ -284,3 +284,79 @@ fn without_colour(text: &str) -> String {
     }
     out
 }
+
+/// `pegmarl train --resume` without the original flags continues the same run with its own
+/// config.toml (scenario, mode, seed, run id), and `--steps` extends it; a flag that would
+/// change the config, or shorten the run, is refused naming the field, and nothing is written.
+#[test]
+fn a_resumed_run_keeps_its_own_config_and_only_steps_may_extend_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "resume_own", "mappo", 8192);
+    let run_dir = dir.path().join("run");
+    train(&config, &run_dir, &[]);
+    let run = run_dir.to_str().unwrap();
+    let own = std::fs::read_to_string(run_dir.join("config.toml")).unwrap();
+    let rows = || {
+        std::fs::read_to_string(run_dir.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    let rows_before = rows();
+
+    for (flags, field) in [
+        (vec!["--seed", "99"], "`seed` would change from 3 to 99"),
+        (vec!["--set", "ppo.lr=0.5"], "`ppo.lr` would change"),
+        (vec!["--scenario", "lava-3"], "`scenario` would change"),
+        (vec!["--steps", "4096"], "would shorten the run"),
+    ] {
+        let mut args = vec!["train", "--run-dir", run, "--resume", "--no-progress"];
+        args.extend(flags.iter());
+        let err = failed(common::pegmarl(&args));
+        assert!(err.contains(field), "{flags:?}: {err}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(run_dir.join("config.toml")).unwrap(),
+        own
+    );
+    assert_eq!(rows(), rows_before, "a refused resume wrote nothing");
+
+    // No flags but --steps: the same run, extended.
+    let out = common::pegmarl([
+        "train",
+        "--run-dir",
+        run,
+        "--resume",
+        "--steps",
+        "16384",
+        "--no-progress",
+    ]);
+    common::ok(&out);
+    let resumed = std::fs::read_to_string(run_dir.join("config.toml")).unwrap();
+    let without_steps = |t: &str| {
+        t.lines()
+            .filter(|l| !l.starts_with("total_env_steps"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(
+        without_steps(&resumed),
+        without_steps(&own),
+        "the run's own config"
+    );
+    assert!(resumed.contains("total_env_steps = 16384"), "{resumed}");
+    let last = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
+    let last_steps: u64 = last
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        last_steps >= 16384,
+        "the run went on to the new budget: {last_steps}"
+    );
+}

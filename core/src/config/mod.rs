@@ -8,6 +8,7 @@
 mod actor;
 mod combat_preset;
 mod demos;
+mod diff;
 mod discriminator;
 pub(crate) mod env;
 mod error;
@@ -20,6 +21,7 @@ mod valid;
 
 pub use actor::ActorConfig;
 pub use demos::{DemosConfig, SolveConfig, SuboptimalConfig};
+pub use diff::FieldDifference;
 pub use discriminator::{
     DiscriminatorConfig, EtaSchedule, MAX_ETA, StateViewSetting, TransitionInput,
 };

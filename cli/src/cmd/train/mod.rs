@@ -10,7 +10,7 @@ pub use launch::launch;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use pegmarl_core::config::{RunConfig, ValidConfig};
+use pegmarl_core::config::{ConfigError, RunConfig, ValidConfig};
 use pegmarl_core::mode::Mode;
 use std::path::PathBuf;
 
@@ -18,11 +18,12 @@ use std::path::PathBuf;
 #[derive(Debug, Args)]
 pub struct TrainArgs {
     /// Scenario, e.g. lava-2, lava-4, door-easy, door-hard, coopnav-wall (ignored with --config).
-    #[arg(long, default_value = "lava-2")]
-    scenario: String,
-    /// Algorithm: mappo, magail, dm2 or pegmarl (ignored with --config).
-    #[arg(long, default_value = "pegmarl")]
-    mode: Mode,
+    /// Default `lava-2`.
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Algorithm: mappo, magail, dm2 or pegmarl (ignored with --config). Default `pegmarl`.
+    #[arg(long)]
+    mode: Option<Mode>,
     /// Run configuration (TOML); the flags below override it.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -47,7 +48,9 @@ pub struct TrainArgs {
     /// Run directory (created); holds config.toml, metrics.csv, checkpoints/, logs/, plots.
     #[arg(long)]
     run_dir: PathBuf,
-    /// Continue a run from its checkpoints (same run directory).
+    /// Continue a run from its checkpoints (same run directory), with the run's own
+    /// config.toml: `--steps` may extend `total_env_steps`; any other flag that would change
+    /// the config is refused, naming the field.
     #[arg(long)]
     resume: bool,
     /// No progress bar (e.g. in scripts); progress is still logged.
@@ -60,25 +63,18 @@ pub struct TrainArgs {
 }
 
 /// The run's resolved config: file or preset, then the command-line overrides, with a run id
-/// and iceoryx2 prefix of its own so concurrent runs never share shared memory.
+/// and iceoryx2 prefix of its own so concurrent runs never share shared memory. A resumed run
+/// takes its own `config.toml` instead ([`resolve_resumed`]).
 fn resolve_config(args: &TrainArgs) -> anyhow::Result<ValidConfig> {
-    let preset = || RunConfig::preset(&args.scenario, args.mode);
+    let stored = args.run_dir.join("config.toml");
+    if args.resume && stored.exists() {
+        return resolve_resumed(args, &stored);
+    }
+    let scenario = args.scenario.as_deref().unwrap_or("lava-2");
+    let mode = args.mode.unwrap_or(Mode::Pegmarl);
+    let preset = || RunConfig::preset(scenario, mode);
     let config = ValidConfig::resolve(args.config.as_deref(), preset, |config| {
-        if let Some(a) = args.actors {
-            config.actors.count = a;
-        }
-        if let Some(s) = args.steps {
-            config.total_env_steps = s;
-        }
-        if let Some(s) = args.seed {
-            config.seed = s;
-        }
-        if let Some(d) = &args.demos {
-            config.demos = Some(d.clone());
-        }
-        for assignment in &args.overrides {
-            config.set(assignment)?;
-        }
+        apply_flags(args, config)?;
         if config.transport.run_id == "default" {
             config.transport.run_id = own_run_id(&args.run_dir);
         }
@@ -87,6 +83,74 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<ValidConfig> {
     .context("resolved run configuration")?;
     pegmarl_core::env::scenario_spec(&config.scenario)?;
     Ok(config)
+}
+
+/// `--actors`, `--steps`, `--seed`, `--demos` and every `--set`, onto `config`.
+fn apply_flags(args: &TrainArgs, config: &mut RunConfig) -> Result<(), ConfigError> {
+    if let Some(a) = args.actors {
+        config.actors.count = a;
+    }
+    if let Some(s) = args.steps {
+        config.total_env_steps = s;
+    }
+    if let Some(s) = args.seed {
+        config.seed = s;
+    }
+    if let Some(d) = &args.demos {
+        config.demos = Some(d.clone());
+    }
+    for assignment in &args.overrides {
+        config.set(assignment)?;
+    }
+    Ok(())
+}
+
+/// A resumed run's config: its own `config.toml` (`stored`), with the command line applied on
+/// top only to check it. A resumed run is the same run: `--steps` may extend
+/// `total_env_steps`, and anything else that differs (`--config`, `--scenario`, `--mode`,
+/// `--actors`, `--seed`, `--demos`, `--set`) is refused, naming the field.
+fn resolve_resumed(args: &TrainArgs, stored: &std::path::Path) -> anyhow::Result<ValidConfig> {
+    let own = RunConfig::load(stored)
+        .with_context(|| format!("reading the run's own config {}", stored.display()))?;
+    let requested = ValidConfig::resolve(
+        args.config.as_deref(),
+        || own.clone(),
+        |config| {
+            if let Some(s) = &args.scenario {
+                config.scenario = s.clone();
+            }
+            if let Some(m) = args.mode {
+                config.mode = m;
+            }
+            apply_flags(args, config)
+        },
+    )
+    .context("resolved run configuration")?
+    .into_inner();
+    // The run's identity stays its own whatever a --config file says.
+    let identity = ["total_env_steps", "transport.run_id", "transport.prefix"];
+    if let Some(d) = own.first_difference(&requested, &identity) {
+        bail!(
+            "--resume continues the run in {} with its own config.toml: `{}` would change from {} to {}; only --steps may change (to extend total_env_steps). Start a new run directory for another config",
+            args.run_dir.display(),
+            d.field,
+            d.left,
+            d.right
+        );
+    }
+    if requested.total_env_steps < own.total_env_steps {
+        bail!(
+            "--steps {} would shorten the run in {} (total_env_steps = {}); a resumed run can only be extended",
+            requested.total_env_steps,
+            args.run_dir.display(),
+            own.total_env_steps
+        );
+    }
+    let config = RunConfig {
+        total_env_steps: requested.total_env_steps,
+        ..own
+    };
+    Ok(ValidConfig::new(config)?)
 }
 
 /// A run id of the run directory's name and this process's id, so that concurrent runs never
