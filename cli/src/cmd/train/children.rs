@@ -51,11 +51,28 @@ impl Proc {
     }
 }
 
+/// First words of the line that starts each launch's part of a child's log: a resumed run
+/// appends to its logs, so the log that explained an earlier failure is kept.
+pub(super) const SEGMENT_MARKER: &str = "=== pegmarl train: ";
+
 /// Starts `exe args` with stdout piped (the launcher reads what a child announces) and stderr
-/// in `logs/<name>.log`.
+/// appended to `logs/<name>.log`, after a segment marker line.
 pub(super) fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> anyhow::Result<Proc> {
-    let log = std::fs::File::create(logs.join(format!("{name}.log")))
-        .with_context(|| format!("creating log file for {name} in {}", logs.display()))?;
+    use std::io::Write;
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(logs.join(format!("{name}.log")))
+        .with_context(|| format!("opening the log file of {name} in {}", logs.display()))?;
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    writeln!(
+        log,
+        "{SEGMENT_MARKER}{name} started at unix time {now} by launcher pid {} ===",
+        std::process::id()
+    )
+    .with_context(|| format!("writing the log file of {name} in {}", logs.display()))?;
     let child = Command::new(exe)
         .args(args)
         .stdin(Stdio::null())
@@ -75,7 +92,13 @@ pub(super) fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> any
 pub(super) fn log_tail(logs: &Path, name: &str) -> String {
     let path = logs.join(format!("{name}.log"));
     let text = std::fs::read_to_string(&path).unwrap_or_default();
+    // This launch's part only: an earlier segment's error is not this one's.
     let lines: Vec<&str> = text.lines().collect();
+    let start = lines
+        .iter()
+        .rposition(|l| l.starts_with(SEGMENT_MARKER))
+        .map_or(0, |i| i + 1);
+    let lines = &lines[start..];
     let quoted = match lines.iter().rposition(|l| l.starts_with("Error: ")) {
         Some(start) => lines[start..]
             .iter()
