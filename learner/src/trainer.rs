@@ -381,6 +381,16 @@ mod tests {
     use pegmarl_core::policy::{ActionSelection, PolicySet};
     use pegmarl_core::rollout::RolloutWorker;
 
+    async fn iterate_on(
+        trainer: &mut Trainer,
+        rollout: &Rollout,
+    ) -> Result<IterationMetrics, TrainerError> {
+        let timings = RolloutTimings::default();
+        trainer
+            .iterate(&[rollout], &EpisodeStats::default(), timings)
+            .await
+    }
+
     /// A chunk-poisoned run: rewards of 1e15 (finite) make every PPO step's critic gradient
     /// explode; each iteration is skipped and counted, weights stay finite (a checkpoint can be
     /// written), and after `ppo.max_skipped_iterations` such iterations the trainer stops with
@@ -406,25 +416,11 @@ mod tests {
         let steps = u64::from(config.ppo.epochs * config.ppo.minibatches) * 2;
         let dir = tempfile::tempdir().unwrap();
         for _ in 0..2 {
-            let m = trainer
-                .iterate(
-                    &[&rollout],
-                    &EpisodeStats::default(),
-                    RolloutTimings::default(),
-                )
-                .await
-                .unwrap();
+            let m = iterate_on(&mut trainer, &rollout).await.unwrap();
             assert_eq!(m.ppo_skipped_steps, steps, "both agents' steps skipped");
             trainer.save_checkpoint(&dir.path().join("c.ckpt")).unwrap();
         }
-        let err = trainer
-            .iterate(
-                &[&rollout],
-                &EpisodeStats::default(),
-                RolloutTimings::default(),
-            )
-            .await
-            .unwrap_err();
+        let err = iterate_on(&mut trainer, &rollout).await.unwrap_err();
         assert!(
             matches!(err, TrainerError::Poisoned { iterations: 3, .. }),
             "{err}"
@@ -432,14 +428,7 @@ mod tests {
         assert!(err.to_string().contains("ppo.skip_grad_norm"), "{err}");
         // Sane rewards again: the trainer learns (nothing skipped) and the count restarts.
         rollout.rewards.fill(0.0);
-        let m = trainer
-            .iterate(
-                &[&rollout],
-                &EpisodeStats::default(),
-                RolloutTimings::default(),
-            )
-            .await
-            .unwrap();
+        let m = iterate_on(&mut trainer, &rollout).await.unwrap();
         assert_eq!(m.ppo_skipped_steps, 0);
     }
 }

@@ -17,21 +17,26 @@ async fn start_service(scenario: &str, mode: Mode) -> LocalService {
     LocalService::bfs(&RunConfig::preset(scenario, mode), 20, "127.0.0.1:0").await
 }
 
-fn rollout(scenario: &str, num_envs: usize, steps: usize) -> Rollout {
-    let mut worker = RolloutWorker::new(scenario, num_envs, 3).unwrap();
-    let spec = worker.spec().clone();
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+/// One randomly initialised policy of `hidden` units per agent of `spec`.
+fn random_policies(spec: &pegmarl_core::env::ScenarioSpec, hidden: usize, seed: u64) -> PolicySet {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let mlp = MlpSpec {
         input: spec.obs_dim,
-        hidden: vec![16],
+        hidden: vec![hidden],
         output: spec.num_actions,
         activation: Activation::Tanh,
     };
-    let mut policies = PolicySet::new(
+    PolicySet::new(
         (0..spec.num_agents)
             .map(|_| Mlp::new(mlp.clone(), 1.0, 0.01, &mut rng))
             .collect(),
-    );
+    )
+}
+
+fn rollout(scenario: &str, num_envs: usize, steps: usize) -> Rollout {
+    let mut worker = RolloutWorker::new(scenario, num_envs, 3).unwrap();
+    let spec = worker.spec().clone();
+    let mut policies = random_policies(&spec, 16, 0);
     let mut r = Rollout::new(&spec, num_envs, steps);
     worker
         .collect(&mut policies, ActionSelection::Sample, &mut r)
@@ -203,18 +208,7 @@ async fn an_unreachable_service_is_retried_until_the_timeout_or_a_stop() {
 /// A joint lava-2 set (full observations, 4 dims) from two policies acting together.
 fn joint_set() -> pegmarl_core::demo::DemoSet {
     let spec = scenario_spec("lava-2").unwrap();
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
-    let mlp = MlpSpec {
-        input: spec.obs_dim,
-        hidden: vec![8],
-        output: spec.num_actions,
-        activation: Activation::Tanh,
-    };
-    let mut policies = PolicySet::new(
-        (0..spec.num_agents)
-            .map(|_| Mlp::new(mlp.clone(), 1.0, 0.01, &mut rng))
-            .collect(),
-    );
+    let mut policies = random_policies(&spec, 8, 1);
     pegmarl_core::demo::collect_joint(
         "lava-2",
         &mut policies,

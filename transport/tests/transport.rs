@@ -48,6 +48,33 @@ fn dims(steps: u32) -> ChunkDims {
     }
 }
 
+/// The learner's endpoint of these tests: no value bounds beyond finiteness (their payloads
+/// are synthetic).
+fn learner_endpoint(
+    node: &TransportNode,
+    dims: ChunkDims,
+    versions: std::ops::RangeInclusive<u64>,
+    params: usize,
+) -> LearnerEndpoint {
+    LearnerEndpoint::create(
+        node,
+        dims,
+        versions,
+        params,
+        pegmarl_core::env::ValueBounds::ANY,
+    )
+    .unwrap()
+}
+
+/// A trajectory receiver like [`learner_endpoint`]'s.
+fn receiver(
+    node: &TransportNode,
+    dims: ChunkDims,
+    versions: std::ops::RangeInclusive<u64>,
+) -> TrajectoryReceiver {
+    TrajectoryReceiver::create(node, dims, versions, pegmarl_core::env::ValueBounds::ANY).unwrap()
+}
+
 /// A valid payload whose global state is filled with `tag`, so a receiver can tell chunks
 /// apart and notice any overwrite.
 fn payload(layout: &ChunkLayout, tag: f32) -> Vec<f32> {
@@ -80,14 +107,7 @@ fn thousand_chunks_arrive_in_order_through_a_slow_learner() {
     let cfg = config("thousand_chunks");
     let _release = DomainRelease::new(&cfg);
     let learner_node = node(&cfg, "learner");
-    let mut learner = LearnerEndpoint::create(
-        &learner_node,
-        dims(4),
-        0..=0,
-        16,
-        pegmarl_core::env::ValueBounds::ANY,
-    )
-    .unwrap();
+    let mut learner = learner_endpoint(&learner_node, dims(4), 0..=0, 16);
 
     let actor_cfg = cfg.clone();
     let actor = thread::spawn(move || {
@@ -152,9 +172,7 @@ fn full_learner_queue_blocks_the_actor_and_a_retry_keeps_the_sequence() {
     };
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver =
-        TrajectoryReceiver::create(&n, dims(3), 0..=0, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut receiver = receiver(&n, dims(3), 0..=0);
     let mut publisher = TrajectoryPublisher::create(&n, 5, dims(3)).unwrap();
     // The learner connects to a new publisher on its next receive.
     assert!(receiver.try_recv().unwrap().is_none());
@@ -223,9 +241,7 @@ fn chunk_without_a_learner_is_not_delivered_and_can_be_retried() {
     assert_eq!(publisher.counters().not_delivered, 1);
     assert_eq!(publisher.counters().published, 0);
 
-    let mut receiver =
-        TrajectoryReceiver::create(&n, dims(2), 0..=0, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut receiver = receiver(&n, dims(2), 0..=0);
     assert_eq!(publisher.publish(2, &data, 0, ChunkFlags::NONE).unwrap(), 0);
     let chunk = receiver.recv_timeout(PATIENCE).unwrap().unwrap();
     assert_eq!(chunk.header().sequence, 0);
@@ -236,9 +252,7 @@ fn shorter_chunk_round_trip_and_size_limit() {
     let cfg = config("round_trip");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver =
-        TrajectoryReceiver::create(&n, dims(6), 3..=3, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut receiver = receiver(&n, dims(6), 3..=3);
     let mut publisher = TrajectoryPublisher::create(&n, 2, dims(6)).unwrap();
     let too_long = ChunkLayout::new(dims(7)).unwrap();
     assert!(matches!(
@@ -302,9 +316,7 @@ fn bad_chunks_are_rejected_counted_and_the_next_good_one_arrives() {
     let cfg = config("rejections");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver =
-        TrajectoryReceiver::create(&n, dims(3), 1..=1, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut receiver = receiver(&n, dims(3), 1..=1);
     let layout = ChunkLayout::new(dims(3)).unwrap();
     let good = payload(&layout, 1.0);
 
@@ -380,9 +392,7 @@ fn remote_inbox_wakes_the_receiver_and_validates_like_shared_memory() {
     let cfg = config("remote_inbox");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver =
-        TrajectoryReceiver::create(&n, dims(3), 1..=1, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut receiver = receiver(&n, dims(3), 1..=1);
     let inbox = receiver.open_remote_inbox(2).unwrap();
     let layout = ChunkLayout::new(dims(3)).unwrap();
     let good = payload(&layout, 4.0);
@@ -450,9 +460,7 @@ fn a_new_remote_stream_for_an_actor_counts_as_a_restart() {
     let cfg = config("remote_restart");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver =
-        TrajectoryReceiver::create(&n, dims(2), 0..=0, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut receiver = receiver(&n, dims(2), 0..=0);
     let inbox = receiver.open_remote_inbox(4).unwrap();
     let layout = ChunkLayout::new(dims(2)).unwrap();
     let runtime = tokio::runtime::Builder::new_current_thread()
@@ -489,9 +497,7 @@ fn recv_timeout_returns_none_when_nothing_is_sent() {
     let cfg = config("recv_timeout");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut learner =
-        LearnerEndpoint::create(&n, dims(2), 0..=0, 4, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut learner = learner_endpoint(&n, dims(2), 0..=0, 4);
     let timeout = Duration::from_millis(50);
     let start = Instant::now();
     assert!(learner.recv_timeout(timeout).unwrap().is_none());
@@ -509,14 +515,7 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     let cfg = config("late_policy");
     let _release = DomainRelease::new(&cfg);
     let learner_node = node(&cfg, "learner");
-    let mut learner = LearnerEndpoint::create(
-        &learner_node,
-        dims(2),
-        3..=3,
-        PARAMS,
-        pegmarl_core::env::ValueBounds::ANY,
-    )
-    .unwrap();
+    let mut learner = learner_endpoint(&learner_node, dims(2), 3..=3, PARAMS);
     for version in 1..=3 {
         // Nobody listens yet: not an error, the history keeps the last one.
         assert_eq!(
@@ -580,14 +579,7 @@ fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
     let mut policy = PolicySubscriber::create(&actor_node, PARAMS).unwrap();
     let stamp = {
         let learner_node = node(&cfg, "learner");
-        let mut learner = LearnerEndpoint::create(
-            &learner_node,
-            dims(2),
-            5..=5,
-            PARAMS,
-            pegmarl_core::env::ValueBounds::ANY,
-        )
-        .unwrap();
+        let mut learner = learner_endpoint(&learner_node, dims(2), 5..=5, PARAMS);
         learner.publish_policy(5, &[1.0; PARAMS]).unwrap();
         let used = policy.wait_for_newer(None, PATIENCE).unwrap().unwrap();
         assert_eq!(used.version(), 5);
@@ -607,14 +599,7 @@ fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
     // A learner resumed from the checkpoint of version 5 publishes version 5 again; the
     // actor must collect for it (the new learner waits for exactly that version).
     let learner_node = node(&cfg, "learner-resumed");
-    let mut learner = LearnerEndpoint::create(
-        &learner_node,
-        dims(2),
-        5..=5,
-        PARAMS,
-        pegmarl_core::env::ValueBounds::ANY,
-    )
-    .unwrap();
+    let mut learner = learner_endpoint(&learner_node, dims(2), 5..=5, PARAMS);
     learner.publish_policy(5, &[2.0; PARAMS]).unwrap();
     let resumed = policy
         .wait_for_newer(Some(&stamp), PATIENCE)
@@ -633,9 +618,7 @@ fn foreign_publisher_with_another_layout_version_is_rejected() {
     let cfg = config("foreign_publisher");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut receiver =
-        TrajectoryReceiver::create(&n, dims(3), 0..=0, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut receiver = receiver(&n, dims(3), 0..=0);
     let layout = ChunkLayout::new(dims(3)).unwrap();
     let good = payload(&layout, 1.0);
     // What another implementation of the wire format would do, through iceoryx2 directly.
@@ -714,9 +697,7 @@ fn waiting_learner_and_actor_do_not_burn_cpu() {
     let cfg = config("no_busy_wait");
     let _release = DomainRelease::new(&cfg);
     let n = node(&cfg, "both");
-    let mut learner =
-        LearnerEndpoint::create(&n, dims(2), 0..=0, 4, pegmarl_core::env::ValueBounds::ANY)
-            .unwrap();
+    let mut learner = learner_endpoint(&n, dims(2), 0..=0, 4);
     let mut actor = PolicySubscriber::create(&n, 4).unwrap();
     let wait = Duration::from_millis(400);
     let before = thread_cpu_ticks();
