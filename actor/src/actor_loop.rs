@@ -1,6 +1,7 @@
 //! One actor's state across iterations and the steps of its loop: wait for newer weights →
 //! collect a share → deliver it as one chunk (retrying while no learner takes it) → record.
 
+use crate::id_lock::ActorIdLock;
 use crate::link::{Link, LinkError};
 use crate::{ActorError, ActorReport};
 use pegmarl_core::config::ValidConfig;
@@ -50,6 +51,8 @@ pub(crate) struct ActorLoop<'a> {
     resubscribe_after: Duration,
     waiting_since: Instant,
     pub(crate) report: ActorReport,
+    /// This actor's id, held for as long as it runs.
+    _id: ActorIdLock,
 }
 
 impl<'a> ActorLoop<'a> {
@@ -65,6 +68,8 @@ impl<'a> ActorLoop<'a> {
                 count: config.actors.count,
             });
         }
+        // Before anything reaches the learner: a second live actor with this id stops here.
+        let id = ActorIdLock::acquire(&config.transport, actor_id)?;
         let spec = scenario_spec_with(&config.scenario, &config.env)?;
         let envs = config.actors.envs_per_actor as usize;
         let steps = config.share_steps_per_env();
@@ -95,6 +100,7 @@ impl<'a> ActorLoop<'a> {
                 .max(RESUBSCRIBE_MIN),
             waiting_since: Instant::now(),
             report: ActorReport::default(),
+            _id: id,
         })
     }
 

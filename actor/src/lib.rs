@@ -12,6 +12,7 @@
 mod actor_loop;
 pub mod cli;
 pub mod grpc;
+pub mod id_lock;
 pub mod link;
 
 use actor_loop::{ActorLoop, Delivery};
@@ -38,6 +39,9 @@ pub enum ActorError {
         /// The configured actor count.
         count: u32,
     },
+    /// Another live actor of the run has this id.
+    #[error(transparent)]
+    IdTaken(#[from] id_lock::ActorIdError),
     /// The scenario could not be built or stepped.
     #[error(transparent)]
     Env(#[from] EnvError),

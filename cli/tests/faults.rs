@@ -1096,3 +1096,38 @@ fn a_second_learner_or_launcher_on_a_live_run_directory_is_refused() {
     // The run ended: its directory can be resumed again (the lock is free).
     assert!(run_dir.join("run.lock").exists());
 }
+
+/// A second actor started with a live actor's id is refused at once, naming the id and the
+/// holder; the first keeps its id (no restart counted) and the run finishes with both shares in
+/// every iteration.
+#[test]
+fn a_duplicate_actor_id_is_refused_while_the_first_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let iterations = 6;
+    let config = write_config(d, "dupid", &Settings::new("mappo", iterations));
+    let _release = shared_memory_release("dupid");
+    let mut learner = LearnerRun::start(d, "learner", &config, &d.join("run"), &[]);
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    let actor1 = start_actor(d, "actor-1", &config, 1);
+    learner.row_where("one iteration", |r| u(&r["iteration"]) >= 1);
+    let (status, stderr) = run_to_end(&[
+        "actor",
+        "--config",
+        config.to_str().unwrap(),
+        "--actor-id",
+        "0",
+    ]);
+    assert!(!status.success(), "the duplicate ran");
+    assert!(
+        stderr.contains("actor id 0 of run")
+            && stderr.contains("is taken by a live actor")
+            && stderr.contains(&format!("pid {}", actor0.pid())),
+        "{stderr}"
+    );
+    let report = learner.finish();
+    assert_eq!(u(&report["iterations"]), iterations, "{report}");
+    assert_eq!(u(&per_actor(&report, 0)["restarts"]), 0, "{report}");
+    assert_eq!(u(&report["chunks_used"]), 2 * iterations, "{report}");
+    drop((actor0, actor1));
+}
