@@ -109,7 +109,7 @@ for map in $maps; do
     # 4. Curves by directory: pegmarl, pegmarl-diff, dm2, dm2-diff.
     runs=()
     for dir in "$out/runs/$scenario"/*/seed*/; do
-        grep -qs '"interrupted": false' "$dir/summary.json" && runs+=("$dir")
+        "$here/run_finished.py" "$dir" && runs+=("$dir")
     done
     if [ ${#runs[@]} -gt 0 ]; then
         "$pegmarl" plot "${runs[@]}" --group-by dir --metric success_rate \

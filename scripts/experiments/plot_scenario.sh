@@ -15,7 +15,7 @@ pegmarl=${PEGMARL:-target/release/pegmarl}
 # its mode to its length (curves are averaged over the common prefix).
 runs=()
 for dir in "$out/$scenario"/*/seed*/; do
-    grep -qs '"interrupted": false' "$dir/summary.json" && runs+=("$dir")
+    "$(dirname "$0")/run_finished.py" "$dir" && runs+=("$dir")
 done
 [ ${#runs[@]} -gt 0 ] || { echo "no finished run under $out/$scenario" >&2; exit 1; }
 "$pegmarl" plot "${runs[@]}" --metric mean_return --out "$out/$scenario-return.png" \

@@ -23,7 +23,7 @@ shift $(($# < 7 ? $# : 7))
 pegmarl=${PEGMARL:-target/release/pegmarl}
 export RUST_BACKTRACE=0
 dir="$out/$scenario/${VARIANT:-$mode}/seed$seed"
-if { grep -qs '"interrupted": false' "$dir/summary.json" || [ -f "$dir/stopped_at_bar.json" ]; } &&
+if { "$(dirname "$0")/run_finished.py" "$dir" || [ -f "$dir/stopped_at_bar.json" ]; } &&
     grep -qsx "total_env_steps = $steps" "$dir/config.toml"; then
     echo "done already: $dir"
     exit 0

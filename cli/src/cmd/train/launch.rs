@@ -109,7 +109,7 @@ pub async fn launch(
             log_tail(&files.logs, "learner")
         );
     }
-    write_summary(run_dir, progress, actor_reports)
+    write_summary(run_dir, resume, progress, actor_reports)
 }
 
 /// Removes what the run's processes (all ended now) left in shared memory under its prefix —
@@ -293,8 +293,12 @@ async fn stop_actors(actors: Vec<Proc>) -> Vec<serde_json::Value> {
 }
 
 /// `summary.json`: the learner's and the actors' reports and whether Ctrl-C stopped the run.
+/// A resumed run keeps every segment: `segments` lists each launch's reports (oldest first),
+/// `whole_run` sums the chunk counters over them and takes the final iteration and env steps;
+/// the top-level reports are this segment's.
 fn write_summary(
     run_dir: &Path,
+    resume: bool,
     progress: Progress,
     actor_reports: Vec<serde_json::Value>,
 ) -> anyhow::Result<serde_json::Value> {
@@ -304,14 +308,60 @@ fn write_summary(
         .map(serde_json::from_str)
         .transpose()?
         .unwrap_or(serde_json::Value::Null);
-    let summary = serde_json::json!({
+    let segment = serde_json::json!({
         "learner": learner_report,
         "actors": actor_reports,
         "interrupted": progress.interrupted,
     });
-    std::fs::write(
-        run_dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+    let path = run_dir.join("summary.json");
+    let mut segments = if resume {
+        earlier_segments(&path)?
+    } else {
+        Vec::new()
+    };
+    segments.push(segment.clone());
+    let mut summary = segment;
+    summary["whole_run"] = whole_run(&segments);
+    summary["segments"] = serde_json::Value::Array(segments);
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// The segments an earlier `summary.json` holds (a file from before segments were kept is
+/// one segment); none without a file.
+fn earlier_segments(path: &Path) -> anyhow::Result<Vec<serde_json::Value>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let mut earlier: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not valid JSON", path.display()))?;
+    Ok(
+        match earlier.get_mut("segments").map(serde_json::Value::take) {
+            Some(serde_json::Value::Array(segments)) => segments,
+            _ => vec![earlier],
+        },
+    )
+}
+
+/// Whole-run totals of `segments`: chunk counters summed, the last segment's iteration and
+/// env steps (the learner's counters continue across a resume).
+fn whole_run(segments: &[serde_json::Value]) -> serde_json::Value {
+    let sum = |key: &str| -> u64 {
+        segments
+            .iter()
+            .filter_map(|s| s["learner"][key].as_u64())
+            .sum()
+    };
+    let last = segments.last().map(|s| &s["learner"]);
+    serde_json::json!({
+        "segments": segments.len(),
+        "iterations": last.and_then(|l| l["iterations"].as_u64()),
+        "env_steps": last.and_then(|l| l["env_steps"].as_u64()),
+        "chunks_received": sum("chunks_received"),
+        "chunks_accepted": sum("chunks_accepted"),
+        "chunks_used": sum("chunks_used"),
+        "interrupted_segments": segments.iter().filter(|s| s["interrupted"] == true).count(),
+    })
 }
