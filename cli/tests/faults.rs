@@ -1093,8 +1093,29 @@ fn a_second_learner_or_launcher_on_a_live_run_directory_is_refused() {
     actor1.signal(libc::SIGCONT);
     let report = learner.finish();
     assert_eq!(u(&report["iterations"]), 8, "{report}");
-    // The run ended: its directory can be resumed again (the lock is free).
+    // The run ended and its lock is free; a learner resuming it by hand with another config
+    // (here another seed) is refused, naming the field, and changes nothing.
     assert!(run_dir.join("run.lock").exists());
+    let other = d.join("other.toml");
+    let text = std::fs::read_to_string(config).unwrap();
+    assert!(text.contains("seed = 5\n"), "{text}");
+    std::fs::write(&other, text.replace("seed = 5\n", "seed = 6\n")).unwrap();
+    let own = snapshot("config.toml");
+    let (status, stderr) = run_to_end(&[
+        "learner",
+        "--config",
+        other.to_str().unwrap(),
+        "--run-dir",
+        run,
+        "--resume",
+    ]);
+    assert!(!status.success());
+    assert!(
+        stderr.contains("cannot resume the run")
+            && stderr.contains("`seed` would change from 5 to 6"),
+        "{stderr}"
+    );
+    assert_eq!(snapshot("config.toml"), own);
 }
 
 /// A second actor started with a live actor's id is refused at once, naming the id and the

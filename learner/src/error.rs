@@ -43,6 +43,14 @@ pub enum LearnerError {
         /// The directory.
         path: PathBuf,
     },
+    /// `--resume` with a config other than the run's own.
+    #[error("cannot resume the run in {}: {reason}", path.display())]
+    ResumeConfig {
+        /// The directory.
+        path: PathBuf,
+        /// What differs.
+        reason: String,
+    },
     /// Another live process owns the run directory.
     #[error(
         "run directory {} is in use by {holder}; wait for it to finish or stop it (a second learner or launcher on a live run would overwrite its metrics and checkpoints)",

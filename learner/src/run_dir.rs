@@ -6,6 +6,7 @@ use crate::error::LearnerError;
 use crate::metrics::MetricsWriter;
 use crate::run_lock::RunDirLock;
 use crate::trainer::Trainer;
+use pegmarl_core::config::RunConfig;
 use std::path::{Path, PathBuf};
 
 /// File name of the learner's checkpoint inside `<run-dir>/checkpoints/`.
@@ -51,6 +52,38 @@ pub fn history_checkpoints(run_dir: &Path) -> std::io::Result<Vec<(u64, PathBuf)
     Ok(kept)
 }
 
+/// A resumed run is the same run: its own `config.toml` (if written) and `config` may differ
+/// only in `total_env_steps`, and only upwards.
+fn check_same_run(path: &Path, config: &RunConfig) -> Result<(), LearnerError> {
+    let stored = path.join("config.toml");
+    if !stored.exists() {
+        return Ok(());
+    }
+    let own = RunConfig::load(&stored).map_err(|e| LearnerError::ResumeConfig {
+        path: path.to_path_buf(),
+        reason: format!("its config.toml cannot be read: {e}"),
+    })?;
+    let refuse = |reason: String| {
+        Err(LearnerError::ResumeConfig {
+            path: path.to_path_buf(),
+            reason,
+        })
+    };
+    if let Some(d) = own.first_difference(config, &["total_env_steps"]) {
+        return refuse(format!(
+            "`{}` would change from {} to {}; resume with the run's own config.toml (only total_env_steps may grow)",
+            d.field, d.left, d.right
+        ));
+    }
+    if config.total_env_steps < own.total_env_steps {
+        return refuse(format!(
+            "total_env_steps {} would shorten the run (it has {})",
+            config.total_env_steps, own.total_env_steps
+        ));
+    }
+    Ok(())
+}
+
 /// A prepared run directory.
 #[derive(Debug, Clone)]
 pub struct RunDir {
@@ -82,6 +115,9 @@ impl RunDir {
             return Err(LearnerError::RunDirInUse {
                 path: path.to_path_buf(),
             });
+        }
+        if resume {
+            check_same_run(path, trainer.config())?;
         }
         let io = |source| LearnerError::RunDir {
             path: path.to_path_buf(),
