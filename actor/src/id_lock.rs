@@ -5,8 +5,8 @@
 //! so a restarted actor takes the id again.
 
 use pegmarl_core::config::TransportConfig;
-use std::fs::{File, OpenOptions, TryLockError};
-use std::io::{Read, Seek, Write};
+use pegmarl_core::lock_file::{self, LockAttempt};
+use std::fs::File;
 use std::path::PathBuf;
 
 /// The held id of a live actor.
@@ -55,8 +55,7 @@ impl ActorIdLock {
                 })
                 .collect()
         };
-        let dir = std::env::temp_dir().join("pegmarl-actors");
-        let path = dir.join(format!(
+        let path = std::env::temp_dir().join("pegmarl-actors").join(format!(
             "{}-{}-actor{id}.lock",
             clean(&transport.prefix),
             clean(&transport.run_id)
@@ -65,19 +64,9 @@ impl ActorIdLock {
             path: path.clone(),
             source,
         };
-        std::fs::create_dir_all(&dir).map_err(io)?;
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(io)?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(TryLockError::WouldBlock) => {
-                let mut holder = String::new();
-                let _ = file.read_to_string(&mut holder);
+        let mut file = match lock_file::try_lock(&path).map_err(io)? {
+            LockAttempt::Held { file, .. } => file,
+            LockAttempt::Busy(holder) => {
                 let holder = holder.trim();
                 return Err(ActorIdError::Taken {
                     id,
@@ -89,12 +78,8 @@ impl ActorIdLock {
                     },
                 });
             }
-            Err(TryLockError::Error(e)) => return Err(io(e)),
-        }
-        file.set_len(0)
-            .and_then(|()| file.rewind())
-            .and_then(|()| write!(file, "pid {}", std::process::id()))
-            .map_err(io)?;
+        };
+        lock_file::write_holder(&mut file, &format!("pid {}", std::process::id())).map_err(io)?;
         Ok(ActorIdLock { _file: file, path })
     }
 

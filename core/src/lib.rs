@@ -20,6 +20,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod demo;
 pub mod env;
+pub mod lock_file;
 pub mod mode;
 pub mod policy;
 pub mod process;

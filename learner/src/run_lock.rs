@@ -8,8 +8,8 @@
 //! the next owner takes it over and says so.
 
 use crate::error::LearnerError;
-use std::fs::{File, OpenOptions, TryLockError};
-use std::io::{Read, Seek, Write};
+use pegmarl_core::lock_file::{self, LockAttempt};
+use std::fs::File;
 use std::path::{Path, PathBuf};
 
 /// File name of the lock inside a run directory.
@@ -31,28 +31,15 @@ impl RunDirLock {
             path: run_dir.to_path_buf(),
             source,
         };
-        std::fs::create_dir_all(run_dir).map_err(io)?;
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(io)?;
-        let mut previous = String::new();
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(TryLockError::WouldBlock) => {
-                // The holder writes its text right after locking; read what is there.
-                let _ = file.read_to_string(&mut previous);
+        let (mut file, previous) = match lock_file::try_lock(&path).map_err(io)? {
+            LockAttempt::Held { file, previous } => (file, previous),
+            LockAttempt::Busy(holder) => {
                 return Err(LearnerError::RunDirLocked {
                     path: run_dir.to_path_buf(),
-                    holder: describe(&previous),
+                    holder: describe(&holder),
                 });
             }
-            Err(TryLockError::Error(e)) => return Err(io(e)),
-        }
-        file.read_to_string(&mut previous).map_err(io)?;
+        };
         if !previous.trim().is_empty() {
             tracing::warn!(
                 run_dir = %run_dir.display(),
@@ -68,11 +55,7 @@ impl RunDirLock {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_secs())
         );
-        file.set_len(0)
-            .and_then(|()| file.rewind())
-            .and_then(|()| file.write_all(text.as_bytes()))
-            .and_then(|()| file.sync_data())
-            .map_err(io)?;
+        lock_file::write_holder(&mut file, &text).map_err(io)?;
         Ok(RunDirLock { file, path })
     }
 
