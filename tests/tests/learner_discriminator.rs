@@ -17,6 +17,22 @@ async fn start_service(scenario: &str, mode: Mode) -> LocalService {
     LocalService::bfs(&RunConfig::preset(scenario, mode), 20, "127.0.0.1:0").await
 }
 
+/// The learner's client of `endpoint` for `spec` in `mode`, default service settings and view.
+async fn connect(
+    endpoint: &str,
+    spec: &pegmarl_core::env::ScenarioSpec,
+    mode: Mode,
+) -> Result<DiscriminatorClient, ShapingError> {
+    DiscriminatorClient::connect(
+        endpoint,
+        &ServiceConfig::default(),
+        spec,
+        mode,
+        Default::default(),
+    )
+    .await
+}
+
 /// One randomly initialised policy of `hidden` units per agent of `spec`.
 fn random_policies(spec: &pegmarl_core::env::ScenarioSpec, hidden: usize, seed: u64) -> PolicySet {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
@@ -49,15 +65,7 @@ async fn update_and_shape_returns_a_reward_per_agent_and_row() {
     let service = start_service("lava-2", Mode::Pegmarl).await;
     let endpoint = service.endpoint();
     let spec = scenario_spec("lava-2").unwrap();
-    let mut client = DiscriminatorClient::connect(
-        &endpoint,
-        &ServiceConfig::default(),
-        &spec,
-        Mode::Pegmarl,
-        Default::default(),
-    )
-    .await
-    .unwrap();
+    let mut client = connect(&endpoint, &spec, Mode::Pegmarl).await.unwrap();
     let (a, b) = (rollout("lava-2", 4, 50), rollout("lava-2", 2, 30));
     let (rewards, stats) = client.update_and_shape(&[&a, &b]).await.unwrap();
     assert_eq!(rewards.per_rollout.len(), 2);
@@ -121,43 +129,19 @@ async fn a_service_for_other_dimensions_or_mode_is_refused_at_connect() {
     let service = start_service("lava-2", Mode::Pegmarl).await;
     let endpoint = service.endpoint();
     let lava3 = scenario_spec("lava-3").unwrap();
-    let err = DiscriminatorClient::connect(
-        &endpoint,
-        &ServiceConfig::default(),
-        &lava3,
-        Mode::Pegmarl,
-        Default::default(),
-    )
-    .await
-    .unwrap_err();
+    let err = connect(&endpoint, &lava3, Mode::Pegmarl).await.unwrap_err();
     assert!(
         matches!(&err, ShapingError::Mismatch(m) if m.contains("2 agents") && m.contains("lava-3")),
         "{err}"
     );
     let coop = scenario_spec("coopnav-wall").unwrap();
-    let err = DiscriminatorClient::connect(
-        &endpoint,
-        &ServiceConfig::default(),
-        &coop,
-        Mode::Pegmarl,
-        Default::default(),
-    )
-    .await
-    .unwrap_err();
+    let err = connect(&endpoint, &coop, Mode::Pegmarl).await.unwrap_err();
     assert!(
         matches!(&err, ShapingError::Mismatch(m) if m.contains("personal-view states of 2 dims")),
         "{err}"
     );
     let lava2 = scenario_spec("lava-2").unwrap();
-    let err = DiscriminatorClient::connect(
-        &endpoint,
-        &ServiceConfig::default(),
-        &lava2,
-        Mode::Dm2,
-        Default::default(),
-    )
-    .await
-    .unwrap_err();
+    let err = connect(&endpoint, &lava2, Mode::Dm2).await.unwrap_err();
     assert!(
         matches!(&err, ShapingError::Mismatch(m) if m.contains("mode")),
         "{err}"
@@ -174,15 +158,7 @@ async fn an_unreachable_service_is_retried_until_the_timeout_or_a_stop() {
     let endpoint = service.endpoint();
     let spec = scenario_spec("lava-2").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
-    let client = DiscriminatorClient::connect(
-        &endpoint,
-        &ServiceConfig::default(),
-        &spec,
-        Mode::Pegmarl,
-        Default::default(),
-    )
-    .await
-    .unwrap();
+    let client = connect(&endpoint, &spec, Mode::Pegmarl).await.unwrap();
     service.stop().await;
     let r = rollout("lava-2", 2, 10);
 
