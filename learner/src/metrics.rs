@@ -242,8 +242,7 @@ impl IterationMetrics {
 
     /// One CSV line (no newline).
     pub fn to_csv_line(&self) -> String {
-        let cells: Vec<String> = self.cells().iter().map(Cell::to_csv).collect();
-        cells.join(",")
+        csv_line(&self.cells())
     }
 }
 
@@ -268,7 +267,23 @@ enum Cell<'a> {
     Ids(&'a [u32]),
 }
 
+/// A row's cells as one CSV line (no newline).
+fn csv_line(cells: &[Cell<'_>]) -> String {
+    let cells: Vec<String> = cells.iter().map(Cell::to_csv).collect();
+    cells.join(",")
+}
+
 impl Cell<'_> {
+    /// The cell as a TensorBoard scalar: counts and floats (non-finite ones are left out by
+    /// the writer); actor ids are not a curve.
+    fn as_scalar(&self) -> Option<f64> {
+        match *self {
+            Cell::U(v) | Cell::O(Some(v)) => Some(v as f64),
+            Cell::F(v) => Some(v),
+            Cell::O(None) | Cell::Ids(_) => None,
+        }
+    }
+
     fn to_csv(&self) -> String {
         match *self {
             Cell::U(v) | Cell::O(Some(v)) => v.to_string(),
@@ -287,6 +302,18 @@ pub struct MetricsError {
     pub path: PathBuf,
     /// The I/O error.
     pub source: std::io::Error,
+}
+
+impl From<EventFileError> for MetricsError {
+    fn from(e: EventFileError) -> Self {
+        match e {
+            EventFileError::Io { path, source } => MetricsError { path, source },
+            EventFileError::Corrupt { path, reason, .. } => MetricsError {
+                path,
+                source: std::io::Error::other(reason),
+            },
+        }
+    }
 }
 
 /// Appends rows to `metrics.csv` and `metrics.jsonl` in a run directory, flushing after each row
@@ -333,14 +360,7 @@ impl MetricsWriter {
             })?
             .len()
             == 0;
-        let tensorboard =
-            EventWriter::create(&run_dir.join(TENSORBOARD_DIR)).map_err(|e| match e {
-                EventFileError::Io { path, source } => MetricsError { path, source },
-                EventFileError::Corrupt { path, reason, .. } => MetricsError {
-                    path,
-                    source: std::io::Error::other(reason),
-                },
-            })?;
+        let tensorboard = EventWriter::create(&run_dir.join(TENSORBOARD_DIR))?;
         let mut writer = MetricsWriter {
             csv: BufWriter::new(csv_file),
             jsonl: BufWriter::new(open(&jsonl_path)?),
@@ -390,41 +410,27 @@ impl MetricsWriter {
             })
     }
 
-    /// Appends one row to both files.
+    /// Appends one row to both files, and to the TensorBoard event file.
     pub fn append(&mut self, row: &IterationMetrics) -> Result<(), MetricsError> {
-        self.write_csv(&row.to_csv_line())?;
+        let cells = row.cells();
+        self.write_csv(&csv_line(&cells))?;
         // serde_json writes non-finite floats as `null`.
-        let json = serde_json::to_value(row).expect("metrics rows always serialise");
+        let json = serde_json::to_string(row).expect("metrics rows always serialise");
         writeln!(self.jsonl, "{json}")
             .and_then(|()| self.jsonl.flush())
             .map_err(|source| MetricsError {
                 path: self.jsonl_path.clone(),
                 source,
             })?;
-        self.append_tensorboard(row, &json)
-    }
-
-    /// Every numeric column of `row` (its JSON form) but the step counters, as scalars at its
-    /// env steps.
-    fn append_tensorboard(
-        &mut self,
-        row: &IterationMetrics,
-        json: &serde_json::Value,
-    ) -> Result<(), MetricsError> {
-        let scalars: Vec<(&str, f64)> = json
-            .as_object()
-            .into_iter()
-            .flatten()
-            .filter(|(k, _)| !matches!(k.as_str(), "iteration" | "env_steps"))
-            .filter_map(|(k, v)| Some((k.as_str(), v.as_f64()?)))
+        // Every numeric column but the step counters, in column order, at the row's env steps.
+        let scalars: Vec<(&str, f64)> = IterationMetrics::COLUMNS
+            .iter()
+            .zip(&cells)
+            .filter(|(name, _)| !matches!(**name, "iteration" | "env_steps"))
+            .filter_map(|(name, cell)| Some((*name, cell.as_scalar()?)))
             .collect();
         let step = i64::try_from(row.env_steps).unwrap_or(i64::MAX);
-        self.tensorboard
-            .scalars(step, &scalars)
-            .map_err(|e| MetricsError {
-                path: self.tensorboard.path().to_path_buf(),
-                source: std::io::Error::other(e.to_string()),
-            })
+        Ok(self.tensorboard.scalars(step, &scalars)?)
     }
 }
 
