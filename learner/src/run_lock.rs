@@ -9,6 +9,7 @@
 
 use crate::error::LearnerError;
 use pegmarl_core::lock_file::{self, LockAttempt};
+use pegmarl_core::process;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
@@ -50,10 +51,8 @@ impl RunDirLock {
         let text = format!(
             "pid = {}\nhost = {}\nrole = {role}\nstarted_unix_s = {}\n",
             std::process::id(),
-            host_name(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_secs())
+            process::host_name(),
+            process::unix_seconds() as u64
         );
         lock_file::write_holder(&mut file, &text).map_err(io)?;
         Ok(RunDirLock { file, path })
@@ -90,14 +89,6 @@ fn describe(text: &str) -> String {
         field("role"),
         field("started_unix_s")
     )
-}
-
-fn host_name() -> String {
-    std::fs::read_to_string("/etc/hostname")
-        .map(|h| h.trim().to_owned())
-        .ok()
-        .filter(|h| !h.is_empty())
-        .unwrap_or_else(|| "localhost".to_owned())
 }
 
 #[cfg(test)]

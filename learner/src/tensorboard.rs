@@ -7,6 +7,7 @@
 //! `Summary` of `simple_value` scalars at `step` = the row's env steps. Only the three messages
 //! needed are declared here, with TensorFlow's field numbers.
 
+use pegmarl_core::process::unix_seconds;
 use prost::Message;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -98,10 +99,9 @@ impl EventWriter {
         };
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let now = unix_seconds();
-        let host = std::fs::read_to_string("/etc/hostname")
-            .map(|h| h.trim().to_owned())
-            .ok()
-            .filter(|h| !h.is_empty() && h.chars().all(|c| c.is_ascii_alphanumeric() || c == '-'))
+        // Part of a file name: a host name with other characters is left out.
+        let host = Some(pegmarl_core::process::host_name())
+            .filter(|h| h.chars().all(|c| c.is_ascii_alphanumeric() || c == '-'))
             .unwrap_or_else(|| "localhost".to_owned());
         // Unique per process and writer: a resumed run adds a file, never overwrites one.
         static WRITERS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
@@ -200,12 +200,6 @@ pub fn read_events(path: &Path) -> Result<Vec<Event>, EventFileError> {
         at = end + 4;
     }
     Ok(events)
-}
-
-fn unix_seconds() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// CRC-32C (Castagnoli, reflected polynomial 0x82F63B78), as TFRecord uses it.

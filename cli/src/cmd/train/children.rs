@@ -64,9 +64,7 @@ pub(super) fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> any
         .append(true)
         .open(logs.join(format!("{name}.log")))
         .with_context(|| format!("opening the log file of {name} in {}", logs.display()))?;
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+    let now = pegmarl_core::process::unix_seconds() as u64;
     writeln!(
         log,
         "{SEGMENT_MARKER}{name} started at unix time {now} by launcher pid {} ===",
