@@ -109,25 +109,16 @@ fn check_demos(settings: &ServiceSettings, demos: &DemoSet) -> Result<(), Servic
 
 /// Refuses demonstrations of a view other than the one `discriminator.view` insists on.
 fn check_view(setting: StateViewSetting, view: DemoView, whose: &str) -> Result<(), ServiceError> {
-    let wanted = match setting {
-        StateViewSetting::Auto => return Ok(()),
-        StateViewSetting::Personal => DemoView::Personal,
-        StateViewSetting::Observation => DemoView::Observation,
-    };
-    if view == wanted {
+    let Some(wanted) = DemoView::required_by(setting).filter(|&w| w != view) else {
         return Ok(());
-    }
-    let kind = |v: DemoView| match v {
-        DemoView::Personal => "personalized",
-        DemoView::Observation => "joint",
     };
     Err(ServiceError::Mismatch(format!(
         "{whose}'s demonstrations are in the `{}` view (a {} set), discriminator.view = \"{}\": set it to \"auto\" or \"{}\", or load a {} set",
         view.as_str(),
-        kind(view),
+        view.set_kind(),
         setting.as_str(),
         view.as_str(),
-        kind(wanted)
+        wanted.set_kind()
     )))
 }
 

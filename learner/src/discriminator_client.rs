@@ -549,29 +549,16 @@ fn check_agent_info(
             )));
         }
     };
-    let insisted = match view_setting {
-        StateViewSetting::Auto => None,
-        StateViewSetting::Personal => Some(DemoView::Personal),
-        StateViewSetting::Observation => Some(DemoView::Observation),
-    };
-    if let Some(wanted) = insisted.filter(|&w| w != view) {
+    if let Some(wanted) = DemoView::required_by(view_setting).filter(|&w| w != view) {
         return Err(ShapingError::Mismatch(format!(
             "agent {}: the service's demonstrations are in the `{}` view ({} states), the learner takes `{}` states (discriminator.view = \"{}\"); set discriminator.view = \"auto\" or \"{}\", or load a {} demonstration set",
             a.agent,
             view.as_str(),
-            if view == DemoView::Observation {
-                "joint"
-            } else {
-                "personalized"
-            },
+            view.set_kind(),
             wanted.as_str(),
             view_setting.as_str(),
             view.as_str(),
-            if wanted == DemoView::Observation {
-                "joint"
-            } else {
-                "personalized"
-            },
+            wanted.set_kind(),
         )));
     }
     let dim = view.state_dim(spec);
@@ -598,11 +585,10 @@ fn check_agent_info(
 /// service for that agent.
 pub fn agent_batch(rollouts: &[&Rollout], agent: usize, view: DemoView) -> pb::TransitionBatch {
     let rows: usize = rollouts.iter().map(|r| r.rows()).sum();
-    let dim = |r: &Rollout| match view {
+    let p = rollouts.first().map_or(0, |r| match view {
         DemoView::Personal => r.personal_dim,
         DemoView::Observation => r.obs_dim,
-    };
-    let p = rollouts.first().map_or(0, |r| dim(r));
+    });
     let mut batch = pb::TransitionBatch {
         agent: agent as u32,
         states: Vec::with_capacity(rows * p),

@@ -102,6 +102,24 @@ impl DemoView {
         }
     }
 
+    /// What a set of this view is: `personalized` or `joint`.
+    pub fn set_kind(self) -> &'static str {
+        match self {
+            DemoView::Personal => "personalized",
+            DemoView::Observation => "joint",
+        }
+    }
+
+    /// The view `discriminator.view` insists on; `None` for `auto` (the set's own).
+    pub fn required_by(setting: crate::config::StateViewSetting) -> Option<DemoView> {
+        use crate::config::StateViewSetting;
+        match setting {
+            StateViewSetting::Auto => None,
+            StateViewSetting::Personal => Some(DemoView::Personal),
+            StateViewSetting::Observation => Some(DemoView::Observation),
+        }
+    }
+
     /// Length of an agent's states in this view of `spec`: its personal dim, or its observation
     /// length.
     pub fn state_dim(self, spec: &crate::env::ScenarioSpec) -> usize {
