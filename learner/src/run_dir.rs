@@ -6,7 +6,7 @@ use crate::error::LearnerError;
 use crate::metrics::MetricsWriter;
 use crate::run_lock::RunDirLock;
 use crate::trainer::Trainer;
-use pegmarl_core::config::RunConfig;
+use pegmarl_core::config::{ResumeMismatch, RunConfig};
 use std::path::{Path, PathBuf};
 
 /// File name of the learner's checkpoint inside `<run-dir>/checkpoints/`.
@@ -63,25 +63,20 @@ fn check_same_run(path: &Path, config: &RunConfig) -> Result<(), LearnerError> {
         path: path.to_path_buf(),
         reason: format!("its config.toml cannot be read: {e}"),
     })?;
-    let refuse = |reason: String| {
-        Err(LearnerError::ResumeConfig {
-            path: path.to_path_buf(),
-            reason,
-        })
-    };
-    if let Some(d) = own.first_difference(config, &["total_env_steps"]) {
-        return refuse(format!(
+    let reason = match own.resume_mismatch(config, &[]) {
+        None => return Ok(()),
+        Some(ResumeMismatch::Field(d)) => format!(
             "`{}` would change from {} to {}; resume with the run's own config.toml (only total_env_steps may grow)",
             d.field, d.left, d.right
-        ));
-    }
-    if config.total_env_steps < own.total_env_steps {
-        return refuse(format!(
-            "total_env_steps {} would shorten the run (it has {})",
-            config.total_env_steps, own.total_env_steps
-        ));
-    }
-    Ok(())
+        ),
+        Some(ResumeMismatch::Shorter { own, requested }) => {
+            format!("total_env_steps {requested} would shorten the run (it has {own})")
+        }
+    };
+    Err(LearnerError::ResumeConfig {
+        path: path.to_path_buf(),
+        reason,
+    })
 }
 
 /// A prepared run directory.

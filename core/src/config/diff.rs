@@ -13,7 +13,38 @@ pub struct FieldDifference {
     pub right: String,
 }
 
+/// Why a config cannot continue the run of another ([`RunConfig::resume_mismatch`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ResumeMismatch {
+    /// A field other than the budget differs.
+    Field(FieldDifference),
+    /// The budget would shrink.
+    Shorter {
+        /// The run's own `total_env_steps`.
+        own: u64,
+        /// The requested one.
+        requested: u64,
+    },
+}
+
 impl RunConfig {
+    /// Whether `requested` may continue the run whose own config is `self`: the same in every
+    /// field but `total_env_steps` (and the dotted keys in `ignore`), with a budget no smaller.
+    pub fn resume_mismatch(
+        &self,
+        requested: &RunConfig,
+        ignore: &[&str],
+    ) -> Option<ResumeMismatch> {
+        let ignore: Vec<&str> = ignore.iter().copied().chain(["total_env_steps"]).collect();
+        if let Some(d) = self.first_difference(requested, &ignore) {
+            return Some(ResumeMismatch::Field(d));
+        }
+        (requested.total_env_steps < self.total_env_steps).then_some(ResumeMismatch::Shorter {
+            own: self.total_env_steps,
+            requested: requested.total_env_steps,
+        })
+    }
+
     /// The first field (in serialisation order) where `self` and `other` differ, skipping the
     /// dotted keys in `ignore`; `None` when they agree everywhere else.
     pub fn first_difference(&self, other: &RunConfig, ignore: &[&str]) -> Option<FieldDifference> {
@@ -88,5 +119,27 @@ mod tests {
         b.demos = Some("demos/x".into());
         let d = a.first_difference(&b, &["total_env_steps", "ppo"]).unwrap();
         assert_eq!((d.field.as_str(), d.left.as_str()), ("demos", "absent"));
+    }
+
+    #[test]
+    fn a_resume_may_only_extend_the_budget() {
+        let own = RunConfig::preset("lava-2", Mode::Pegmarl);
+        let mut longer = own.clone();
+        longer.total_env_steps *= 2;
+        assert_eq!(own.resume_mismatch(&longer, &[]), None);
+        assert_eq!(
+            longer.resume_mismatch(&own, &[]),
+            Some(ResumeMismatch::Shorter {
+                own: longer.total_env_steps,
+                requested: own.total_env_steps
+            })
+        );
+        let mut other = longer.clone();
+        other.seed += 1;
+        assert!(matches!(
+            own.resume_mismatch(&other, &[]),
+            Some(ResumeMismatch::Field(d)) if d.field == "seed"
+        ));
+        assert_eq!(own.resume_mismatch(&other, &["seed"]), None);
     }
 }

@@ -21,7 +21,7 @@ mod valid;
 
 pub use actor::ActorConfig;
 pub use demos::{DemosConfig, SolveConfig, SuboptimalConfig};
-pub use diff::FieldDifference;
+pub use diff::{FieldDifference, ResumeMismatch};
 pub use discriminator::{
     DiscriminatorConfig, EtaSchedule, MAX_ETA, StateViewSetting, TransitionInput,
 };

@@ -10,7 +10,7 @@ pub use launch::launch;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use pegmarl_core::config::{ConfigError, RunConfig, ValidConfig};
+use pegmarl_core::config::{ConfigError, ResumeMismatch, RunConfig, ValidConfig};
 use pegmarl_core::mode::Mode;
 use std::path::PathBuf;
 
@@ -128,23 +128,19 @@ fn resolve_resumed(args: &TrainArgs, stored: &std::path::Path) -> anyhow::Result
     .context("resolved run configuration")?
     .into_inner();
     // The run's identity stays its own whatever a --config file says.
-    let identity = ["total_env_steps", "transport.run_id", "transport.prefix"];
-    if let Some(d) = own.first_difference(&requested, &identity) {
-        bail!(
+    match own.resume_mismatch(&requested, &["transport.run_id", "transport.prefix"]) {
+        None => {}
+        Some(ResumeMismatch::Field(d)) => bail!(
             "--resume continues the run in {} with its own config.toml: `{}` would change from {} to {}; only --steps may change (to extend total_env_steps). Start a new run directory for another config",
             args.run_dir.display(),
             d.field,
             d.left,
             d.right
-        );
-    }
-    if requested.total_env_steps < own.total_env_steps {
-        bail!(
-            "--steps {} would shorten the run in {} (total_env_steps = {}); a resumed run can only be extended",
-            requested.total_env_steps,
-            args.run_dir.display(),
-            own.total_env_steps
-        );
+        ),
+        Some(ResumeMismatch::Shorter { own, requested }) => bail!(
+            "--steps {requested} would shorten the run in {} (total_env_steps = {own}); a resumed run can only be extended",
+            args.run_dir.display()
+        ),
     }
     let config = RunConfig {
         total_env_steps: requested.total_env_steps,
