@@ -538,6 +538,7 @@ mod tests {
             let mut row = IterationMetrics::empty(i);
             row.env_steps = 4096 * i;
             row.mean_return = 0.5 * i as f64;
+            row.chunks_rejected = 0;
             row.set_transition_below_half(&[0.25]);
             w.append(&row).unwrap();
         }
@@ -553,10 +554,11 @@ mod tests {
                 s.value
                     .iter()
                     .find(|v| v.tag == tag)
-                    .map(|v| v.simple_value)
+                    .and_then(|v| v.simple_value)
             };
             assert_eq!(value("mean_return"), Some(0.5 * i as f32));
             assert_eq!(value("d_transition_below_half_agent0"), Some(0.25));
+            assert_eq!(value("chunks_rejected"), Some(0.0), "a zero is a point too");
             // Not produced (NaN) and the step counters are not curves.
             assert_eq!(value("d_transition_below_half_agent1"), None);
             assert_eq!(value("env_steps"), None);

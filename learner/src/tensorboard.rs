@@ -46,15 +46,18 @@ pub struct Summary {
     pub value: Vec<SummaryValue>,
 }
 
-/// `tensorflow.Summary.Value` with its `simple_value` (field 2 of its `value` one-of).
+/// `tensorflow.Summary.Value` with its `simple_value` (field 2 of its `value` one-of). A one-of
+/// member is written whenever it is set, 0.0 included; as a plain proto3 `float` prost would
+/// leave a 0.0 out, and TensorBoard drops a value with no member set (every all-zero curve —
+/// success rate before the first success — was missing from its scalars).
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct SummaryValue {
     /// The curve's name.
     #[prost(string, tag = "1")]
     pub tag: String,
     /// The value.
-    #[prost(float, tag = "2")]
-    pub simple_value: f32,
+    #[prost(float, optional, tag = "2")]
+    pub simple_value: Option<f32>,
 }
 
 /// The `file_version` TensorBoard expects.
@@ -138,7 +141,7 @@ impl EventWriter {
             .filter(|(_, v)| v.is_finite())
             .map(|&(tag, v)| SummaryValue {
                 tag: tag.to_owned(),
-                simple_value: v as f32,
+                simple_value: Some(v as f32),
             })
             .collect();
         self.write(&Event {
@@ -252,8 +255,15 @@ mod tests {
     fn scalars_read_back_with_their_steps_and_the_file_version_first() {
         let dir = tempfile::tempdir().unwrap();
         let mut w = EventWriter::create(&dir.path().join("tb")).unwrap();
-        w.scalars(4096, &[("mean_return", 1.5), ("entropy", f64::NAN)])
-            .unwrap();
+        w.scalars(
+            4096,
+            &[
+                ("mean_return", 1.5),
+                ("entropy", f64::NAN),
+                ("success", 0.0),
+            ],
+        )
+        .unwrap();
         w.scalars(8192, &[("mean_return", 2.25)]).unwrap();
         let name = w.path().file_name().unwrap().to_str().unwrap().to_owned();
         assert!(name.starts_with("events.out.tfevents."), "{name}");
@@ -272,9 +282,19 @@ mod tests {
             other => panic!("not a summary: {other:?}"),
         };
         assert_eq!(events[1].step, 4096);
-        assert_eq!(scalar(&events[1]), vec![("mean_return".to_owned(), 1.5)]);
+        // A 0.0 is written like any other value (TensorBoard drops a value with none).
+        assert_eq!(
+            scalar(&events[1]),
+            vec![
+                ("mean_return".to_owned(), Some(1.5)),
+                ("success".to_owned(), Some(0.0))
+            ]
+        );
         assert_eq!(events[2].step, 8192);
-        assert_eq!(scalar(&events[2]), vec![("mean_return".to_owned(), 2.25)]);
+        assert_eq!(
+            scalar(&events[2]),
+            vec![("mean_return".to_owned(), Some(2.25))]
+        );
     }
 
     #[test]
