@@ -66,7 +66,8 @@ pub fn load_run_policies_from(run_dir: &Path, ckpt_path: &Path) -> anyhow::Resul
 }
 
 /// Runs `pegmarl eval`.
-pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+pub fn run(mut args: EvalArgs) -> anyhow::Result<()> {
+    args.episodes = super::shortened_episodes(args.episodes, "--episodes")?;
     ensure!(args.episodes >= 1, "--episodes must be at least 1");
     let RunPolicies {
         config,

@@ -25,7 +25,8 @@ pub struct EvalExpertsArgs {
 }
 
 /// Runs `pegmarl eval-experts`.
-pub fn run(args: EvalExpertsArgs) -> anyhow::Result<()> {
+pub fn run(mut args: EvalExpertsArgs) -> anyhow::Result<()> {
+    args.episodes = crate::cmd::shortened_episodes(args.episodes, "--episodes")?;
     anyhow::ensure!(
         (1..=MAX_EPISODES).contains(&args.episodes),
         "--episodes must be in 1..={MAX_EPISODES}, got {}",

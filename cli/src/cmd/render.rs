@@ -63,7 +63,8 @@ fn extension(path: &Path) -> String {
 }
 
 /// Runs `pegmarl render`.
-pub fn run(args: RenderArgs) -> anyhow::Result<()> {
+pub fn run(mut args: RenderArgs) -> anyhow::Result<()> {
+    args.episodes = crate::cmd::shortened_episodes(args.episodes, "--episodes")?;
     let spec = scenario_spec(&args.scenario)?;
     if let Some(out) = &args.out {
         let ext = extension(out);

@@ -34,6 +34,16 @@ pub enum ConfigError {
         /// What is wrong, e.g. `must be in (0, 1), got 1.5`.
         reason: String,
     },
+    /// An environment variable that changes configs (`PEGMARL_MAX_STEPS`, …) has a bad value.
+    #[error("environment variable {var}={value:?}: {reason}")]
+    Environment {
+        /// The variable.
+        var: String,
+        /// Its value.
+        value: String,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 impl ConfigError {

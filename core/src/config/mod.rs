@@ -15,6 +15,7 @@ mod error;
 mod overrides;
 mod ppo;
 mod service;
+pub mod shorten;
 mod tls;
 mod transport;
 mod valid;

@@ -2,7 +2,7 @@
 //! low-level input (file text, flags) in, one checked value out — so that the processes that
 //! take one neither re-check it nor run with an unchecked one.
 
-use super::{ConfigError, RunConfig};
+use super::{ConfigError, RunConfig, shorten};
 use std::ops::Deref;
 use std::path::Path;
 
@@ -19,7 +19,8 @@ impl ValidConfig {
     }
 
     /// The config of `file` (parsed, not yet checked) or else `base()`, with the command-line
-    /// `flags` applied, checked once. An invalid value names the file when the file holds it,
+    /// `flags` applied and the budget capped by `PEGMARL_MAX_STEPS` ([`shorten`]), checked
+    /// once. An invalid value names the file when the file holds it,
     /// and says `(from the command line)` when a flag set it.
     pub fn resolve(
         file: Option<&Path>,
@@ -32,6 +33,11 @@ impl ValidConfig {
         };
         let before = config.clone();
         flags(&mut config)?;
+        config.total_env_steps = shorten::capped(
+            shorten::MAX_STEPS_VAR,
+            "total_env_steps",
+            config.total_env_steps,
+        )?;
         config.validate().map_err(|e| {
             // The value is the file's (or the base's) when the config without the flags fails
             // the same way; otherwise a flag set it.

@@ -113,7 +113,10 @@ pub struct CollectArgs {
 }
 
 /// Runs `pegmarl demos collect`.
-pub fn run(a: CollectArgs) -> anyhow::Result<()> {
+pub fn run(mut a: CollectArgs) -> anyhow::Result<()> {
+    a.episodes = crate::cmd::shortened_episodes(a.episodes, "--episodes")?;
+    a.target_eval_episodes =
+        crate::cmd::shortened_episodes(a.target_eval_episodes, "--target-eval-episodes")?;
     ensure!(a.episodes > 0, "--episodes must be at least 1");
     let config = match &a.config {
         Some(path) => DemosConfig::load(path)?,

@@ -10,7 +10,7 @@ use pegmarl_viz::render::episode::ScriptedPolicy;
 use serde::Serialize;
 
 /// Options of `pegmarl env baseline`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct BaselineArgs {
     /// SMAX scenario (`smax-5m_vs_6m`, `smax-3s_vs_4z`).
     #[arg(long)]
@@ -76,6 +76,10 @@ pub fn play(args: &BaselineArgs) -> anyhow::Result<Baseline> {
 
 /// Runs `pegmarl env baseline`.
 pub fn run(args: &BaselineArgs) -> anyhow::Result<()> {
+    let args = &BaselineArgs {
+        episodes: crate::cmd::shortened_episodes(args.episodes, "--episodes")?,
+        ..args.clone()
+    };
     let b = play(args)?;
     if args.json {
         println!("{}", serde_json::to_string(&b)?);

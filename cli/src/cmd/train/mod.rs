@@ -34,7 +34,9 @@ pub struct TrainArgs {
     /// generated on the fly.
     #[arg(long)]
     demos: Option<PathBuf>,
-    /// Total environment steps.
+    /// Total environment steps (`total_env_steps`). The environment variable
+    /// PEGMARL_MAX_STEPS caps it, and PEGMARL_MAX_EPISODES every command's --episodes: the
+    /// documented way to shorten a command line for a check (scripts/check_docs.sh).
     #[arg(long)]
     steps: Option<u64>,
     /// Master seed.
