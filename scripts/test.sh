@@ -6,7 +6,11 @@
 #    `buf curl`), when examples/check_clients.sh exists. That script installs what it needs itself
 #    (a Python venv under .venv/, buf from the npm registry under .tools/);
 # 3. the deployment files as a user runs them (scripts/deploy_checks.sh: deploy/check.sh and a
-#    short deploy/local/launch.sh run that must exit with every process gone).
+#    short deploy/local/launch.sh run that must exit with every process gone);
+# 4. every shell block of README.md, docs/*.md and deploy/*/README.md as written, shortened by
+#    PEGMARL_MAX_STEPS / PEGMARL_MAX_EPISODES (scripts/check_docs.sh: the blocks run and skipped,
+#    with the reason of each skip), the documented defaults and figures against the program's
+#    own output, and the quick-start run's TensorBoard scalars against its metrics.csv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -23,3 +27,5 @@ if [[ -x examples/check_clients.sh ]]; then
 fi
 
 scripts/deploy_checks.sh "$TARGET_DIR/debug/pegmarl"
+
+PEGMARL_BIN_DIR="$TARGET_DIR/debug" scripts/check_docs.sh
