@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Reads a run's TensorBoard event files with TensorBoard itself and compares them with the
 run's metrics.csv: every numeric cell of every row (but the step counters) must be the scalar of
-its column at the row's env steps, and TensorBoard must hold nothing else.
+its column at the row's env steps, and TensorBoard must hold nothing else; the learning-curve
+PNGs of the run must be its images `curves/mean_return` and `curves/success_rate`.
 
 Usage (in a venv with tensorboard): check_tensorboard.py RUN_DIR
 
@@ -59,9 +60,22 @@ def main() -> int:
         for step, value in want[column].items():
             if not math.isclose(got[step], value, rel_tol=1e-6, abs_tol=1e-30):
                 problems.append(f"{column} at step {step}: {got[step]} in tb/, {value} in csv")
+    # The learning-curve images pegmarl train draws at the end, as TensorBoard images.
+    images = 0
+    for metric, png in (("mean_return", "learning_curve.png"), ("success_rate", "success_rate.png")):
+        if not (run / png).exists():
+            continue
+        tag = f"curves/{metric}"
+        if tag not in acc.Tags()["images"]:
+            problems.append(f"{png}: no image {tag} in tb/ (images: {acc.Tags()['images']})")
+        elif acc.Images(tag)[-1].encoded_image_string != (run / png).read_bytes():
+            problems.append(f"{png}: image {tag} in tb/ is not the file's bytes")
+        else:
+            images += 1
     rows = max(len(v) for v in want.values()) if want else 0
     print(f"check_tensorboard: {run}: {len(tags)} scalar tags, {rows} rows, "
-          f"{sum(len(v) for v in want.values())} values compared with metrics.csv")
+          f"{sum(len(v) for v in want.values())} values compared with metrics.csv, "
+          f"{images} learning-curve image(s) compared with their PNG files")
     tensorboard = shutil.which("tensorboard") or str(Path(sys.executable).parent / "tensorboard")
     inspect = subprocess.run([tensorboard, "--inspect", "--logdir", str(run)],
                              capture_output=True, text=True, timeout=120)

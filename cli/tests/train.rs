@@ -116,6 +116,28 @@ fn short_pegmarl_run_with_two_actors_loses_no_chunk() {
     ] {
         assert!(run_dir.join(file).is_file(), "run directory lacks {file}");
     }
+    assert_tensorboard_images(&run_dir);
+}
+
+/// The run's tb/ holds its learning-curve PNG as the image `curves/mean_return`, byte for byte.
+fn assert_tensorboard_images(run_dir: &Path) {
+    use pegmarl_learner::tensorboard::{EventPayload, read_events};
+    let png = std::fs::read(run_dir.join("learning_curve.png")).unwrap();
+    let images: Vec<_> = std::fs::read_dir(run_dir.join("tb"))
+        .unwrap()
+        .flat_map(|f| read_events(&f.unwrap().path()).unwrap())
+        .filter_map(|e| match e.payload {
+            Some(EventPayload::Summary(s)) => Some(s.value),
+            _ => None,
+        })
+        .flatten()
+        .filter_map(|v| Some((v.tag, v.image?)))
+        .collect();
+    let curve = images
+        .iter()
+        .find(|(tag, _)| tag == "curves/mean_return")
+        .expect("the learning curve is a TensorBoard image");
+    assert_eq!(curve.1.encoded_image_string, png);
 }
 
 #[test]

@@ -53,7 +53,9 @@ pub async fn train_local(
         spec.num_agents,
         trainer.policy_weights(),
     )?;
-    let mut metrics = run_dir.map(MetricsWriter::open).transpose()?;
+    let mut metrics = run_dir
+        .map(|d| MetricsWriter::open(d, config.tensorboard))
+        .transpose()?;
     while !trainer.finished() && !stop(trainer) {
         policies.set_weights(trainer.policy_weights())?;
         let start = Instant::now();

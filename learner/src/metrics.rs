@@ -327,16 +327,18 @@ pub struct MetricsWriter {
     csv: BufWriter<File>,
     jsonl_path: PathBuf,
     jsonl: BufWriter<File>,
-    /// `tb/`: the same rows as TensorBoard scalars (a new event file per process).
-    tensorboard: EventWriter,
+    /// `tb/`: the same rows as TensorBoard scalars (a new event file per process); `None` with
+    /// `tensorboard = false`.
+    tensorboard: Option<EventWriter>,
 }
 
 /// Directory of a run's TensorBoard event files (`tensorboard --logdir runs` finds it).
 pub const TENSORBOARD_DIR: &str = "tb";
 
 impl MetricsWriter {
-    /// Opens (or creates) the two files under `run_dir`.
-    pub fn open(run_dir: &Path) -> Result<Self, MetricsError> {
+    /// Opens (or creates) the two files under `run_dir`, and a new event file in its `tb/` when
+    /// `tensorboard`.
+    pub fn open(run_dir: &Path, tensorboard: bool) -> Result<Self, MetricsError> {
         let csv_path = run_dir.join("metrics.csv");
         let jsonl_path = run_dir.join("metrics.jsonl");
         let open = |path: &Path| {
@@ -360,7 +362,9 @@ impl MetricsWriter {
             })?
             .len()
             == 0;
-        let tensorboard = EventWriter::create(&run_dir.join(TENSORBOARD_DIR))?;
+        let tensorboard = tensorboard
+            .then(|| EventWriter::create(&run_dir.join(TENSORBOARD_DIR)))
+            .transpose()?;
         let mut writer = MetricsWriter {
             csv: BufWriter::new(csv_file),
             jsonl: BufWriter::new(open(&jsonl_path)?),
@@ -430,7 +434,10 @@ impl MetricsWriter {
             .filter_map(|(name, cell)| Some((*name, cell.as_scalar()?)))
             .collect();
         let step = i64::try_from(row.env_steps).unwrap_or(i64::MAX);
-        Ok(self.tensorboard.scalars(step, &scalars)?)
+        match &mut self.tensorboard {
+            Some(tb) => Ok(tb.scalars(step, &scalars)?),
+            None => Ok(()),
+        }
     }
 }
 
@@ -533,7 +540,7 @@ mod tests {
     #[test]
     fn rows_are_tensorboard_scalars_at_their_env_steps() {
         let dir = tempfile::tempdir().unwrap();
-        let mut w = MetricsWriter::open(dir.path()).unwrap();
+        let mut w = MetricsWriter::open(dir.path(), true).unwrap();
         for i in 1..=2u64 {
             let mut row = IterationMetrics::empty(i);
             row.env_steps = 4096 * i;
@@ -542,7 +549,8 @@ mod tests {
             row.set_transition_below_half(&[0.25]);
             w.append(&row).unwrap();
         }
-        let events = crate::tensorboard::read_events(w.tensorboard.path()).unwrap();
+        let events =
+            crate::tensorboard::read_events(w.tensorboard.as_ref().unwrap().path()).unwrap();
         assert_eq!(events.len(), 3, "file version, then one event per row");
         for (k, e) in events[1..].iter().enumerate() {
             let i = k as u64 + 1;
@@ -564,11 +572,16 @@ mod tests {
             assert_eq!(value("env_steps"), None);
         }
         drop(w);
-        drop(MetricsWriter::open(dir.path()).unwrap());
+        drop(MetricsWriter::open(dir.path(), true).unwrap());
         let files = std::fs::read_dir(dir.path().join(TENSORBOARD_DIR))
             .unwrap()
             .count();
         assert_eq!(files, 2, "the reopened writer added a file");
+        // tensorboard = false: no event file at all.
+        let off = tempfile::tempdir().unwrap();
+        let mut w = MetricsWriter::open(off.path(), false).unwrap();
+        w.append(&IterationMetrics::empty(1)).unwrap();
+        assert!(!off.path().join(TENSORBOARD_DIR).exists());
     }
 
     #[test]
@@ -629,7 +642,7 @@ mod tests {
             "env_steps,iteration,mean_return\n4096,1,0.5\n8192,2,1.5\n",
         )
         .unwrap();
-        let mut w = MetricsWriter::open(dir.path()).unwrap();
+        let mut w = MetricsWriter::open(dir.path(), true).unwrap();
         w.append(&IterationMetrics::empty(3)).unwrap();
         drop(w);
         let text = std::fs::read_to_string(&path).unwrap();
@@ -655,7 +668,7 @@ mod tests {
         assert_eq!(lines.len(), 4);
         assert_eq!(lines[3].split(',').count(), IterationMetrics::COLUMNS.len());
         // Opening again changes nothing.
-        drop(MetricsWriter::open(dir.path()).unwrap());
+        drop(MetricsWriter::open(dir.path(), true).unwrap());
         assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
     }
 
@@ -665,12 +678,16 @@ mod tests {
         let path = dir.path().join("metrics.csv");
         let newer = "iteration,from_the_future\n1,2\n";
         std::fs::write(&path, newer).unwrap();
-        let err = MetricsWriter::open(dir.path()).unwrap_err().to_string();
+        let err = MetricsWriter::open(dir.path(), true)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("from_the_future"), "{err}");
         assert_eq!(std::fs::read_to_string(&path).unwrap(), newer);
         let ragged = "iteration,env_steps\n1,2\n3\n";
         std::fs::write(&path, ragged).unwrap();
-        let err = MetricsWriter::open(dir.path()).unwrap_err().to_string();
+        let err = MetricsWriter::open(dir.path(), true)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("line 3"), "{err}");
         assert_eq!(std::fs::read_to_string(&path).unwrap(), ragged);
     }
@@ -679,7 +696,7 @@ mod tests {
     fn writer_appends_with_one_header() {
         let dir = tempfile::tempdir().unwrap();
         for i in 1..=2 {
-            let mut w = MetricsWriter::open(dir.path()).unwrap();
+            let mut w = MetricsWriter::open(dir.path(), true).unwrap();
             w.append(&IterationMetrics::empty(i)).unwrap();
         }
         let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
@@ -696,13 +713,13 @@ mod tests {
     #[test]
     fn truncate_after_drops_rows_past_the_checkpoint_from_both_files() {
         let dir = tempfile::tempdir().unwrap();
-        let mut w = MetricsWriter::open(dir.path()).unwrap();
+        let mut w = MetricsWriter::open(dir.path(), true).unwrap();
         for i in 1..=5 {
             w.append(&IterationMetrics::empty(i)).unwrap();
         }
         drop(w);
         assert_eq!(MetricsWriter::truncate_after(dir.path(), 3).unwrap(), 2);
-        let mut w = MetricsWriter::open(dir.path()).unwrap();
+        let mut w = MetricsWriter::open(dir.path(), true).unwrap();
         w.append(&IterationMetrics::empty(4)).unwrap();
         let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
         let iterations: Vec<&str> = csv

@@ -138,7 +138,7 @@ fn run_blocking(
         println!("{}", serde_json::json!({ "grpc_addr": addr.to_string() }));
     }
     links.publish(trainer.iteration(), trainer.policy_weights())?;
-    let mut metrics = MetricsWriter::open(run_dir.path())?;
+    let mut metrics = MetricsWriter::open(run_dir.path(), trainer.config().tensorboard)?;
     log_start(&trainer);
 
     while !trainer.finished() {

@@ -58,6 +58,26 @@ pub struct SummaryValue {
     /// The value.
     #[prost(float, optional, tag = "2")]
     pub simple_value: Option<f32>,
+    /// An image (field 4 of the same one-of).
+    #[prost(message, optional, tag = "4")]
+    pub image: Option<Image>,
+}
+
+/// `tensorflow.Summary.Image`: an encoded PNG and its size.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct Image {
+    /// Pixels.
+    #[prost(int32, tag = "1")]
+    pub height: i32,
+    /// Pixels.
+    #[prost(int32, tag = "2")]
+    pub width: i32,
+    /// 3 = RGB, 4 = RGBA.
+    #[prost(int32, tag = "3")]
+    pub colorspace: i32,
+    /// The PNG file's bytes.
+    #[prost(bytes = "vec", tag = "4")]
+    pub encoded_image_string: Vec<u8>,
 }
 
 /// The `file_version` TensorBoard expects.
@@ -142,8 +162,35 @@ impl EventWriter {
             .map(|&(tag, v)| SummaryValue {
                 tag: tag.to_owned(),
                 simple_value: Some(v as f32),
+                image: None,
             })
             .collect();
+        self.write(&Event {
+            wall_time: unix_seconds(),
+            step,
+            payload: Some(EventPayload::Summary(Summary { value })),
+        })
+    }
+
+    /// One event of a PNG image under `tag` at `step` (`png`: the file's bytes; its size and
+    /// colour type are read from its header, which must be a PNG's).
+    pub fn png(&mut self, step: i64, tag: &str, png: Vec<u8>) -> Result<(), EventFileError> {
+        let (width, height, colorspace) =
+            png_header(&png).ok_or_else(|| EventFileError::Corrupt {
+                path: self.path.clone(),
+                offset: 0,
+                reason: format!("image {tag}: not an RGB or RGBA PNG"),
+            })?;
+        let value = vec![SummaryValue {
+            tag: tag.to_owned(),
+            simple_value: None,
+            image: Some(Image {
+                height,
+                width,
+                colorspace,
+                encoded_image_string: png,
+            }),
+        }];
         self.write(&Event {
             wall_time: unix_seconds(),
             step,
@@ -167,6 +214,21 @@ impl EventWriter {
                 source,
             })
     }
+}
+
+/// Width, height and TensorBoard colour space (3 RGB, 4 RGBA) from a PNG's IHDR chunk.
+fn png_header(png: &[u8]) -> Option<(i32, i32, i32)> {
+    const SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
+    if png.len() < 26 || &png[..8] != SIGNATURE || &png[12..16] != b"IHDR" {
+        return None;
+    }
+    let be = |at: usize| i32::from_be_bytes(png[at..at + 4].try_into().expect("4 bytes"));
+    let colorspace = match png[25] {
+        2 => 3,
+        6 => 4,
+        _ => return None,
+    };
+    Some((be(16), be(20), colorspace))
 }
 
 /// Every event of the file at `path`, every record's checksums verified.
@@ -295,6 +357,37 @@ mod tests {
             scalar(&events[2]),
             vec![("mean_return".to_owned(), Some(2.25))]
         );
+    }
+
+    /// The first bytes of a PNG: signature and IHDR (width, height, bit depth, colour type).
+    fn png_start(width: u32, height: u32, colour_type: u8) -> Vec<u8> {
+        let mut png = b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR".to_vec();
+        png.extend_from_slice(&width.to_be_bytes());
+        png.extend_from_slice(&height.to_be_bytes());
+        png.extend_from_slice(&[8, colour_type, 0, 0, 0]);
+        png
+    }
+
+    #[test]
+    fn an_image_carries_the_pngs_bytes_and_size_and_a_non_png_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = EventWriter::create(dir.path()).unwrap();
+        let png = png_start(800, 480, 6);
+        w.png(20480, "curves/mean_return", png.clone()).unwrap();
+        let events = read_events(w.path()).unwrap();
+        let Some(EventPayload::Summary(s)) = &events[1].payload else {
+            panic!("{:?}", events[1]);
+        };
+        assert_eq!(events[1].step, 20480);
+        let image = s.value[0].image.as_ref().unwrap();
+        assert_eq!((image.width, image.height, image.colorspace), (800, 480, 4));
+        assert_eq!(image.encoded_image_string, png);
+        assert_eq!(s.value[0].simple_value, None);
+        assert_eq!(png_header(&png_start(3, 2, 2)), Some((3, 2, 3)));
+        for bad in [b"GIF89a...................".to_vec(), png_start(3, 2, 0)] {
+            let err = w.png(1, "x", bad).unwrap_err().to_string();
+            assert!(err.contains("not an RGB or RGBA PNG"), "{err}");
+        }
     }
 
     #[test]

@@ -151,8 +151,11 @@ fn hold_to(points: &mut Vec<(f64, f64)>, end: f64) {
     }
 }
 
-/// Draws `learning_curve.png` (mean return) and `success_rate.png` of one run into its directory.
+/// Draws `learning_curve.png` (mean return) and `success_rate.png` of one run into its
+/// directory, and (with `tensorboard = true`) adds them to its `tb/` as images
+/// `curves/mean_return` and `curves/success_rate` at the run's last env steps.
 pub fn plot_run(run_dir: &Path, config: &RunConfig) -> anyhow::Result<()> {
+    let mut drawn = Vec::new();
     let oracle = pegmarl_core::env::scenario_spec(&config.scenario)?
         .oracle_return
         .map(f64::from);
@@ -177,6 +180,7 @@ pub fn plot_run(run_dir: &Path, config: &RunConfig) -> anyhow::Result<()> {
         } else {
             None
         };
+        let last_step = groups[0].runs[0].last().map_or(0.0, |p| p.0);
         draw_curves(
             &run_dir.join(file),
             &CurvePlot {
@@ -188,6 +192,16 @@ pub fn plot_run(run_dir: &Path, config: &RunConfig) -> anyhow::Result<()> {
             },
             (800, 480),
         )?;
+        drawn.push((metric, run_dir.join(file), last_step as i64));
+    }
+    if config.tensorboard && !drawn.is_empty() {
+        let tb = run_dir.join(pegmarl_learner::metrics::TENSORBOARD_DIR);
+        let mut events = pegmarl_learner::tensorboard::EventWriter::create(&tb)?;
+        for (metric, file, step) in drawn {
+            let png =
+                std::fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
+            events.png(step, &format!("curves/{metric}"), png)?;
+        }
     }
     Ok(())
 }

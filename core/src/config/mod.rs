@@ -70,6 +70,10 @@ pub struct RunConfig {
     /// `checkpoints/history/learner-<iteration>.ckpt` (what `pegmarl demos collect --source
     /// joint --target-win-rate` chooses from). Default `false`.
     pub checkpoint_history: bool,
+    /// Write TensorBoard event files into the run's `tb/`: every metrics row as scalars while
+    /// the run trains and the learning-curve images at the end (`tensorboard --logdir runs`).
+    /// `--set tensorboard=false` turns them off. Default `true`.
+    pub tensorboard: bool,
     /// MAPPO hyperparameters.
     pub ppo: PpoConfig,
     /// Discriminators and reward shaping.
@@ -94,6 +98,7 @@ impl Default for RunConfig {
             demos: None,
             checkpoint_every: 10,
             checkpoint_history: false,
+            tensorboard: true,
             ppo: PpoConfig::default(),
             discriminator: DiscriminatorConfig::default(),
             service: ServiceConfig::default(),

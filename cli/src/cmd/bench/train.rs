@@ -388,7 +388,7 @@ mod tests {
     #[test]
     fn metrics_written_by_the_learner_read_back() {
         let dir = tempfile::tempdir().unwrap();
-        let mut writer = MetricsWriter::open(dir.path()).unwrap();
+        let mut writer = MetricsWriter::open(dir.path(), false).unwrap();
         for i in 1..=3u64 {
             let mut row = IterationMetrics::empty(i);
             row.env_steps = i * 4096;
