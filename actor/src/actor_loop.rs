@@ -28,6 +28,8 @@ pub(crate) enum Delivery {
     Taken,
     /// The actor was stopped while no learner took it.
     Stopped,
+    /// While no learner took it, the learner's final weights came: the run is over.
+    RunFinished,
 }
 
 /// An actor between iterations: its environments, rollout buffer, policies and link.
@@ -196,6 +198,9 @@ impl<'a> ActorLoop<'a> {
                         // does so right after subscribing) instead of spinning on `send`.
                         self.link.wait_for_learner(STOP_CHECK)?;
                     }
+                    if final_weights_here(&mut self.link, self.last_used.as_ref())? {
+                        return Ok(Delivery::RunFinished);
+                    }
                 }
                 Err(err) if err.is_retryable() => return Ok(Delivery::Stopped),
                 Err(err) => return Err(err.into()),
@@ -215,12 +220,26 @@ impl<'a> ActorLoop<'a> {
     /// Closes the link; the actor's report.
     pub(crate) fn finish(self) -> ActorReport {
         self.link.close();
+        let why = if self.report.run_finished {
+            "the learner finished the run"
+        } else {
+            "stopped"
+        };
         tracing::info!(
             actor_id = self.actor_id,
             chunks_published = self.report.chunks_published,
             env_steps = self.report.env_steps,
+            why,
             "actor stopped"
         );
         self.report
     }
+}
+
+/// Whether the learner's final weights are on `link` (without waiting): the run the actor was
+/// collecting for is over.
+fn final_weights_here(link: &mut Link, last: Option<&PolicyStamp>) -> Result<bool, ActorError> {
+    Ok(link
+        .wait_for_newer(last, Duration::ZERO)?
+        .is_some_and(|(stamp, _)| stamp.is_final()))
 }

@@ -43,6 +43,7 @@ pub async fn run_cli(args: ActorArgs, shutdown: impl Future<Output = ()>) -> any
                 "chunks_published": report.chunks_published,
                 "env_steps": report.env_steps,
                 "last_policy_version": report.last_policy_version,
+                "run_finished": report.run_finished,
             })
         );
     }

@@ -145,7 +145,7 @@ impl GrpcLinkError {
 /// Weights received and validated.
 #[derive(Debug)]
 struct Weights {
-    version: u64,
+    header: PolicyHeader,
     /// Number of the policy stream they came on (1, 2, ...): a new stream is a new (or
     /// restarted) learner as far as the actor can tell, the gRPC route's [`PolicyStamp`] source.
     stream: u64,
@@ -154,7 +154,7 @@ struct Weights {
 
 impl Weights {
     fn stamp(&self) -> PolicyStamp {
-        PolicyStamp::new(self.version, u128::from(self.stream))
+        PolicyStamp::of(&self.header, u128::from(self.stream))
     }
 }
 
@@ -584,7 +584,7 @@ fn decode_weights(
     }
     check_policy(&header, &values, run_id_hash, num_params)?;
     Ok(Weights {
-        version: header.policy_version,
+        header,
         stream: 0,
         values,
     })
@@ -607,7 +607,10 @@ mod tests {
     fn weights_are_decoded_and_checked_like_shared_memory_ones() {
         let header = PolicyHeader::new(11, 4, 3);
         let w = decode_weights(&message(&header, &[1.0, -2.0, 0.5]), 11, 3).unwrap();
-        assert_eq!((w.version, w.values), (4, vec![1.0, -2.0, 0.5]));
+        assert_eq!(
+            (w.header.policy_version, w.values),
+            (4, vec![1.0, -2.0, 0.5])
+        );
         assert!(matches!(
             decode_weights(&message(&header, &[1.0, 2.0]), 11, 3),
             Err(WeightsRejected::Policy(PolicyRejected::ParamCount {

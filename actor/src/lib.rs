@@ -77,6 +77,9 @@ pub struct ActorReport {
     pub env_steps: u64,
     /// Last policy version used.
     pub last_policy_version: Option<u64>,
+    /// The learner finished the run (its final weights came): why the actor ended, when it
+    /// did not stop on a signal.
+    pub run_finished: bool,
 }
 
 /// Runs actor `actor_id` until `shutdown` resolves or the transport fails.
@@ -114,11 +117,19 @@ pub fn run_blocking(
         let Some(stamp) = actor.wait_for_weights()? else {
             continue;
         };
-        actor.collect()?;
-        if actor.deliver(stamp.version, stop)? == Delivery::Stopped {
-            return Ok(actor.report);
+        if stamp.is_final() {
+            actor.report.run_finished = true;
+            break;
         }
-        actor.delivered(stamp);
+        actor.collect()?;
+        match actor.deliver(stamp.version, stop)? {
+            Delivery::Taken => actor.delivered(stamp),
+            Delivery::Stopped => return Ok(actor.report),
+            Delivery::RunFinished => {
+                actor.report.run_finished = true;
+                break;
+            }
+        }
     }
     Ok(actor.finish())
 }

@@ -32,9 +32,18 @@ fn write_config(dir: &Path, name: &str, mode: &str, steps: u64) -> std::path::Pa
     path
 }
 
+/// Every actor exited on the learner's final weights (the end-of-run notice), not on the
+/// launcher's signal.
+fn assert_every_actor_saw_the_end(summary: &serde_json::Value) {
+    for actor in summary["actors"].as_array().unwrap() {
+        assert_eq!(actor["run_finished"], true, "{summary}");
+    }
+}
+
 /// Every one of `iterations` iterations had both actors' shares, nothing was rejected, and
-/// actor 1's shares came over gRPC.
+/// actor 1's shares came over gRPC; both actors exited on the end-of-run notice.
 fn assert_both_routes(summary: &serde_json::Value, iterations: u64) {
+    assert_every_actor_saw_the_end(summary);
     let learner = &summary["learner"];
     assert_eq!(learner["iterations"], iterations, "{summary}");
     assert_eq!(learner["chunks_rejected"], 0, "{summary}");
@@ -74,6 +83,7 @@ fn short_pegmarl_run_with_two_actors_loses_no_chunk() {
         "every published chunk was received: {summary}"
     );
     assert_eq!(published, 8, "{summary}");
+    assert_every_actor_saw_the_end(&summary);
 
     let csv = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
     let mut lines = csv.lines();

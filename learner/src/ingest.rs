@@ -78,6 +78,9 @@ pub fn policy_message_bytes(num_params: usize) -> usize {
     pegmarl_transport::POLICY_HEADER_BYTES + num_params * 4 + 2 * 11
 }
 
+/// How long a policy stream may take, at stop, to hand over weights published just before.
+const FLUSH_AT_STOP: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// The learner's side of `SubscribePolicy`: every published version, encoded once and shared
 /// by all subscribers.
 #[derive(Debug)]
@@ -87,9 +90,10 @@ pub struct PolicyBroadcast {
 }
 
 impl PolicyBroadcast {
-    /// Publishes weights `version` to every current and future subscriber.
-    pub fn publish(&self, version: u64, weights: &[f32]) {
-        let header = PolicyHeader::new(self.run_id_hash, version, weights.len());
+    /// Publishes weights `version` to every current and future subscriber; `last`: a
+    /// finished run's last weights ([`PolicyHeader::new_final`]).
+    pub fn publish(&self, version: u64, weights: &[f32], last: bool) {
+        let header = PolicyHeader::for_version(self.run_id_hash, version, weights.len(), last);
         let mut bytes = Vec::with_capacity(weights.len() * 4);
         payload_to_le_bytes(weights, &mut bytes);
         self.tx.send_replace(Some(pb::PolicyWeights {
@@ -321,10 +325,20 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
                         _ = stop.wait_for(|stopped| *stopped) => return,
                     }
                 }
-                tokio::select! {
-                    changed = policy.changed() => if changed.is_err() { return },
+                let stopped = tokio::select! {
+                    changed = policy.changed() => if changed.is_err() { return } else { false },
                     () = tx.closed() => return,
-                    _ = stop.wait_for(|stopped| *stopped) => return,
+                    _ = stop.wait_for(|stopped| *stopped) => true,
+                };
+                if stopped {
+                    // Weights published just before the stop (a finished run's last ones, on
+                    // which the actor exits) still go out, within a bound.
+                    let unsent = policy.has_changed().unwrap_or(false);
+                    let latest = policy.borrow_and_update().clone();
+                    if let (true, Some(weights)) = (unsent, latest) {
+                        let _ = tokio::time::timeout(FLUSH_AT_STOP, tx.send(Ok(weights))).await;
+                    }
+                    return;
                 }
             }
         });
@@ -426,7 +440,12 @@ impl IngestServer {
 
     /// Publishes weights to the remote actors.
     pub fn publish_policy(&self, version: u64, weights: &[f32]) {
-        self.broadcast.publish(version, weights);
+        self.broadcast.publish(version, weights, false);
+    }
+
+    /// Publishes a finished run's last weights: remote actors exit on them.
+    pub fn publish_final_policy(&self, version: u64, weights: &[f32]) {
+        self.broadcast.publish(version, weights, true);
     }
 
     /// The service's counters.

@@ -169,6 +169,11 @@ fn run_blocking(
     }
     collector.drain(&mut links.endpoint)?;
     run_dir.checkpoint_all(&mut trainer, handle)?;
+    if trainer.finished() {
+        // The end-of-run notice: actors exit 0 instead of waiting for weights that never come.
+        // A stopped learner (Ctrl-C) publishes none: its actors wait for it to be resumed.
+        links.publish_final(trainer.iteration(), trainer.policy_weights())?;
+    }
     let counters = links.shutdown(handle)?;
     let report = LearnerReport::new(
         &counters,
@@ -295,6 +300,15 @@ impl Links {
         self.endpoint.publish_policy(version, weights)?;
         if let Some(server) = &self.remote {
             server.publish_policy(version, weights);
+        }
+        Ok(())
+    }
+
+    /// Publishes the finished run's last weights to every actor of both routes: they exit.
+    fn publish_final(&mut self, version: u64, weights: &[f32]) -> Result<(), LearnerError> {
+        self.endpoint.publish_final_policy(version, weights)?;
+        if let Some(server) = &self.remote {
+            server.publish_final_policy(version, weights);
         }
         Ok(())
     }

@@ -45,6 +45,16 @@ impl LearnerEndpoint {
         self.policy.publish(version, weights)
     }
 
+    /// Publishes a finished run's last weights ([`PolicyPublisher::publish_final`]): every
+    /// actor, and any that joins later, exits on them.
+    pub fn publish_final_policy(
+        &mut self,
+        version: u64,
+        weights: &[f32],
+    ) -> Result<usize, TransportError> {
+        self.policy.publish_final(version, weights)
+    }
+
     /// Waits for the next accepted chunk like [`TrajectoryReceiver::recv_timeout`], and hands
     /// the latest weights to every actor that announces itself meanwhile.
     pub fn recv_timeout(

@@ -30,6 +30,11 @@ use std::time::Duration;
 /// First field of every [`PolicyHeader`]: the bytes `PMPW` as a little-endian `u32`.
 pub const POLICY_MAGIC: u32 = u32::from_le_bytes(*b"PMPW");
 
+/// First field of the header of a run's final weights (`PMFW`): the learner finished its budget
+/// and publishes nothing after them, so an actor that receives them exits (0) instead of
+/// collecting a share nobody trains on. Same layout as [`POLICY_MAGIC`]'s header.
+pub const POLICY_FINAL_MAGIC: u32 = u32::from_le_bytes(*b"PMFW");
+
 /// Version of the policy header layout.
 pub const POLICY_LAYOUT_VERSION: u32 = 1;
 
@@ -38,7 +43,7 @@ pub const POLICY_LAYOUT_VERSION: u32 = 1;
 #[type_name("pegmarl.PolicyHeader.v1")]
 #[repr(C)]
 pub struct PolicyHeader {
-    /// Always [`POLICY_MAGIC`].
+    /// [`POLICY_MAGIC`], or [`POLICY_FINAL_MAGIC`] for a finished run's last weights.
     pub magic: u32,
     /// Always [`POLICY_LAYOUT_VERSION`].
     pub layout_version: u32,
@@ -63,6 +68,33 @@ impl PolicyHeader {
             policy_version,
             num_params: num_params as u64,
         }
+    }
+
+    /// The header of a finished run's last weights ([`POLICY_FINAL_MAGIC`]).
+    pub fn new_final(run_id_hash: u64, policy_version: u64, num_params: usize) -> PolicyHeader {
+        PolicyHeader {
+            magic: POLICY_FINAL_MAGIC,
+            ..PolicyHeader::new(run_id_hash, policy_version, num_params)
+        }
+    }
+
+    /// The header of weights `policy_version`, final ones when `last`.
+    pub fn for_version(
+        run_id_hash: u64,
+        policy_version: u64,
+        num_params: usize,
+        last: bool,
+    ) -> Self {
+        if last {
+            PolicyHeader::new_final(run_id_hash, policy_version, num_params)
+        } else {
+            PolicyHeader::new(run_id_hash, policy_version, num_params)
+        }
+    }
+
+    /// Whether these are a finished run's last weights.
+    pub fn is_final(&self) -> bool {
+        self.magic == POLICY_FINAL_MAGIC
     }
 
     /// The header's 32 bytes, little-endian, in field order (as in shared memory).
@@ -100,7 +132,7 @@ pub fn check_policy(
     run_id_hash: u64,
     num_params: usize,
 ) -> Result<(), PolicyRejected> {
-    if header.magic != POLICY_MAGIC {
+    if header.magic != POLICY_MAGIC && header.magic != POLICY_FINAL_MAGIC {
         return Err(PolicyRejected::WrongMagic { got: header.magic });
     }
     if header.layout_version != POLICY_LAYOUT_VERSION {
@@ -285,6 +317,20 @@ impl PolicyPublisher {
     /// Publishes `weights` as `version` and wakes the actors; returns how many subscribers
     /// got it. Zero is not an error: the history keeps the weights for actors that join later.
     pub fn publish(&mut self, version: u64, weights: &[f32]) -> Result<usize, TransportError> {
+        self.send(version, weights, false)
+    }
+
+    /// Publishes a finished run's last weights ([`POLICY_FINAL_MAGIC`]): actors exit on them,
+    /// and so does an actor that joins later (they stay the history).
+    pub fn publish_final(
+        &mut self,
+        version: u64,
+        weights: &[f32],
+    ) -> Result<usize, TransportError> {
+        self.send(version, weights, true)
+    }
+
+    fn send(&mut self, version: u64, weights: &[f32], last: bool) -> Result<usize, TransportError> {
         if weights.len() != self.num_params {
             return Err(TransportError::WeightsLength {
                 expected: self.num_params,
@@ -305,7 +351,8 @@ impl PolicyPublisher {
                 reason: e.to_string(),
             })?
             .write_from_slice(weights);
-        *sample.user_header_mut() = PolicyHeader::new(self.run_id_hash, version, weights.len());
+        *sample.user_header_mut() =
+            PolicyHeader::for_version(self.run_id_hash, version, weights.len(), last);
         let receivers = sample.send().map_err(|e| TransportError::Send {
             service: self.service.clone(),
             reason: e.to_string(),
@@ -350,6 +397,8 @@ pub struct PolicyStamp {
     /// Who published them: the iceoryx2 publisher's id on shared memory, the stream's
     /// connection number on the gRPC route ([`PolicyStamp::new`]).
     source: u128,
+    /// A finished run's last weights ([`PolicyHeader::is_final`]).
+    last: bool,
 }
 
 impl PolicyStamp {
@@ -357,7 +406,24 @@ impl PolicyStamp {
     /// when the learner is restarted (each route has its own; stamps of different routes are
     /// never compared).
     pub fn new(version: u64, source: u128) -> Self {
-        Self { version, source }
+        Self {
+            version,
+            source,
+            last: false,
+        }
+    }
+
+    /// The stamp of weights with `header` from `source`.
+    pub fn of(header: &PolicyHeader, source: u128) -> Self {
+        Self {
+            last: header.is_final(),
+            ..Self::new(header.policy_version, source)
+        }
+    }
+
+    /// Whether these are a finished run's last weights: no newer ones will come.
+    pub fn is_final(&self) -> bool {
+        self.last
     }
 
     /// Whether weights stamped `self` are newer for an actor than the ones it last used
@@ -378,7 +444,7 @@ pub struct PolicyView<'a> {
 impl<'a> PolicyView<'a> {
     /// Version and publishing learner of these weights.
     pub fn stamp(&self) -> PolicyStamp {
-        PolicyStamp::new(self.header.policy_version, self.publisher.value())
+        PolicyStamp::of(self.header, self.publisher.value())
     }
 
     /// The policy version.
@@ -593,6 +659,21 @@ mod tests {
         assert_eq!(&bytes[16..24], &5u64.to_le_bytes());
         assert_eq!(PolicyHeader::from_le_bytes(&bytes), Some(h));
         assert_eq!(PolicyHeader::from_le_bytes(&bytes[1..]), None);
+    }
+
+    #[test]
+    fn a_finished_runs_last_weights_are_valid_weights_whose_stamp_says_so() {
+        let last = PolicyHeader::new_final(7, 5, 3);
+        assert_eq!(&last.to_le_bytes()[..4], b"PMFW");
+        assert_eq!(PolicyHeader::from_le_bytes(&last.to_le_bytes()), Some(last));
+        assert_eq!(check_policy(&last, &[0.0; 3], 7, 3), Ok(()));
+        // Still checked like any weights.
+        assert!(check_policy(&last, &[0.0; 3], 8, 3).is_err());
+        let stamp = PolicyStamp::of(&last, 1);
+        assert!(stamp.is_final());
+        assert!(stamp.is_newer_than(Some(&PolicyStamp::new(4, 1))));
+        assert!(!PolicyStamp::of(&PolicyHeader::new(7, 5, 3), 1).is_final());
+        assert_eq!(PolicyHeader::for_version(7, 5, 3, true), last);
     }
 
     #[test]

@@ -25,6 +25,18 @@ impl Proc {
         }
     }
 
+    /// Waits up to `patience` for the child to exit on its own (an actor does once the learner
+    /// published a finished run's last weights), then stops it like [`Proc::stop`] (a child
+    /// that has exited is not signalled again).
+    pub(super) async fn finish(
+        mut self,
+        patience: Duration,
+        grace: Duration,
+    ) -> anyhow::Result<String> {
+        let _ = tokio::time::timeout(patience, self.child.wait()).await;
+        self.stop(grace).await
+    }
+
     pub(super) async fn stop(mut self, grace: Duration) -> anyhow::Result<String> {
         self.interrupt();
         match tokio::time::timeout(grace, self.child.wait()).await {

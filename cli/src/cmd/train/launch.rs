@@ -19,6 +19,9 @@ const ANNOUNCE_PATIENCE: Duration = Duration::from_secs(60);
 /// How long a child may take to stop after SIGINT before it is killed.
 const STOP_GRACE: Duration = Duration::from_secs(30);
 
+/// How long actors may take to exit on their own after a learner that finished its budget.
+const ACTOR_EXIT_PATIENCE: Duration = Duration::from_secs(10);
+
 /// What every child of the run is started with: this executable, the run's config file and
 /// the directory of their logs.
 struct RunFiles {
@@ -98,7 +101,9 @@ pub async fn launch(
         .wait()
         .await
         .context("waiting for the learner")?;
-    let actor_reports = stop_actors(actors).await;
+    // A learner that finished its budget published its last weights, on which actors exit.
+    let finished = status.success() && !progress.interrupted;
+    let actor_reports = stop_actors(actors, finished).await;
     if let Some((d, _)) = discriminator {
         d.stop(STOP_GRACE).await?;
     }
@@ -276,12 +281,18 @@ fn progress_bar(total_env_steps: u64, show: bool) -> ProgressBar {
     bar
 }
 
-/// Stops every actor (SIGINT, then a kill after the grace period); their JSON reports.
-async fn stop_actors(actors: Vec<Proc>) -> Vec<serde_json::Value> {
+/// Stops every actor (SIGINT, then a kill after the grace period) — after the run `finished`,
+/// only those that did not exit on their own; their JSON reports.
+async fn stop_actors(actors: Vec<Proc>, finished: bool) -> Vec<serde_json::Value> {
+    let patience = if finished {
+        ACTOR_EXIT_PATIENCE
+    } else {
+        Duration::ZERO
+    };
     let mut reports = Vec::new();
     for a in actors {
         let name = a.name.clone();
-        match a.stop(STOP_GRACE).await {
+        match a.finish(patience, STOP_GRACE).await {
             Ok(out) => reports.extend(
                 out.lines()
                     .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()),
