@@ -320,9 +320,16 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
             loop {
                 let current = policy.borrow_and_update().clone();
                 if let Some(weights) = current {
-                    tokio::select! {
-                        sent = tx.send(Ok(weights)) => if sent.is_err() { return },
-                        _ = stop.wait_for(|stopped| *stopped) => return,
+                    let stopped = tokio::select! {
+                        biased;
+                        sent = tx.send(Ok(weights.clone())) => if sent.is_err() { return } else { false },
+                        _ = stop.wait_for(|stopped| *stopped) => true,
+                    };
+                    if stopped {
+                        // Stopped while these weights waited for room (they may be a finished
+                        // run's last ones): they still go out, within a bound.
+                        let _ = tokio::time::timeout(FLUSH_AT_STOP, tx.send(Ok(weights))).await;
+                        return;
                     }
                 }
                 let stopped = tokio::select! {

@@ -3,7 +3,8 @@
 //! discriminator's address, the learner's gRPC URL) or quoting its log in an error.
 
 use anyhow::{Context, bail};
-use std::path::Path;
+use pegmarl_core::config::RunConfig;
+use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, BufReader};
@@ -63,6 +64,54 @@ impl Proc {
     }
 }
 
+/// What every child of the run is started with: this executable, the run's config file and
+/// the directory of their logs.
+pub(super) struct RunFiles {
+    exe: PathBuf,
+    config: String,
+    pub(super) logs: PathBuf,
+}
+
+impl RunFiles {
+    /// Creates `run_dir/logs/` and writes the run's `config.toml`.
+    pub(super) fn prepare(config: &RunConfig, run_dir: &Path) -> anyhow::Result<RunFiles> {
+        let logs = run_dir.join("logs");
+        std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+        let config_path = run_dir.join("config.toml");
+        config
+            .write_toml(&config_path)
+            .with_context(|| format!("writing {}", config_path.display()))?;
+        Ok(RunFiles {
+            exe: std::env::current_exe().context("locating the pegmarl executable")?,
+            config: config_path.display().to_string(),
+            logs,
+        })
+    }
+
+    /// Files for children of another executable (tests).
+    #[cfg(test)]
+    pub(super) fn with_exe(exe: PathBuf, config: String, logs: PathBuf) -> RunFiles {
+        RunFiles { exe, config, logs }
+    }
+
+    /// Spawns `subcommand --config <config.toml> <args>` with its stdout piped and stderr in
+    /// `logs/<name>.log`.
+    pub(super) fn spawn(
+        &self,
+        name: &str,
+        subcommand: &str,
+        args: Vec<String>,
+    ) -> anyhow::Result<Proc> {
+        let mut all = vec![
+            subcommand.to_owned(),
+            "--config".into(),
+            self.config.clone(),
+        ];
+        all.extend(args);
+        spawn(&self.exe, name, &all, &self.logs)
+    }
+}
+
 /// First words of the line that starts each launch's part of a child's log: a resumed run
 /// appends to its logs, so the log that explained an earlier failure is kept.
 pub(super) const SEGMENT_MARKER: &str = "=== pegmarl train: ";
@@ -91,6 +140,7 @@ pub(super) fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> any
         .kill_on_drop(true)
         .spawn()
         .with_context(|| format!("starting {name}"))?;
+    tracing::info!(child = name, pid = child.id(), "started");
     Ok(Proc {
         name: name.to_owned(),
         child,

@@ -1,14 +1,15 @@
 //! One training run as local processes, step by step: write the run's config → start the
 //! discriminator service (not for mappo) → the learner → the actors → follow the learner's
-//! progress lines until it exits or Ctrl-C → stop the actors and the service → write
-//! `summary.json`.
+//! progress lines until it exits or Ctrl-C, starting again an actor or the service that dies
+//! (supervise.rs) → stop the actors and the service → write `summary.json`.
 
-use super::children::{Proc, log_tail, read_address, read_grpc_url, spawn};
+use super::children::{Proc, RunFiles, log_tail, read_address, read_grpc_url};
+use super::supervise::{Supervised, Supervisor};
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use pegmarl_core::config::{RunConfig, ValidConfig};
 use pegmarl_learner::metrics::IterationMetrics;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, BufReader, Lines};
 use tokio::process::ChildStdout;
@@ -21,43 +22,6 @@ const STOP_GRACE: Duration = Duration::from_secs(30);
 
 /// How long actors may take to exit on their own after a learner that finished its budget.
 const ACTOR_EXIT_PATIENCE: Duration = Duration::from_secs(10);
-
-/// What every child of the run is started with: this executable, the run's config file and
-/// the directory of their logs.
-struct RunFiles {
-    exe: PathBuf,
-    config: String,
-    logs: PathBuf,
-}
-
-impl RunFiles {
-    /// Creates `run_dir/logs/` and writes the run's `config.toml`.
-    fn prepare(config: &RunConfig, run_dir: &Path) -> anyhow::Result<RunFiles> {
-        let logs = run_dir.join("logs");
-        std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-        let config_path = run_dir.join("config.toml");
-        config
-            .write_toml(&config_path)
-            .with_context(|| format!("writing {}", config_path.display()))?;
-        Ok(RunFiles {
-            exe: std::env::current_exe().context("locating the pegmarl executable")?,
-            config: config_path.display().to_string(),
-            logs,
-        })
-    }
-
-    /// Spawns `subcommand --config <config.toml> <args>` with its stdout piped and stderr in
-    /// `logs/<name>.log`.
-    fn spawn(&self, name: &str, subcommand: &str, args: Vec<String>) -> anyhow::Result<Proc> {
-        let mut all = vec![
-            subcommand.to_owned(),
-            "--config".into(),
-            self.config.clone(),
-        ];
-        all.extend(args);
-        spawn(&self.exe, name, &all, &self.logs)
-    }
-}
 
 /// Starts the discriminator service (unless mode = mappo), the learner and
 /// `config.actors.count` actors as processes of this executable on `config` (already resolved:
@@ -92,10 +56,20 @@ pub async fn launch(
     } else {
         None
     };
-    let actors = start_actors(&files, config, learner_grpc.as_deref(), grpc_actors)?;
+    let mut supervisor = Supervisor {
+        actors: start_actors(&files, config, learner_grpc.as_deref(), grpc_actors)?,
+        discriminator: discriminator.map(|(d, _)| d),
+        first_backoff: super::supervise::FIRST_BACKOFF,
+    };
     tracing::info!(run_dir = %run_dir.display(), scenario = %config.scenario, mode = %config.mode, actors = config.actors.count, "training started");
 
-    let progress = follow_progress(&mut learner, &mut lines, config, show_progress).await?;
+    let mut run = Following {
+        learner: &mut learner,
+        lines: &mut lines,
+        supervisor: &mut supervisor,
+        files: &files,
+    };
+    let progress = run.follow(config, show_progress).await?;
     let status = learner
         .child
         .wait()
@@ -103,18 +77,22 @@ pub async fn launch(
         .context("waiting for the learner")?;
     // A learner that finished its budget published its last weights, on which actors exit.
     let finished = status.success() && !progress.interrupted;
-    let actor_reports = stop_actors(actors, finished).await;
-    if let Some((d, _)) = discriminator {
-        d.stop(STOP_GRACE).await?;
+    let restarts = supervisor.restarts();
+    let actor_reports = stop_actors(supervisor.actors, finished).await;
+    if let Some(d) = supervisor.discriminator {
+        d.proc.stop(STOP_GRACE).await?;
     }
     release_shared_memory(config);
+    if let Some(reason) = progress.gave_up {
+        return Err(reason);
+    }
     if !status.success() {
         bail!(
             "the learner exited with {status}: {}",
             log_tail(&files.logs, "learner")
         );
     }
-    write_summary(run_dir, resume, progress, actor_reports)
+    write_summary(run_dir, resume, progress, actor_reports, restarts)
 }
 
 /// Removes what the run's processes (all ended now) left in shared memory under its prefix —
@@ -135,11 +113,13 @@ fn release_shared_memory(config: &RunConfig) {
 
 /// The discriminator service on an ephemeral loopback port, with its checkpoints in the run
 /// directory, and the endpoint the learner connects to; `None` for mappo.
+/// It is supervised with its bound address: started again, it listens where the learner
+/// reconnects.
 async fn start_discriminator(
     files: &RunFiles,
     config: &RunConfig,
     run_dir: &Path,
-) -> anyhow::Result<Option<(Proc, String)>> {
+) -> anyhow::Result<Option<(Supervised, String)>> {
     if !config.mode.uses_discriminator() {
         return Ok(None);
     }
@@ -156,9 +136,13 @@ async fn start_discriminator(
         Some(d) => args.extend(["--demos".to_owned(), d.display().to_string()]),
         None => args.extend(["--bfs-demos".to_owned(), config.scenario.clone()]),
     }
-    let mut p = files.spawn("discriminator", "discriminator", args)?;
+    let mut p = files.spawn("discriminator", "discriminator", args.clone())?;
     let addr = read_address(&mut p, &files.logs, ANNOUNCE_PATIENCE).await?;
-    Ok(Some((p, format!("http://{addr}"))))
+    args[1] = addr.clone();
+    Ok(Some((
+        Supervised::new(p, "discriminator", args),
+        format!("http://{addr}"),
+    )))
 }
 
 /// The learner, printing its metrics rows and final report as JSON lines (read by
@@ -198,7 +182,7 @@ fn start_actors(
     config: &RunConfig,
     learner_grpc: Option<&str>,
     grpc_actors: u32,
-) -> anyhow::Result<Vec<Proc>> {
+) -> anyhow::Result<Vec<Supervised>> {
     (0..config.actors.count)
         .map(|id| {
             let mut args = vec![
@@ -211,7 +195,8 @@ fn start_actors(
             {
                 args.extend(["--learner-grpc".to_owned(), url.to_owned()]);
             }
-            files.spawn(&format!("actor-{id}"), "actor", args)
+            let proc = files.spawn(&format!("actor-{id}"), "actor", args.clone())?;
+            Ok(Supervised::new(proc, "actor", args))
         })
         .collect()
 }
@@ -220,50 +205,93 @@ fn start_actors(
 struct Progress {
     /// The learner's `--report-json` line, if it printed one.
     report: Option<String>,
-    /// Ctrl-C was pressed.
+    /// Ctrl-C was pressed, or a child kept dying.
     interrupted: bool,
+    /// Why the launcher stopped the run: a child that kept dying.
+    gave_up: Option<anyhow::Error>,
 }
 
-/// Shows the learner's metrics rows on a progress bar until its stdout closes; Ctrl-C stops
-/// the learner (it writes a checkpoint), after which the others are stopped.
-async fn follow_progress(
-    learner: &mut Proc,
-    lines: &mut Lines<BufReader<ChildStdout>>,
-    config: &RunConfig,
-    show_progress: bool,
-) -> anyhow::Result<Progress> {
-    let bar = progress_bar(config.total_env_steps, show_progress);
-    let mut progress = Progress {
-        report: None,
-        interrupted: false,
-    };
-    let ctrl_c = pegmarl_core::process::shutdown_signal();
-    tokio::pin!(ctrl_c);
-    loop {
-        tokio::select! {
-            line = lines.next_line() => match line? {
-                Some(line) => {
-                    if let Ok(row) = serde_json::from_str::<IterationMetrics>(&line) {
-                        bar.set_position(row.env_steps);
-                        bar.set_message(format!(
-                            "return {:.2}  success {:.2}  {:.0} steps/s",
-                            row.mean_return, row.success_rate, row.env_steps_per_s
-                        ));
-                    } else if line.contains("\"report\":\"learner\"") {
-                        progress.report = Some(line);
+/// The learner being followed and the children kept running meanwhile.
+struct Following<'a> {
+    learner: &'a mut Proc,
+    lines: &'a mut Lines<BufReader<ChildStdout>>,
+    supervisor: &'a mut Supervisor,
+    files: &'a RunFiles,
+}
+
+impl Following<'_> {
+    /// Shows the learner's metrics rows on a progress bar until its stdout closes (and, without
+    /// a bar, logs them); starts again a child that dies; Ctrl-C, or a child that keeps dying,
+    /// stops the learner (it writes a checkpoint), after which the others are stopped.
+    async fn follow(
+        &mut self,
+        config: &RunConfig,
+        show_progress: bool,
+    ) -> anyhow::Result<Progress> {
+        let bar = progress_bar(config.total_env_steps, show_progress);
+        let mut progress = Progress {
+            report: None,
+            interrupted: false,
+            gave_up: None,
+        };
+        let ctrl_c = pegmarl_core::process::shutdown_signal();
+        tokio::pin!(ctrl_c);
+        loop {
+            tokio::select! {
+                line = self.lines.next_line() => match line? {
+                    Some(line) => self.show(&line, &bar, &mut progress),
+                    None => break,
+                },
+                death = self.supervisor.next_death(), if !progress.interrupted => {
+                    let say = |line: &str| bar.println(line);
+                    if let Err(reason) = self.supervisor.restart(death, self.files, say).await {
+                        bar.println(format!("{reason:#}"));
+                        progress.gave_up = Some(reason);
+                        progress.interrupted = true;
+                        self.learner.interrupt();
                     }
                 }
-                None => break,
-            },
-            () = &mut ctrl_c, if !progress.interrupted => {
-                progress.interrupted = true;
-                bar.println("interrupted: stopping the learner (it writes a checkpoint), then actors and service");
-                learner.interrupt();
+                () = &mut ctrl_c, if !progress.interrupted => {
+                    progress.interrupted = true;
+                    bar.println("interrupted: stopping the learner (it writes a checkpoint), then actors and service");
+                    self.learner.interrupt();
+                }
             }
         }
+        bar.finish();
+        Ok(progress)
     }
-    bar.finish();
-    Ok(progress)
+
+    /// One line of the learner's stdout: a metrics row moves the bar, the report is kept.
+    fn show(&self, line: &str, bar: &ProgressBar, progress: &mut Progress) {
+        if let Ok(row) = serde_json::from_str::<IterationMetrics>(line) {
+            let restarts: u32 = self.supervisor.restarts().values().sum();
+            bar.set_position(row.env_steps);
+            bar.set_message(format!(
+                "return {:.2}  success {:.2}  {:.0} steps/s{}",
+                row.mean_return,
+                row.success_rate,
+                row.env_steps_per_s,
+                if restarts > 0 {
+                    format!("  restarts {restarts}")
+                } else {
+                    String::new()
+                }
+            ));
+            if bar.is_hidden() {
+                tracing::info!(
+                    iteration = row.iteration,
+                    env_steps = row.env_steps,
+                    mean_return = row.mean_return,
+                    success_rate = row.success_rate,
+                    restarts,
+                    "iteration"
+                );
+            }
+        } else if line.contains("\"report\":\"learner\"") {
+            progress.report = Some(line.to_owned());
+        }
+    }
 }
 
 /// A bar over the run's step budget (hidden with `--no-progress`).
@@ -283,14 +311,14 @@ fn progress_bar(total_env_steps: u64, show: bool) -> ProgressBar {
 
 /// Stops every actor (SIGINT, then a kill after the grace period) — after the run `finished`,
 /// only those that did not exit on their own; their JSON reports.
-async fn stop_actors(actors: Vec<Proc>, finished: bool) -> Vec<serde_json::Value> {
+async fn stop_actors(actors: Vec<Supervised>, finished: bool) -> Vec<serde_json::Value> {
     let patience = if finished {
         ACTOR_EXIT_PATIENCE
     } else {
         Duration::ZERO
     };
     let mut reports = Vec::new();
-    for a in actors {
+    for a in actors.into_iter().map(|s| s.proc) {
         let name = a.name.clone();
         match a.finish(patience, STOP_GRACE).await {
             Ok(out) => reports.extend(
@@ -312,6 +340,7 @@ fn write_summary(
     resume: bool,
     progress: Progress,
     actor_reports: Vec<serde_json::Value>,
+    restarts: std::collections::BTreeMap<String, u32>,
 ) -> anyhow::Result<serde_json::Value> {
     let learner_report: serde_json::Value = progress
         .report
@@ -323,6 +352,7 @@ fn write_summary(
         "learner": learner_report,
         "actors": actor_reports,
         "interrupted": progress.interrupted,
+        "restarts": restarts,
     });
     let path = run_dir.join("summary.json");
     let mut segments = if resume {

@@ -5,6 +5,7 @@
 
 mod children;
 mod launch;
+mod supervise;
 
 pub use launch::launch;
 
