@@ -104,12 +104,16 @@ async fn train_over_both_routes(
     }
 
     let report = learner.await.unwrap().unwrap();
+    // The actors end on the learner's final weights (the end-of-run notice) by themselves; an
+    // actor that has already ended no longer listens for the stop.
     for stop in stops {
-        stop.send(()).unwrap();
+        let _ = stop.send(());
     }
     let mut published = Vec::new();
     for actor in actors {
-        published.push(actor.await.unwrap().unwrap().chunks_published);
+        let report = actor.await.unwrap().unwrap();
+        assert!(report.run_finished, "{report:?}");
+        published.push(report.chunks_published);
     }
 
     assert_eq!(report.iterations, ITERATIONS, "{report:?}");
