@@ -14,7 +14,9 @@ pub enum ConfigCommand {
         /// The TOML file.
         file: PathBuf,
     },
-    /// Print the preset for a paper scenario and mode as TOML.
+    /// Print the preset for a paper scenario and mode as TOML, with a run id of its own
+    /// (`<scenario>-<mode>-<8 hex digits>`), so that two runs started by hand from two presets
+    /// never share actors or shared-memory services.
     Preset {
         /// Scenario name, e.g. `lava-2`, `door-hard`, `coopnav-wall`.
         #[arg(long)]
@@ -41,7 +43,9 @@ pub fn run(command: ConfigCommand) -> anyhow::Result<()> {
             mode,
             out,
         } => {
-            let text = RunConfig::preset(&scenario, mode).to_toml_string();
+            let mut config = RunConfig::preset(&scenario, mode);
+            config.transport.run_id = fresh_run_id(&scenario, mode);
+            let text = config.to_toml_string();
             match out {
                 Some(path) => std::fs::write(&path, text)
                     .with_context(|| format!("writing preset to {}", path.display())),
@@ -51,5 +55,31 @@ pub fn run(command: ConfigCommand) -> anyhow::Result<()> {
                 }
             }
         }
+    }
+}
+
+/// A run id no other preset printed on this host: scenario, mode and 32 bits of the time and
+/// process id.
+fn fresh_run_id(scenario: &str, mode: Mode) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let mixed = (nanos ^ (u64::from(std::process::id()) << 32)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    format!("{scenario}-{mode}-{:08x}", mixed >> 32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_gets_a_valid_run_id_of_its_own() {
+        let a = fresh_run_id("coopnav-wall", Mode::Pegmarl);
+        let b = fresh_run_id("coopnav-wall", Mode::Pegmarl);
+        assert_ne!(a, b);
+        assert!(a.starts_with("coopnav-wall-pegmarl-"), "{a}");
+        let mut config = RunConfig::preset("coopnav-wall", Mode::Pegmarl);
+        config.transport.run_id = a;
+        config.validate().unwrap();
     }
 }

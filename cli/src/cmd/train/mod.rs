@@ -66,7 +66,7 @@ pub struct TrainArgs {
 }
 
 /// The run's resolved config: file or preset, then the command-line overrides, with a run id
-/// and iceoryx2 prefix of its own so concurrent runs never share shared memory. A resumed run
+/// of its own (unless `--set transport.run_id=…`) so concurrent runs never share shared memory. A resumed run
 /// takes its own `config.toml` instead ([`resolve_resumed`]).
 fn resolve_config(args: &TrainArgs) -> anyhow::Result<ValidConfig> {
     let stored = args.run_dir.join("config.toml");
@@ -78,7 +78,11 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<ValidConfig> {
     let preset = || RunConfig::preset(scenario, mode);
     let config = ValidConfig::resolve(args.config.as_deref(), preset, |config| {
         apply_flags(args, config)?;
-        if config.transport.run_id == "default" {
+        // The launcher starts every process of the run itself: the run gets an id of its own
+        // (even from a preset file, whose id is for the processes started by hand from it),
+        // unless the command line names one.
+        let named = (args.overrides.iter()).any(|s| s.trim_start().starts_with("transport.run_id"));
+        if !named {
             config.transport.run_id = own_run_id(&args.run_dir);
         }
         Ok(())
