@@ -18,6 +18,10 @@ use std::time::{Duration, Instant};
 /// How long one wait for new weights blocks before the stop flag is checked again.
 const STOP_CHECK: Duration = Duration::from_millis(200);
 
+/// Weight vectors rejected before any fit after which an actor gives up: its config is not
+/// the learner's (≈ 10 s: a waiting actor gets the learner's weights again every second).
+pub(crate) const MAX_REJECTED_BEFORE_FIT: u64 = 10;
+
 /// Shortest wait for weights after which an actor subscribes again.
 const RESUBSCRIBE_MIN: Duration = Duration::from_secs(1);
 
@@ -113,6 +117,7 @@ impl<'a> ActorLoop<'a> {
             .link
             .wait_for_newer(self.last_used.as_ref(), STOP_CHECK)?
         else {
+            self.give_up_if_nothing_fits()?;
             self.resubscribe_if_waited_too_long()?;
             return Ok(None);
         };
@@ -127,6 +132,26 @@ impl<'a> ActorLoop<'a> {
             }
         }
         Ok(Some(stamp))
+    }
+
+    /// Before any weights fit: an error once [`MAX_REJECTED_BEFORE_FIT`] were rejected, naming
+    /// what this actor runs (the rejection names what the learner sent).
+    fn give_up_if_nothing_fits(&self) -> Result<(), ActorError> {
+        let counters = self.link.policy_counters();
+        if self.policies.is_some()
+            || counters.accepted > 0
+            || counters.rejected < MAX_REJECTED_BEFORE_FIT
+        {
+            return Ok(());
+        }
+        Err(ActorError::WeightsNeverFit {
+            rejected: counters.rejected,
+            reason: counters.last_rejection.unwrap_or_default(),
+            scenario: self.config.scenario.clone(),
+            mode: self.config.mode.to_string(),
+            num_params: self.spec.num_agents * self.mlp.num_params(),
+            run_id: self.config.transport.run_id.clone(),
+        })
     }
 
     /// Before the first weights the learner answers within a second; afterwards an iteration

@@ -528,7 +528,10 @@ async fn follow_policy(
                             tx.send_replace(Some(Arc::new(weights)));
                         }
                         Err(reason) => {
-                            count(&|c| c.rejected += 1);
+                            count(&|c| {
+                                c.rejected += 1;
+                                c.last_rejection = Some(reason.to_string());
+                            });
                             tracing::warn!(actor_id, "rejected policy weights: {reason}");
                         }
                     }

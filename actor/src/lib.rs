@@ -63,6 +63,25 @@ pub enum ActorError {
     /// The learner's weights do not fit this actor's policy shape.
     #[error("weights from the learner do not fit this actor: {0}")]
     Weights(#[from] PolicyWeightsError),
+    /// Every weight vector the learner sent was rejected and none fit: the actor runs another
+    /// configuration than the learner.
+    #[error(
+        "the learner's weights do not fit this actor: {rejected} rejected, none accepted (last: {reason}). This actor runs scenario `{scenario}` (mode {mode}) with {num_params} policy parameters under run id `{run_id}`; start it with the learner's config (for `pegmarl train`, the run directory's config.toml)"
+    )]
+    WeightsNeverFit {
+        /// Weight vectors rejected.
+        rejected: u64,
+        /// Why the last one was.
+        reason: String,
+        /// The actor's scenario.
+        scenario: String,
+        /// The actor's mode.
+        mode: String,
+        /// Parameters of the actor's policies (all agents).
+        num_params: usize,
+        /// The actor's run id.
+        run_id: String,
+    },
     /// The blocking worker thread panicked or was cancelled.
     #[error("actor worker thread failed: {0}")]
     Worker(String),

@@ -5,8 +5,8 @@
 use crate::grpc::{GrpcLink, GrpcLinkError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_transport::{
-    ChunkDims, OutgoingChunk, PolicyStamp, PolicySubscriber, TrajectoryPublisher, TransportError,
-    TransportNode,
+    ChunkDims, OutgoingChunk, PolicyCounters, PolicyStamp, PolicySubscriber, TrajectoryPublisher,
+    TransportError, TransportNode,
 };
 use std::time::Duration;
 
@@ -40,6 +40,8 @@ pub struct SharedMemoryLink {
     publisher: TrajectoryPublisher,
     /// Weight vector length (to subscribe again).
     num_params: usize,
+    /// Counters of the subscribers replaced by [`Link::resubscribe`].
+    earlier: PolicyCounters,
     /// The process's node; must outlive the ports above (declared last, dropped last).
     node: TransportNode,
 }
@@ -86,6 +88,7 @@ impl Link {
             subscriber,
             publisher,
             num_params,
+            earlier: PolicyCounters::default(),
             node,
         })))
     }
@@ -130,10 +133,37 @@ impl Link {
     pub fn resubscribe(&mut self) -> Result<bool, TransportError> {
         match self {
             Link::SharedMemory(shm) => {
-                shm.subscriber = PolicySubscriber::create(&shm.node, shm.num_params)?;
+                let old = std::mem::replace(
+                    &mut shm.subscriber,
+                    PolicySubscriber::create(&shm.node, shm.num_params)?,
+                );
+                let c = old.counters();
+                shm.earlier.received += c.received;
+                shm.earlier.accepted += c.accepted;
+                shm.earlier.rejected += c.rejected;
+                if c.last_rejection.is_some() {
+                    shm.earlier.last_rejection.clone_from(&c.last_rejection);
+                }
                 Ok(true)
             }
             Link::Grpc(_) => Ok(false),
+        }
+    }
+
+    /// Weights received, accepted and rejected on either route (with the last reason).
+    pub fn policy_counters(&self) -> PolicyCounters {
+        match self {
+            Link::SharedMemory(shm) => {
+                let c = shm.subscriber.counters();
+                PolicyCounters {
+                    received: shm.earlier.received + c.received,
+                    accepted: shm.earlier.accepted + c.accepted,
+                    rejected: shm.earlier.rejected + c.rejected,
+                    last_rejection: (c.last_rejection.clone())
+                        .or_else(|| shm.earlier.last_rejection.clone()),
+                }
+            }
+            Link::Grpc(link) => link.policy_counters(),
         }
     }
 

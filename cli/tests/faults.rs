@@ -1152,3 +1152,35 @@ fn a_duplicate_actor_id_is_refused_while_the_first_runs() {
     assert_eq!(u(&report["chunks_used"]), 2 * iterations, "{report}");
     drop((actor0, actor1));
 }
+
+/// An actor started with another scenario's config (same run id and prefix) gets weights that
+/// never fit its networks: after a bounded number of rejections it stops with an error naming
+/// its own scenario and parameter count and the learner's, instead of retrying forever.
+#[test]
+fn an_actor_whose_weights_never_fit_stops_naming_both_configs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = write_config(d, "nofit", &Settings::new("mappo", 4));
+    let _release = shared_memory_release("nofit");
+    let _learner = LearnerRun::start(d, "learner", &config, &d.join("run"), &[]);
+    let other = d.join("lava-4.toml");
+    let text = std::fs::read_to_string(&config).unwrap();
+    std::fs::write(
+        &other,
+        text.replace("scenario = \"lava-2\"", "scenario = \"lava-4\""),
+    )
+    .unwrap();
+    let mut actor = start_actor(d, "actor-0", &other, 0);
+    let status = actor.child.wait().unwrap();
+    assert!(!status.success(), "the mismatched actor exited 0");
+    let log = std::fs::read_to_string(&actor.log).unwrap_or_default();
+    // Let the reader thread finish copying the log.
+    while actor.log_lines.recv_timeout(PATIENCE).is_ok() {}
+    let log = std::fs::read_to_string(&actor.log).unwrap_or(log);
+    assert!(
+        log.contains("the learner's weights do not fit this actor")
+            && log.contains("scenario `lava-4`")
+            && log.contains("policy parameter count mismatch"),
+        "{log}"
+    );
+}

@@ -219,6 +219,8 @@ pub struct PolicyCounters {
     pub accepted: u64,
     /// Of those, rejected (see [`PolicySubscriber::last_rejection`]).
     pub rejected: u64,
+    /// Why the last rejected vector was rejected.
+    pub last_rejection: Option<String>,
 }
 
 type PolicyService = PortFactory<Ipc, [f32], PolicyHeader>;
@@ -563,6 +565,7 @@ impl PolicySubscriber {
                 }
                 Err(reason) => {
                     self.counters.rejected += 1;
+                    self.counters.last_rejection = Some(reason.to_string());
                     tracing::warn!(
                         policy_version = sample.user_header().policy_version,
                         "rejected policy weights: {reason}"
