@@ -109,6 +109,42 @@ impl Default for RunConfig {
     }
 }
 
+/// First line of every config pegmarl writes (`pegmarl config preset`, a run's config.toml).
+pub const FORMAT_START: &str = "# pegmarl run config, format 1";
+
+/// Last line of every config pegmarl writes: its absence marks a file cut short.
+pub const FORMAT_END: &str = "# end of pegmarl run config";
+
+/// A file whose first line is a pegmarl format marker must be of a known format and end with
+/// [`FORMAT_END`]; a file without the marker (written by hand) may leave sections out.
+fn check_format_markers(text: &str, path: Option<&Path>) -> Result<(), ConfigError> {
+    let Some(first) = text.lines().next() else {
+        return Ok(());
+    };
+    let Some(format) = first.trim().strip_prefix("# pegmarl run config, format ") else {
+        return Ok(());
+    };
+    let parse = |message: String| ConfigError::Parse {
+        file: source_name(path),
+        message,
+    };
+    if first.trim() != FORMAT_START {
+        return Err(parse(format!(
+            "written in config format {format}, which this version of pegmarl does not know \
+             (it reads format 1)"
+        )));
+    }
+    if text.lines().last().map(str::trim) != Some(FORMAT_END) {
+        let lines = text.lines().count();
+        return Err(parse(format!(
+            "the file was written by pegmarl but its last line `{FORMAT_END}` is missing: it \
+             is cut short after {lines} lines (missing sections would silently take their \
+             defaults); restore it or write it again"
+        )));
+    }
+    Ok(())
+}
+
 /// Where a config came from, for error messages.
 pub(crate) fn source_name(path: Option<&Path>) -> String {
     path.map_or_else(|| "<inline config>".to_owned(), |p| p.display().to_string())
@@ -145,8 +181,10 @@ impl RunConfig {
         Ok(config)
     }
 
-    /// Parses TOML text without checking its values (an empty file is still an error).
+    /// Parses TOML text without checking its values (an empty file is still an error, and so
+    /// is a file written by pegmarl that was cut short: [`check_format_markers`]).
     fn parse_toml_str(text: &str, path: Option<&Path>) -> Result<Self, ConfigError> {
+        check_format_markers(text, path)?;
         let has_setting = text.lines().any(|l| {
             let l = l.trim_start();
             !l.is_empty() && !l.starts_with('#')
@@ -165,9 +203,13 @@ impl RunConfig {
         })
     }
 
-    /// The config as TOML text (the resolved config written into a run directory).
+    /// The config as TOML text (the resolved config written into a run directory), between
+    /// the format marker lines [`FORMAT_START`] and [`FORMAT_END`]: a file that begins with the
+    /// first but lacks the second was cut short, and is refused rather than read with
+    /// defaults for its missing sections.
     pub fn to_toml_string(&self) -> String {
-        toml::to_string_pretty(self).expect("a RunConfig always serialises to TOML")
+        let body = toml::to_string_pretty(self).expect("a RunConfig always serialises to TOML");
+        format!("{FORMAT_START}\n{body}{FORMAT_END}\n")
     }
 
     /// Writes the config as TOML to `path` atomically ([`crate::atomic_file::write_atomic`]):
@@ -282,6 +324,37 @@ mod tests {
         assert_eq!(c, RunConfig::default());
         let text = c.to_toml_string();
         assert_eq!(RunConfig::from_toml_str(&text, None).unwrap(), c);
+    }
+
+    /// A written config cut at any line boundary is refused (naming the file), where it used to
+    /// load with defaults for its missing sections (a 4-actor run read back with 2); a file
+    /// written by hand, without the marker, may still leave sections out.
+    #[test]
+    fn a_written_config_cut_short_is_refused_and_a_hand_written_one_may_be_partial() {
+        let mut c = RunConfig::preset("lava-4", Mode::Pegmarl);
+        c.actors.count = 4;
+        let text = c.to_toml_string();
+        assert!(text.starts_with(FORMAT_START) && text.ends_with(&format!("{FORMAT_END}\n")));
+        assert_eq!(RunConfig::from_toml_str(&text, None).unwrap(), c);
+        let lines: Vec<&str> = text.lines().collect();
+        for cut in 2..lines.len() {
+            let short = lines[..cut].join("\n") + "\n";
+            let err = RunConfig::from_toml_str(&short, Some(Path::new("run/config.toml")))
+                .expect_err("a cut config loaded");
+            let msg = err.to_string();
+            assert!(
+                msg.contains("run/config.toml") && msg.contains("cut short"),
+                "{msg}"
+            );
+        }
+        let newer = text.replacen("format 1", "format 2", 1);
+        let msg = RunConfig::from_toml_str(&newer, None)
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("config format 2"), "{msg}");
+        // Hand-written (no marker): defaults for the rest, as before.
+        let partial = RunConfig::from_toml_str("scenario = \"lava-4\"\n", None).unwrap();
+        assert_eq!(partial.actors.count, RunConfig::default().actors.count);
     }
 
     #[test]
