@@ -23,6 +23,10 @@ pub struct ActorArgs {
     /// transport.learner_grpc.
     #[arg(long)]
     pub learner_grpc: Option<String>,
+    /// File holding the learner's ingest token (overrides transport.grpc_token), e.g. the
+    /// `grpc.token` a learner started with --grpc-bind writes into its run directory.
+    #[arg(long)]
+    pub grpc_token_file: Option<PathBuf>,
 }
 
 /// Loads the config and runs the actor until `shutdown`.
@@ -30,6 +34,9 @@ pub async fn run_cli(args: ActorArgs, shutdown: impl Future<Output = ()>) -> any
     let config = ValidConfig::resolve(args.config.as_deref(), RunConfig::default, |config| {
         if let Some(url) = &args.learner_grpc {
             config.transport.learner_grpc = Some(url.clone());
+        }
+        if let Some(path) = &args.grpc_token_file {
+            config.transport.grpc_token = Some(read_token(path)?);
         }
         Ok(())
     })?;
@@ -48,4 +55,15 @@ pub async fn run_cli(args: ActorArgs, shutdown: impl Future<Output = ()>) -> any
         );
     }
     Ok(())
+}
+
+/// The token in `path` (surrounding whitespace dropped); an unreadable file is a config error
+/// naming it.
+fn read_token(path: &std::path::Path) -> Result<String, pegmarl_core::config::ConfigError> {
+    std::fs::read_to_string(path)
+        .map(|t| t.trim().to_owned())
+        .map_err(|source| pegmarl_core::config::ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })
 }

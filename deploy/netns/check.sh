@@ -196,8 +196,9 @@ actor0=$!
 pids+=("$actor0")
 
 # 5. Host B: actor 1 over gRPC to A's veth address.
+# The learner wrote the run's ingest token (grpc.token) before it served; B reads it there.
 ip netns exec "$ns_b" "$pegmarl" actor --config "$actor_config" --actor-id 1 --learner-grpc "http://$grpc_addr" \
-    --report-json > "$work/actor-1.out" 2> "$work/logs/actor-1.log" &
+    --grpc-token-file "$work/run/grpc.token" --report-json > "$work/actor-1.out" 2> "$work/logs/actor-1.log" &
 actor1=$!
 pids+=("$actor1")
 

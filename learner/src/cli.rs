@@ -36,6 +36,12 @@ pub struct LearnerArgs {
     /// Allow a non-loopback --grpc-bind without TLS (trusted networks only).
     #[arg(long)]
     pub grpc_allow_insecure_bind: bool,
+    /// Serve the gRPC ingest without a token when transport.grpc_token is unset: any client
+    /// that reaches it may push chunks and read the policy. Without this flag the learner
+    /// makes a token for the run (`grpc.token` in the run directory, owner-only) and requires
+    /// it; actors read it with `pegmarl actor --grpc-token-file`.
+    #[arg(long)]
+    pub grpc_allow_unauthenticated: bool,
     /// Set by the `pegmarl train` launcher, which holds the run directory's lock itself.
     #[arg(long, hide = true)]
     pub run_dir_locked_by_launcher: bool,
@@ -49,6 +55,9 @@ pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> a
         }
         if args.grpc_allow_insecure_bind {
             config.transport.grpc_allow_insecure_bind = true;
+        }
+        if args.grpc_allow_unauthenticated {
+            config.transport.grpc_allow_unauthenticated = true;
         }
         Ok(())
     })?;

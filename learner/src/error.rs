@@ -26,6 +26,14 @@ pub enum LearnerError {
     /// Metrics could not be written.
     #[error(transparent)]
     Metrics(#[from] MetricsError),
+    /// The run's ingest token could not be made or written.
+    #[error("cannot write the gRPC ingest token {}: {source}", path.display())]
+    IngestToken {
+        /// The token file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
     /// The run directory could not be prepared.
     #[error("cannot prepare run directory {}: {source}", path.display())]
     RunDir {

@@ -30,6 +30,7 @@ pub mod discriminator_client;
 pub mod error;
 pub mod in_process;
 pub mod ingest;
+pub mod ingest_token;
 pub mod mappo;
 pub mod metrics;
 pub mod permdp;

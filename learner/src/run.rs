@@ -133,7 +133,11 @@ fn run_blocking(
         config.share_steps_per_env(),
         Duration::from_millis(config.transport.actor_timeout_ms),
     );
-    let mut links = Links::open(&trainer, collector.template(), grpc, handle)?;
+    let token = match grpc {
+        Some(_) => crate::ingest_token::ingest_token(&config.transport, run_dir.path())?,
+        None => None,
+    };
+    let mut links = Links::open(&trainer, collector.template(), grpc, token, handle)?;
     if let (Some(addr), true) = (links.grpc_addr(), options.progress_json) {
         println!("{}", serde_json::json!({ "grpc_addr": addr.to_string() }));
     }
@@ -257,6 +261,7 @@ impl Links {
         trainer: &Trainer,
         template: &Rollout,
         grpc: Option<TcpListener>,
+        token: Option<String>,
         handle: &tokio::runtime::Handle,
     ) -> Result<Links, LearnerError> {
         let config = trainer.config();
@@ -279,7 +284,10 @@ impl Links {
                     .map_err(TransportError::from)?
                     .total_len(),
                 weights_len,
-                IngestOptions::from_transport(&config.transport),
+                IngestOptions {
+                    token,
+                    ..IngestOptions::from_transport(&config.transport)
+                },
             )?),
             None => None,
         };

@@ -66,6 +66,9 @@ async fn train_over_both_routes(
     let _release = pegmarl_transport::DomainRelease::new(&config.transport);
     // Generous: no actor may be dropped from an iteration on a loaded machine.
     config.transport.actor_timeout_ms = 60_000;
+    // The run's token, which both sides read from the config (a learner without one makes its
+    // own: `subscribe_policy_without_the_runs_token_is_unauthenticated_by_default`).
+    config.transport.grpc_token = Some(format!("{tag}-token"));
     learner(&mut config);
     let mut grpc_actor_config = config.clone();
     grpc_actor(&mut grpc_actor_config);
@@ -127,4 +130,65 @@ async fn train_over_both_routes(
     assert_eq!(report.chunks_remote, ITERATIONS, "actor 1 came over gRPC");
     assert_eq!(published, vec![ITERATIONS, ITERATIONS]);
     assert_eq!(report.chunks_received, published.iter().sum::<u64>());
+}
+
+/// The ingest is closed by default: with no token in the config, the learner makes one for the
+/// run (`grpc.token` in its run directory) before it serves, and a `SubscribePolicy` without it
+/// is UNAUTHENTICATED; with it, the stream hands over the weights.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn subscribe_policy_without_the_runs_token_is_unauthenticated_by_default() {
+    use pegmarl_proto::learner::v1 as pb;
+    use pegmarl_proto::tonic;
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = RunConfig::preset("lava-2", Mode::Mappo);
+    config.actors.count = 1;
+    config.actors.envs_per_actor = 4;
+    config.ppo.buffer_steps = 1024;
+    config.transport.prefix = format!("pg{}_closed_", std::process::id());
+    config.transport.run_id = "closed".to_owned();
+    let _release = pegmarl_transport::DomainRelease::new(&config.transport);
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let run_dir = dir.path().join("run");
+    let (stop, stopped) = oneshot::channel::<()>();
+    let learner = tokio::spawn(run_with_listener(
+        ValidConfig::new(config).unwrap(),
+        LearnerOptions {
+            run_dir: run_dir.clone(),
+            discriminator: None,
+            resume: false,
+            progress_json: false,
+            run_dir_locked: false,
+        },
+        Some(listener),
+        async {
+            let _ = stopped.await;
+        },
+    ));
+    // Connections wait in the bound listener's backlog until the learner serves.
+    let channel = tonic::transport::Endpoint::from_shared(url)
+        .unwrap()
+        .connect_lazy();
+    let mut client = pb::trajectory_ingest_client::TrajectoryIngestClient::new(channel);
+    let refused = client
+        .subscribe_policy(pb::SubscribePolicyRequest { actor_id: 0 })
+        .await
+        .expect_err("served without the token");
+    assert_eq!(refused.code(), tonic::Code::Unauthenticated, "{refused:?}");
+
+    let token = std::fs::read_to_string(run_dir.join("grpc.token")).unwrap();
+    let mut request = tonic::Request::new(pb::SubscribePolicyRequest { actor_id: 0 });
+    request.metadata_mut().insert(
+        "authorization",
+        format!("Bearer {}", token.trim()).parse().unwrap(),
+    );
+    let mut stream = client.subscribe_policy(request).await.unwrap().into_inner();
+    let weights = stream
+        .message()
+        .await
+        .unwrap()
+        .expect("the current weights");
+    assert_eq!(weights.header.len(), pegmarl_transport::POLICY_HEADER_BYTES);
+    stop.send(()).unwrap();
+    learner.await.unwrap().unwrap();
 }

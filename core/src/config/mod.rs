@@ -45,7 +45,7 @@ use std::path::{Path, PathBuf};
 const TOKEN_RULE: &str = "must be non-empty visible ASCII (no spaces or control characters)";
 
 /// Whether `token` satisfies [`TOKEN_RULE`].
-fn is_valid_token(token: &str) -> bool {
+pub fn is_valid_token(token: &str) -> bool {
     !token.is_empty() && token.bytes().all(|b| b.is_ascii_graphic())
 }
 

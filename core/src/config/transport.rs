@@ -51,8 +51,14 @@ pub struct TransportConfig {
     pub learner_grpc: Option<String>,
     /// Bearer token of the learner's gRPC ingest: when set, the learner refuses `PushChunks` and
     /// `SubscribePolicy` calls without `authorization: Bearer <token>` and gRPC actors send it.
-    /// Without `grpc_tls` it travels in clear text. Default `None`.
+    /// Without `grpc_tls` it travels in clear text. Default `None`: a learner that serves the
+    /// ingest then makes one for the run (`grpc.token` in its run directory, readable by its
+    /// owner only) unless `grpc_allow_unauthenticated`.
     pub grpc_token: Option<String>,
+    /// Serve the ingest without a token when `grpc_token` is unset
+    /// (`--grpc-allow-unauthenticated`): any client that reaches the port may then push chunks
+    /// and read every version of the policy. Default `false`.
+    pub grpc_allow_unauthenticated: bool,
 }
 
 impl Default for TransportConfig {
@@ -72,6 +78,7 @@ impl Default for TransportConfig {
             grpc_max_message_bytes: 64 << 20,
             learner_grpc: None,
             grpc_token: None,
+            grpc_allow_unauthenticated: false,
         }
     }
 }

@@ -57,7 +57,13 @@ pub async fn launch(
         None
     };
     let mut supervisor = Supervisor {
-        actors: start_actors(&files, config, learner_grpc.as_deref(), grpc_actors)?,
+        actors: start_actors(
+            &files,
+            config,
+            learner_grpc.as_deref(),
+            grpc_actors,
+            run_dir,
+        )?,
         discriminator: discriminator.map(|(d, _)| d),
         first_backoff: super::supervise::FIRST_BACKOFF,
     };
@@ -176,13 +182,18 @@ fn start_learner(
 }
 
 /// The actors `0..actors.count` (they wait for the learner's first weights); the last
-/// `grpc_actors` ids take the gRPC route to `learner_grpc`.
+/// `grpc_actors` ids take the gRPC route to `learner_grpc`, with the run's ingest token (the
+/// learner wrote `grpc.token` before it served) unless the config names one or serves without.
 fn start_actors(
     files: &RunFiles,
     config: &RunConfig,
     learner_grpc: Option<&str>,
     grpc_actors: u32,
+    run_dir: &Path,
 ) -> anyhow::Result<Vec<Supervised>> {
+    let transport = &config.transport;
+    let token_file = (transport.grpc_token.is_none() && !transport.grpc_allow_unauthenticated)
+        .then(|| pegmarl_learner::ingest_token::token_file(run_dir));
     (0..config.actors.count)
         .map(|id| {
             let mut args = vec![
@@ -194,6 +205,9 @@ fn start_actors(
                 && id >= config.actors.count - grpc_actors
             {
                 args.extend(["--learner-grpc".to_owned(), url.to_owned()]);
+                if let Some(file) = &token_file {
+                    args.extend(["--grpc-token-file".to_owned(), file.display().to_string()]);
+                }
             }
             let proc = files.spawn(&format!("actor-{id}"), "actor", args.clone())?;
             Ok(Supervised::new(proc, "actor", args))
