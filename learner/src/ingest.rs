@@ -120,6 +120,9 @@ pub struct IngestCounters {
     pub malformed: AtomicU64,
     /// `SubscribePolicy` streams opened.
     pub policy_subscriptions: AtomicU64,
+    /// `PushChunks` streams refused because a live stream holds their actor id (or because
+    /// they switched ids).
+    pub refused_streams: AtomicU64,
 }
 
 #[derive(Debug)]
@@ -129,6 +132,73 @@ struct Inner {
     stop: watch::Receiver<bool>,
     next_stream: AtomicU64,
     counters: IngestCounters,
+    /// The run's hash: only a chunk of this run claims an actor id.
+    run_id_hash: u64,
+    /// Actor id → the live `PushChunks` stream that holds it ([`IdClaim`]).
+    owners: std::sync::Mutex<std::collections::HashMap<u32, u64>>,
+}
+
+/// A stream's hold on its actor id: the first chunk claims it, and it is released when the
+/// stream ends however it ends. While held, a second stream claiming the id is refused, so a
+/// live actor's shares cannot be raced by a stream stamping its id.
+struct IdClaim<'a> {
+    inner: &'a Inner,
+    stream_id: u64,
+    actor_id: Option<u32>,
+}
+
+impl IdClaim<'_> {
+    /// Claims `actor_id` for this stream, or refuses: the id is another live stream's, or this
+    /// stream already carries another id.
+    fn claim(&mut self, actor_id: u32) -> Result<(), Status> {
+        match self.actor_id {
+            Some(held) if held == actor_id => return Ok(()),
+            Some(held) => {
+                return Err(self.refuse(format!(
+                    "a stream carries one actor id: this one holds {held}, got a chunk of {actor_id}"
+                )));
+            }
+            None => {}
+        }
+        let mut owners = self.inner.owners.lock().unwrap_or_else(|p| p.into_inner());
+        match owners.get(&actor_id) {
+            Some(&other) if other != self.stream_id => {
+                drop(owners);
+                Err(self.refuse(format!(
+                    "actor id {actor_id} is held by a live stream (stream {other}) of this run; \
+                     a second actor with this id is refused while it lives"
+                )))
+            }
+            _ => {
+                owners.insert(actor_id, self.stream_id);
+                self.actor_id = Some(actor_id);
+                Ok(())
+            }
+        }
+    }
+
+    fn refuse(&self, reason: String) -> Status {
+        self.inner
+            .counters
+            .refused_streams
+            .fetch_add(1, Ordering::Relaxed);
+        tracing::warn!(
+            stream_id = self.stream_id,
+            "remote actor stream refused: {reason}"
+        );
+        Status::failed_precondition(reason)
+    }
+}
+
+impl Drop for IdClaim<'_> {
+    fn drop(&mut self) {
+        if let Some(id) = self.actor_id {
+            let mut owners = self.inner.owners.lock().unwrap_or_else(|p| p.into_inner());
+            if owners.get(&id) == Some(&self.stream_id) {
+                owners.remove(&id);
+            }
+        }
+    }
 }
 
 /// The tonic service. Cheap to clone.
@@ -164,6 +234,8 @@ pub fn ingest_service(
             stop: stop_rx,
             next_stream: AtomicU64::new(0),
             counters: IngestCounters::default(),
+            run_id_hash,
+            owners: std::sync::Mutex::new(std::collections::HashMap::new()),
         }),
     };
     let broadcast = PolicyBroadcast {
@@ -271,6 +343,11 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
         let mut inbound = request.into_inner();
         let mut stop = inner.stop.clone();
         let mut forwarded = 0u64;
+        let mut claim = IdClaim {
+            inner,
+            stream_id,
+            actor_id: None,
+        };
         loop {
             let message = tokio::select! {
                 message = inbound.message() => message?,
@@ -284,6 +361,10 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
                 tracing::warn!(stream_id, message = forwarded, error = %e, "malformed chunk message");
                 Status::invalid_argument(format!("message {forwarded}: {e}"))
             })?;
+            // A chunk of another run (or none at all) claims nothing; the receiver rejects it.
+            if chunk.header.run_id_hash == inner.run_id_hash {
+                claim.claim(chunk.header.actor_id)?;
+            }
             tokio::select! {
                 sent = inner.chunks.send(chunk) => sent
                     .map_err(|_| Status::unavailable("the learner no longer receives chunks"))?,
@@ -724,6 +805,63 @@ mod tests {
         f.runtime
             .block_on(client.subscribe_policy(pb::SubscribePolicyRequest { actor_id: 0 }))
             .unwrap();
+    }
+
+    /// A live stream owns its actor id: a second stream stamping the same id is refused with
+    /// FAILED_PRECONDITION (counted) while the first goes on; once the first ends, the id is free.
+    #[test]
+    fn a_second_stream_claiming_a_live_actor_id_is_refused_while_the_first_keeps_its_share() {
+        let mut f = Fixture::new("owner");
+        let layout = ChunkLayout::new(dims()).unwrap();
+        let chunk = |sequence| {
+            let header = ChunkHeader::for_chunk(
+                pegmarl_transport::run_id_hash("ingest-test"),
+                1,
+                sequence,
+                0,
+                ChunkFlags::END_OF_SHARE,
+                &layout,
+                one_episode(),
+            );
+            encode_chunk(&header, &payload(&layout))
+        };
+        // The real actor's stream stays open between its chunks.
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let mut client = f.client();
+        let live = f.runtime.spawn(async move {
+            client
+                .push_chunks(tokio_stream::wrappers::ReceiverStream::new(rx))
+                .await
+        });
+        tx.blocking_send(chunk(0)).unwrap();
+        drop(f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap());
+
+        let forged = f.push(vec![chunk(1)]).unwrap_err();
+        assert_eq!(forged.code(), tonic::Code::FailedPrecondition, "{forged:?}");
+        assert!(
+            forged
+                .message()
+                .contains("actor id 1 is held by a live stream"),
+            "{forged:?}"
+        );
+        assert_eq!(
+            f.server()
+                .counters()
+                .refused_streams
+                .load(Ordering::Relaxed),
+            1
+        );
+
+        // The real actor's next chunk is taken as before.
+        tx.blocking_send(chunk(1)).unwrap();
+        let next = f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap();
+        assert_eq!(next.header().sequence, 1);
+        drop(next);
+        drop(tx);
+        let done = f.runtime.block_on(live).unwrap().unwrap();
+        assert_eq!(done.into_inner().chunks_forwarded, 2);
+        // Its stream ended: the id is free for a restarted actor.
+        assert_eq!(f.push(vec![chunk(0)]).unwrap(), 1);
     }
 
     #[test]

@@ -133,11 +133,7 @@ fn run_blocking(
         config.share_steps_per_env(),
         Duration::from_millis(config.transport.actor_timeout_ms),
     );
-    let token = match grpc {
-        Some(_) => crate::ingest_token::ingest_token(&config.transport, run_dir.path())?,
-        None => None,
-    };
-    let mut links = Links::open(&trainer, collector.template(), grpc, token, handle)?;
+    let mut links = Links::open(&trainer, collector.template(), grpc, run_dir.path(), handle)?;
     if let (Some(addr), true) = (links.grpc_addr(), options.progress_json) {
         println!("{}", serde_json::json!({ "grpc_addr": addr.to_string() }));
     }
@@ -179,8 +175,19 @@ fn run_blocking(
         links.publish_final(trainer.iteration(), trainer.policy_weights())?;
     }
     let counters = links.shutdown(handle)?;
-    let report = LearnerReport::new(
-        &counters,
+    let report = final_report(&trainer, &collector, &counters);
+    report.log();
+    Ok(report)
+}
+
+/// The learner's report at the end: the receiver's counters and the loop's.
+fn final_report(
+    trainer: &Trainer,
+    collector: &ShareCollector,
+    counters: &ReceiverCounters,
+) -> LearnerReport {
+    LearnerReport::new(
+        counters,
         LoopCounts {
             iterations: trainer.iteration(),
             env_steps: trainer.env_steps(),
@@ -189,9 +196,7 @@ fn run_blocking(
             timed_out_iterations: collector.timed_out_iterations,
             discriminator_retries: trainer.discriminator_retries(),
         },
-    );
-    report.log();
-    Ok(report)
+    )
 }
 
 /// The learner's start line: scenario, mode, actors, share size and the version it starts at.
@@ -256,15 +261,20 @@ struct Links {
 
 impl Links {
     /// Opens the run's iceoryx2 services for chunks laid out like `template` and, with a
-    /// listener, starts the gRPC ingest feeding the same receiver.
+    /// listener, starts the gRPC ingest feeding the same receiver, requiring the run's token
+    /// ([`crate::ingest_token`], under `run_dir`).
     fn open(
         trainer: &Trainer,
         template: &Rollout,
         grpc: Option<TcpListener>,
-        token: Option<String>,
+        run_dir: &std::path::Path,
         handle: &tokio::runtime::Handle,
     ) -> Result<Links, LearnerError> {
         let config = trainer.config();
+        let token = match grpc {
+            Some(_) => crate::ingest_token::ingest_token(&config.transport, run_dir)?,
+            None => None,
+        };
         let max_dims = rollout_chunk::dims_of(template);
         let node = TransportNode::create(&config.transport, config.actors.count, "learner")?;
         let version = trainer.iteration();
