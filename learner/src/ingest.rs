@@ -78,6 +78,10 @@ pub fn policy_message_bytes(num_params: usize) -> usize {
     pegmarl_transport::POLICY_HEADER_BYTES + num_params * 4 + 2 * 11
 }
 
+/// Bytes allowed above the largest message a run can produce (protobuf framing, a larger
+/// field tag): the ingest's message limit is that much over its largest chunk or weights.
+pub const MESSAGE_HEADROOM_BYTES: usize = 4096;
+
 /// How long a policy stream may take, at stop, to hand over weights published just before.
 const FLUSH_AT_STOP: std::time::Duration = std::time::Duration::from_secs(2);
 
@@ -442,6 +446,7 @@ pub struct IngestServer {
     service: IngestService,
     task: tokio::task::JoinHandle<Result<(), IngestError>>,
     addr: std::net::SocketAddr,
+    max_message_bytes: usize,
 }
 
 /// The configured message limit cannot carry the run's chunks or weights.
@@ -503,6 +508,16 @@ impl IngestServer {
                 .into());
             }
         }
+        // Sized from the run: a message above its largest chunk (or weight vector) plus a little
+        // headroom is refused from its length prefix, before its body is read or allocated.
+        let sized = chunk_message_bytes(max_payload_len)
+            .max(policy_message_bytes(num_params))
+            .saturating_add(MESSAGE_HEADROOM_BYTES);
+        let options = IngestOptions {
+            max_message_bytes: max_message_bytes.min(sized),
+            ..options
+        };
+        let max_message_bytes = options.max_message_bytes;
         let server = server_builder(&options.tls)?;
         let addr = listener
             .local_addr()
@@ -518,12 +533,19 @@ impl IngestServer {
             service,
             task,
             addr,
+            max_message_bytes,
         })
     }
 
     /// The address it listens on.
     pub fn local_addr(&self) -> std::net::SocketAddr {
         self.addr
+    }
+
+    /// The largest message it takes: the configured limit, or less when the run's largest
+    /// chunk (or weight vector) plus [`MESSAGE_HEADROOM_BYTES`] is smaller.
+    pub fn max_message_bytes(&self) -> usize {
+        self.max_message_bytes
     }
 
     /// Publishes weights to the remote actors.
@@ -642,7 +664,7 @@ mod tests {
                 .build()
                 .unwrap();
             let config = transport(test);
-            let node = TransportNode::create(&config, 2, "learner").unwrap();
+            let node = TransportNode::create(&config, 4, "learner").unwrap();
             let mut endpoint = LearnerEndpoint::create(
                 &node,
                 dims(),
@@ -973,22 +995,84 @@ mod tests {
         drop(first);
         call.abort();
         drop(tx);
-        // The restarted actor numbers its chunks from 0 again, on a new stream.
-        assert_eq!(
-            f.push(vec![
+        // The restarted actor numbers its chunks from 0 again, on a new stream. Until the server
+        // has seen the dead stream end, that stream still holds the id and the new one is
+        // refused; the actor retries, as a real one does.
+        let deadline = std::time::Instant::now() + PATIENCE;
+        let forwarded = loop {
+            match f.push(vec![
                 encode_chunk(&header(0), &payload(&layout)),
                 encode_chunk(&header(1), &payload(&layout)),
-            ])
-            .unwrap(),
-            2
-        );
+            ]) {
+                Ok(n) => break n,
+                Err(s)
+                    if s.code() == tonic::Code::FailedPrecondition
+                        && std::time::Instant::now() < deadline =>
+                {
+                    std::thread::yield_now()
+                }
+                Err(s) => panic!("{s:?}"),
+            }
+        };
+        assert_eq!(forwarded, 2);
         for sequence in [0, 1] {
             let chunk = f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap();
             assert_eq!(chunk.header().sequence, sequence);
         }
         let a = &f.endpoint.trajectories().counters().per_actor[&2];
         assert_eq!((a.accepted, a.restarts, a.sequence_gaps), (3, 1, 0));
-        assert_eq!(f.server().counters().streams.load(Ordering::Relaxed), 2);
+        let streams = f.server().counters().streams.load(Ordering::Relaxed);
+        let refused = f
+            .server()
+            .counters()
+            .refused_streams
+            .load(Ordering::Relaxed);
+        assert_eq!(
+            streams,
+            2 + refused,
+            "one live stream, then the restarted actor's"
+        );
+    }
+
+    /// The message limit is sized from the run, not the configured 64 MiB: a message just over
+    /// it is refused from its length prefix (before its body is allocated), the largest valid
+    /// chunk still passes.
+    #[test]
+    fn the_message_limit_is_the_runs_largest_chunk_plus_headroom() {
+        let f = Fixture::new("sized");
+        let layout = ChunkLayout::new(dims()).unwrap();
+        let limit = f.server().max_message_bytes();
+        assert_eq!(
+            limit,
+            chunk_message_bytes(layout.total_len()) + MESSAGE_HEADROOM_BYTES
+        );
+        assert!(limit < 1 << 20, "below the configured limit: {limit}");
+        let header = ChunkHeader::for_chunk(
+            pegmarl_transport::run_id_hash("ingest-test"),
+            0,
+            0,
+            0,
+            ChunkFlags::END_OF_SHARE,
+            &layout,
+            one_episode(),
+        );
+        assert_eq!(
+            f.push(vec![encode_chunk(&header, &payload(&layout))])
+                .unwrap(),
+            1
+        );
+        let too_big = pb::TrajectoryChunk {
+            header: Bytes::copy_from_slice(&header.to_le_bytes()),
+            payload: Bytes::from(vec![0u8; limit]),
+        };
+        let refused = f.push(vec![too_big]).unwrap_err();
+        assert!(
+            matches!(
+                refused.code(),
+                tonic::Code::OutOfRange | tonic::Code::ResourceExhausted
+            ),
+            "{refused:?}"
+        );
     }
 
     #[test]

@@ -29,8 +29,12 @@ pub struct LearnerReport {
     pub unused: UnusedChunks,
     /// Rejected chunks by reason (`RejectKind::name`), only reasons that occurred.
     pub rejected_by_reason: BTreeMap<&'static str, u64>,
-    /// What the learner saw from each actor id (ids of chunks whose header identified them).
+    /// What the learner saw from each actor id of the run (ids of chunks whose header
+    /// identified them), at most `actors.count` entries.
     pub per_actor: Vec<ActorSummary>,
+    /// Chunks of this run stamped with ids outside `0..actors.count`, all together (their
+    /// `actor_id` is `actors.count`).
+    pub other_actor_ids: ActorSummary,
     /// Iterations that waited out `transport.actor_timeout_ms` for a silent actor (which is
     /// then absent: later iterations do not wait for it until it sends again).
     pub timed_out_iterations: u64,
@@ -115,6 +119,13 @@ impl LearnerReport {
                     sequence_gaps: s.sequence_gaps,
                 })
                 .collect(),
+            other_actor_ids: ActorSummary {
+                actor_id: c.known_actors.unwrap_or(u32::MAX),
+                received: c.other_ids.received,
+                accepted: c.other_ids.accepted,
+                rejected: c.other_ids.rejected,
+                ..ActorSummary::default()
+            },
             timed_out_iterations: counts.timed_out_iterations,
             discriminator_retries: counts.discriminator_retries,
         }

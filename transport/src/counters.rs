@@ -52,14 +52,34 @@ pub struct ReceiverCounters {
     pub accepted: u64,
     /// Chunks rejected, by [`RejectKind::index`].
     rejected: [u64; RejectKind::ALL.len()],
-    /// Per actor id, for chunks whose header identified the actor.
+    /// Per actor id of the run (`0..actors.count`), for chunks whose header identified the
+    /// actor: bounded by the run's actor count, whatever ids senders stamp.
     pub per_actor: BTreeMap<u32, ActorCounters>,
+    /// Identified chunks stamped with an id outside the run's ids, all together (their
+    /// received/accepted/rejected counts; sequences are not followed).
+    pub other_ids: ActorCounters,
+    /// The run's actor count: ids below it are counted per id. `None` (the default): every
+    /// id is.
+    pub known_actors: Option<u32>,
     /// Policy-subscriber join notifications handled (each makes the learner deliver the
     /// latest weights to the newcomer).
     pub policy_joins: u64,
 }
 
 impl ReceiverCounters {
+    /// Counters of a run with `actors` actor ids.
+    pub fn for_actors(actors: u32) -> Self {
+        ReceiverCounters {
+            known_actors: Some(actors),
+            ..ReceiverCounters::default()
+        }
+    }
+
+    /// Whether `actor_id` is one of the run's ids (counted on its own).
+    pub fn is_known(&self, actor_id: u32) -> bool {
+        self.known_actors.is_none_or(|n| actor_id < n)
+    }
+
     /// Rejected chunks of one kind.
     pub fn rejected(&self, kind: RejectKind) -> u64 {
         self.rejected[kind.index()]
@@ -96,6 +116,14 @@ impl ReceiverCounters {
         if !identified {
             return;
         }
+        if !self.is_known(header.actor_id) {
+            self.other_ids.received += 1;
+            match outcome {
+                Ok(()) => self.other_ids.accepted += 1,
+                Err(_) => self.other_ids.rejected += 1,
+            }
+            return;
+        }
         let actor = self.per_actor.entry(header.actor_id).or_default();
         actor.received += 1;
         match outcome {
@@ -128,6 +156,25 @@ mod tests {
             sequence,
             ..ChunkHeader::default()
         }
+    }
+
+    /// A sender stamping 100,000 ids outside the run's leaves two per-id entries and one
+    /// aggregate, not 100,000 entries.
+    #[test]
+    fn fake_actor_ids_are_counted_together_and_the_report_stays_bounded() {
+        let mut c = ReceiverCounters::for_actors(2);
+        let bad = ChunkRejected::StalePolicy { got: 0, min: 1 };
+        c.record(&header(0, 0), true, true, Ok(()));
+        for id in 2..100_002 {
+            c.record(&header(id, 0), true, true, Err(&bad));
+        }
+        assert_eq!(c.per_actor.len(), 1);
+        assert_eq!(
+            (c.other_ids.received, c.other_ids.rejected),
+            (100_000, 100_000)
+        );
+        assert!(c.is_known(1) && !c.is_known(2));
+        assert!(ReceiverCounters::default().is_known(u32::MAX));
     }
 
     #[test]

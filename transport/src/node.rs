@@ -45,6 +45,7 @@ pub struct TransportNode {
     names: ServiceNames,
     run_id_hash: u64,
     max_actors: usize,
+    actor_count: u32,
     dead_nodes_cleaned: u64,
 }
 
@@ -98,6 +99,7 @@ impl TransportNode {
             config: config.clone(),
             names,
             max_actors: actor_count as usize + config.publisher_headroom,
+            actor_count,
             dead_nodes_cleaned: cleanup.cleanups,
         })
     }
@@ -120,6 +122,11 @@ impl TransportNode {
     /// [`run_id_hash`] of the run id.
     pub fn run_id_hash(&self) -> u64 {
         self.run_id_hash
+    }
+
+    /// The run's `actors.count`: actor ids are `0..actor_count`.
+    pub fn actor_count(&self) -> u32 {
+        self.actor_count
     }
 
     /// Actor slots every service is sized for: `actors.count + publisher_headroom`.

@@ -374,7 +374,53 @@ pub struct TrajectoryReceiver {
     counters: ReceiverCounters,
     origins: BTreeMap<u32, Origin>,
     last_rejection: Option<ChunkRejected>,
+    /// Rejections are logged at most [`RejectionLog::PER_SECOND`] a second; every one is counted.
+    rejection_log: RejectionLog,
     remote: Option<mpsc::Receiver<RemoteChunk>>,
+}
+
+/// A budget for rejection log lines: a flood of bad chunks (one stream can send thousands a
+/// second) writes [`RejectionLog::PER_SECOND`] lines a second and one line saying how many more
+/// it left out; the counters have them all.
+#[derive(Debug)]
+struct RejectionLog {
+    window: std::time::Instant,
+    logged: u32,
+    left_out: u64,
+}
+
+impl Default for RejectionLog {
+    fn default() -> Self {
+        RejectionLog {
+            window: std::time::Instant::now(),
+            logged: 0,
+            left_out: 0,
+        }
+    }
+}
+
+impl RejectionLog {
+    const PER_SECOND: u32 = 10;
+
+    /// Whether this rejection gets its log line.
+    fn allow(&mut self) -> bool {
+        if self.window.elapsed() >= Duration::from_secs(1) {
+            if self.left_out > 0 {
+                tracing::warn!(
+                    left_out = self.left_out,
+                    "more trajectory chunks rejected than logged (every one is counted by reason)"
+                );
+            }
+            *self = RejectionLog::default();
+        }
+        if self.logged < Self::PER_SECOND {
+            self.logged += 1;
+            true
+        } else {
+            self.left_out += 1;
+            false
+        }
+    }
 }
 
 impl TrajectoryReceiver {
@@ -414,9 +460,10 @@ impl TrajectoryReceiver {
                 policy_versions,
                 values,
             },
-            counters: ReceiverCounters::default(),
+            counters: ReceiverCounters::for_actors(node.actor_count()),
             origins: BTreeMap::new(),
             last_rejection: None,
+            rejection_log: RejectionLog::default(),
             remote: None,
         })
     }
@@ -505,8 +552,10 @@ impl TrajectoryReceiver {
         origin: Origin,
     ) -> Option<ChunkLayout> {
         let identified = header_is_ours(header, self.expected.run_id_hash);
-        let new_publisher =
-            identified && self.origins.insert(header.actor_id, origin) != Some(origin);
+        // Publishers are followed for the run's ids only, so stamped ids cannot grow the map.
+        let new_publisher = identified
+            && self.counters.is_known(header.actor_id)
+            && self.origins.insert(header.actor_id, origin) != Some(origin);
         match ChunkView::parse(header, payload, &self.expected) {
             Ok(view) => {
                 let layout = *view.layout();
@@ -517,14 +566,16 @@ impl TrajectoryReceiver {
             Err(reason) => {
                 self.counters
                     .record(header, identified, new_publisher, Err(&reason));
-                tracing::warn!(
-                    actor = header.actor_id,
-                    sequence = header.sequence,
-                    policy_version = header.policy_version,
-                    reason = reason.kind().name(),
-                    remote = matches!(origin, Origin::Stream(_)),
-                    "rejected trajectory chunk: {reason}"
-                );
+                if self.rejection_log.allow() {
+                    tracing::warn!(
+                        actor = header.actor_id,
+                        sequence = header.sequence,
+                        policy_version = header.policy_version,
+                        reason = reason.kind().name(),
+                        remote = matches!(origin, Origin::Stream(_)),
+                        "rejected trajectory chunk: {reason}"
+                    );
+                }
                 self.last_rejection = Some(reason);
                 None
             }
@@ -569,5 +620,22 @@ impl TrajectoryReceiver {
             }
             self.waker.wait(left)?;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RejectionLog;
+
+    #[test]
+    fn a_flood_of_rejections_is_logged_ten_a_second_and_the_rest_counted() {
+        let mut log = RejectionLog::default();
+        let allowed = (0..10_000).filter(|_| log.allow()).count();
+        assert_eq!(allowed, RejectionLog::PER_SECOND as usize);
+        assert_eq!(log.left_out, 10_000 - u64::from(RejectionLog::PER_SECOND));
+        // A new second starts a new budget.
+        log.window -= std::time::Duration::from_secs(1);
+        assert!(log.allow());
+        assert_eq!((log.logged, log.left_out), (1, 0));
     }
 }
