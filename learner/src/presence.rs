@@ -2,8 +2,10 @@
 //! those that stayed silent past `transport.actor_timeout_ms` in an earlier iteration. Such an
 //! actor (killed, hung, not started yet) is *absent*: later iterations do not wait for it, so a
 //! dead actor costs one timeout, not one per iteration. It is re-admitted as soon as the learner
-//! receives anything attributed to its id (a restarted actor's first chunk, even one rejected as
-//! stale), and waited for again from then on.
+//! accepts a chunk of its id (a restarted actor's first chunk collected with the current
+//! weights, which it is handed when it joins), and waited for again from then on. A rejected
+//! chunk re-admits nothing: one forged 104-byte header for an absent id used to bring it back
+//! and cost every following iteration a full `actor_timeout_ms`.
 
 use pegmarl_transport::ReceiverCounters;
 use std::collections::BTreeSet;
@@ -13,9 +15,9 @@ use std::collections::BTreeSet;
 pub struct ActorPresence {
     /// Per actor id: absent since it timed out.
     absent: Vec<bool>,
-    /// Per actor id: chunks received from it (the receiver's per-actor count) when it was
-    /// marked absent; anything beyond means it is back.
-    received_at_drop: Vec<u64>,
+    /// Per actor id: chunks of it accepted (the receiver's per-actor count) when it was
+    /// marked absent; any accepted since means it is back.
+    accepted_at_drop: Vec<u64>,
 }
 
 impl ActorPresence {
@@ -23,7 +25,7 @@ impl ActorPresence {
     pub fn new(count: usize) -> Self {
         ActorPresence {
             absent: vec![false; count],
-            received_at_drop: vec![0; count],
+            accepted_at_drop: vec![0; count],
         }
     }
 
@@ -61,8 +63,8 @@ impl ActorPresence {
             if !*absent {
                 continue;
             }
-            let received = received_from(counters, id as u32);
-            if received > self.received_at_drop[id] {
+            let accepted = accepted_from(counters, id as u32);
+            if accepted > self.accepted_at_drop[id] {
                 *absent = false;
                 back += 1;
                 tracing::info!(
@@ -81,7 +83,7 @@ impl ActorPresence {
         for (id, absent) in self.absent.iter_mut().enumerate() {
             if !*absent && !got.contains(&(id as u32)) {
                 *absent = true;
-                self.received_at_drop[id] = received_from(counters, id as u32);
+                self.accepted_at_drop[id] = accepted_from(counters, id as u32);
                 dropped.push(id as u32);
             }
         }
@@ -89,8 +91,9 @@ impl ActorPresence {
     }
 }
 
-fn received_from(counters: &ReceiverCounters, actor: u32) -> u64 {
-    counters.per_actor.get(&actor).map_or(0, |c| c.received)
+/// Chunks of `actor` that passed every check.
+fn accepted_from(counters: &ReceiverCounters, actor: u32) -> u64 {
+    counters.per_actor.get(&actor).map_or(0, |c| c.accepted)
 }
 
 #[cfg(test)]
@@ -105,6 +108,7 @@ mod tests {
                 actor,
                 ActorCounters {
                     received: n,
+                    accepted: n,
                     ..ActorCounters::default()
                 },
             );
@@ -136,7 +140,14 @@ mod tests {
         // Chunks from the others do not bring it back.
         assert_eq!(p.readmit(&counters(&[(0, 9), (1, 9), (2, 4)])), 0);
         assert!(p.complete(&set(&[0, 1])));
-        // Anything from actor 2 (accepted or rejected) does.
+        // A rejected chunk stamped with its id (a forged header) does not ...
+        let mut rejected = counters(&[(0, 9), (1, 9), (2, 4)]);
+        let a2 = rejected.per_actor.get_mut(&2).unwrap();
+        a2.received += 1;
+        a2.rejected += 1;
+        assert_eq!(p.readmit(&rejected), 0);
+        assert!(p.complete(&set(&[0, 1])), "it costs no wait");
+        // ... an accepted one does.
         assert_eq!(p.readmit(&counters(&[(0, 9), (1, 9), (2, 5)])), 1);
         assert_eq!(p.absent_count(), 0);
         assert!(!p.complete(&set(&[0, 1])));

@@ -32,8 +32,10 @@ fn config(test: &str) -> TransportConfig {
     }
 }
 
+/// A node of a run with 10 actor ids: the tests' publishers use ids up to 9, and the
+/// receiver counts only the run's ids one by one.
 fn node(config: &TransportConfig, name: &str) -> TransportNode {
-    TransportNode::create(config, 2, name).unwrap()
+    TransportNode::create(config, 10, name).unwrap()
 }
 
 fn dims(steps: u32) -> ChunkDims {
