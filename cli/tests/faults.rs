@@ -1184,3 +1184,83 @@ fn an_actor_whose_weights_never_fit_stops_naming_both_configs() {
         "{log}"
     );
 }
+
+/// The outside client's first finding, run again against a live learner: a chunk from a live
+/// actor id at the current policy version whose every reward is 3.0e38 (finite, so it passes
+/// the finiteness check) is rejected as `out_of_bounds`; the run trains on to its budget with
+/// finite losses, its checkpoint is finite, and a learner resumes from it.
+#[test]
+fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resumable() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let iterations = 6;
+    let config = write_config(d, "huge", &Settings::new("mappo", iterations));
+    let _release = shared_memory_release("huge");
+    let run = RunConfig::load(&config).unwrap();
+    let run_dir = d.join("run");
+    let mut learner = LearnerRun::start(d, "learner", &config, &run_dir, &[]);
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    let actor1 = start_actor(d, "actor-1", &config, 1);
+    learner.row_where("two iterations", |r| u(&r["iteration"]) >= 2);
+    actor0.signal(libc::SIGSTOP);
+    actor1.signal(libc::SIGSTOP);
+    // Once the learner waits (idle), the weights it last published are the version it takes.
+    assert!(ticks_over_window(&[&learner.proc]) <= IDLE_TICKS);
+    let spec = scenario_spec("lava-2").unwrap();
+    let dims = ChunkDims {
+        num_envs: ENVS_PER_ACTOR as u32,
+        steps_per_env: (SHARE_STEPS / ENVS_PER_ACTOR) as u32,
+        num_agents: spec.num_agents as u32,
+        global_state_dim: spec.global_state_dim as u32,
+        obs_dim: spec.obs_dim as u32,
+        personal_dim: spec.personal_dim as u32,
+        num_actions: spec.num_actions as u32,
+    };
+    let node = TransportNode::create(&run.transport, run.actors.count, "injector").unwrap();
+    let num_params =
+        spec.num_agents * run.ppo.policy_spec(spec.obs_dim, spec.num_actions).num_params();
+    let mut weights = PolicySubscriber::create(&node, num_params).unwrap();
+    let version = weights
+        .wait_for_version(0, PATIENCE)
+        .unwrap()
+        .expect("the learner's weights")
+        .version();
+    let layout = ChunkLayout::new(dims).unwrap();
+    let mut payload = vec![0.0f32; layout.total_len()];
+    {
+        let s = layout.sections_mut(&mut payload).unwrap();
+        s.avail_actions.fill(1.0);
+        s.rewards.fill(3.0e38);
+    }
+    let mut forger = TrajectoryPublisher::create(&node, 0, dims).unwrap();
+    forger
+        .publish(dims.steps_per_env, &payload, version, ChunkFlags::END_OF_SHARE)
+        .unwrap();
+    actor0.signal(libc::SIGCONT);
+    actor1.signal(libc::SIGCONT);
+    let report = learner.finish();
+    drop((forger, weights, node));
+
+    assert_eq!(u(&report["iterations"]), iterations, "{report}");
+    assert_eq!(
+        report["rejected_by_reason"],
+        serde_json::json!({"out_of_bounds": 1}),
+        "{report}"
+    );
+    for row in &learner.rows {
+        for column in ["value_loss", "policy_loss", "entropy"] {
+            let v = row[column].as_f64().unwrap_or(f64::NAN);
+            assert!(v.is_finite(), "{column} = {v} in {row}");
+        }
+    }
+    let (_, trained) = checkpoint_policy(&run_dir.join("checkpoints/learner.ckpt"), 2);
+    assert!(trained.iter().all(|w| w.is_finite()));
+    // Resumable: a learner started again on the run loads the checkpoint (its budget is spent,
+    // so it ends at once with the same counts).
+    let mut resumed = LearnerRun::start(d, "learner-2", &config, &run_dir, &["--resume"]);
+    let again = resumed.finish();
+    assert_eq!(u(&again["iterations"]), iterations, "{again}");
+    for actor in [actor0, actor1] {
+        actor.stop_with_report();
+    }
+}

@@ -362,7 +362,7 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
             let Some(message) = message else { break };
             let chunk = decode_chunk(&message, stream_id).map_err(|e| {
                 inner.counters.malformed.fetch_add(1, Ordering::Relaxed);
-                tracing::warn!(stream_id, message = forwarded, error = %e, "malformed chunk message");
+                tracing::warn!(stream_id, message_index = forwarded, error = %e, "malformed chunk message");
                 Status::invalid_argument(format!("message {forwarded}: {e}"))
             })?;
             // A chunk of another run (or none at all) claims nothing; the receiver rejects it.
