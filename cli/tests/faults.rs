@@ -1217,8 +1217,11 @@ fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resum
         num_actions: spec.num_actions as u32,
     };
     let node = TransportNode::create(&run.transport, run.actors.count, "injector").unwrap();
-    let num_params =
-        spec.num_agents * run.ppo.policy_spec(spec.obs_dim, spec.num_actions).num_params();
+    let num_params = spec.num_agents
+        * run
+            .ppo
+            .policy_spec(spec.obs_dim, spec.num_actions)
+            .num_params();
     let mut weights = PolicySubscriber::create(&node, num_params).unwrap();
     let version = weights
         .wait_for_version(0, PATIENCE)
@@ -1234,7 +1237,12 @@ fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resum
     }
     let mut forger = TrajectoryPublisher::create(&node, 0, dims).unwrap();
     forger
-        .publish(dims.steps_per_env, &payload, version, ChunkFlags::END_OF_SHARE)
+        .publish(
+            dims.steps_per_env,
+            &payload,
+            version,
+            ChunkFlags::END_OF_SHARE,
+        )
         .unwrap();
     actor0.signal(libc::SIGCONT);
     actor1.signal(libc::SIGCONT);

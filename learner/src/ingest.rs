@@ -313,9 +313,25 @@ pub async fn serve(
         .unwrap_or_default();
     let mut stop = service.inner.stop.clone();
     let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    // Health and reflection as on the discriminator's port, without the token (they reveal
+    // that the ingest is served, nothing of the run).
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<pb::trajectory_ingest_server::TrajectoryIngestServer<IngestService>>()
+        .await;
+    let (reflection_v1, reflection_v1alpha) = pegmarl_proto::reflection::servers(
+        <pb::trajectory_ingest_server::TrajectoryIngestServer<IngestService> as tonic::server::NamedService>::NAME,
+    )
+    .map_err(|e| IngestError {
+        addr: addr.clone(),
+        reason: format!("reflection: {e}"),
+    })?;
     server
         .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
         .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
+        .add_service(health)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
         .add_service(InterceptedService::new(
             service.into_server(options.max_message_bytes),
             BearerAuth::new(options.token.as_deref()),
@@ -783,6 +799,25 @@ mod tests {
         let c = f.endpoint.trajectories().counters();
         assert_eq!((c.received, c.remote, c.accepted), (2, 1, 2));
         assert_eq!(c.per_actor[&0].restarts, 1, "a new stream for actor 0");
+    }
+
+    /// Health and reflection are served on the ingest's port (without the token, like on the
+    /// discriminator's): SERVING for the ingest, and reflection lists it.
+    #[test]
+    fn the_ingest_serves_health_and_reflection_without_the_token() {
+        use tonic_health::pb::health_check_response::ServingStatus;
+        use tonic_health::pb::{HealthCheckRequest, health_client::HealthClient};
+        let f = Fixture::with_token("health", Some("s3cret"));
+        let mut health = HealthClient::new(f.channel());
+        let status = f
+            .runtime
+            .block_on(health.check(HealthCheckRequest {
+                service: "pegmarl.learner.v1.TrajectoryIngest".to_owned(),
+            }))
+            .unwrap()
+            .into_inner()
+            .status;
+        assert_eq!(status, ServingStatus::Serving as i32);
     }
 
     #[test]
