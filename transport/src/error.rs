@@ -47,6 +47,16 @@ pub enum TransportError {
         /// iceoryx2's reason.
         reason: String,
     },
+    /// Another learner of the same run id and prefix runs on this host (one learner per run).
+    #[error(
+        "another learner of run `{run_id}` (transport.prefix `{prefix}`) is running on this host: one learner per run id. Stop it, or give this run an id of its own (transport.run_id; `pegmarl config preset` writes a fresh one)"
+    )]
+    LearnerRunning {
+        /// The run id.
+        run_id: String,
+        /// The iceoryx2 prefix.
+        prefix: String,
+    },
     /// The dims do not give a valid chunk layout.
     #[error(transparent)]
     Layout(#[from] LayoutError),

@@ -440,10 +440,19 @@ impl TrajectoryReceiver {
             .subscriber_builder()
             .buffer_size(node.config().learner_queue_chunks)
             .create()
-            .map_err(|e| TransportError::Port {
-                port: "subscriber",
-                service: service.clone(),
-                reason: e.to_string(),
+            .map_err(|e| match e {
+                // The run's trajectory service takes one subscriber: the learner.
+                iceoryx2::port::subscriber::SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
+                    TransportError::LearnerRunning {
+                        run_id: node.config().run_id.clone(),
+                        prefix: node.config().prefix.clone(),
+                    }
+                }
+                e => TransportError::Port {
+                    port: "subscriber",
+                    service: service.clone(),
+                    reason: e.to_string(),
+                },
             })?;
         let (event_factory, event_service) = event_service(node, Direction::ToLearner)?;
         let waker = Waker::create(&event_factory, &event_service)?;

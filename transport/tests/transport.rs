@@ -710,3 +710,27 @@ fn waiting_learner_and_actor_do_not_burn_cpu() {
     let used = thread_cpu_ticks() - before;
     assert!(used <= 3, "waiting used {used} CPU ticks");
 }
+
+/// A second learner of a run (same prefix and run id) is refused with a message that says so,
+/// not iceoryx2's `ExceedsMaxSupportedSubscribers`.
+#[test]
+fn a_second_learner_of_a_run_is_refused_naming_the_run() {
+    let cfg = config("second_learner");
+    let _release = DomainRelease::new(&cfg);
+    let first_node = node(&cfg, "learner");
+    let _first = receiver(&first_node, dims(4), 0..=0);
+    let second_node = node(&cfg, "learner-2");
+    let Err(err) = TrajectoryReceiver::create(
+        &second_node,
+        dims(4),
+        0..=0,
+        pegmarl_core::env::ValueBounds::ANY,
+    ) else {
+        panic!("a second learner subscribed");
+    };
+    let msg = err.to_string();
+    assert!(
+        msg.contains("another learner of run `test-run`") && msg.contains("one learner per run id"),
+        "{msg}"
+    );
+}
