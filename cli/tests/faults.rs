@@ -586,16 +586,7 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
     // Freeze the actors so the run cannot end before the bad chunks are in.
     actor0.signal(libc::SIGSTOP);
     actor1.signal(libc::SIGSTOP);
-    let spec = scenario_spec("lava-2").unwrap();
-    let dims = ChunkDims {
-        num_envs: ENVS_PER_ACTOR as u32,
-        steps_per_env: (SHARE_STEPS / ENVS_PER_ACTOR) as u32,
-        num_agents: spec.num_agents as u32,
-        global_state_dim: spec.global_state_dim as u32,
-        obs_dim: spec.obs_dim as u32,
-        personal_dim: spec.personal_dim as u32,
-        num_actions: spec.num_actions as u32,
-    };
+    let (_, dims) = share_dims();
     let node = TransportNode::create(&run.transport, run.actors.count, "injector").unwrap();
     let foreign = publish_wrong_layout_version(&node, &run.transport.run_id, dims);
     // Right wire format, wrong dims, from an id no actor of the run has.
@@ -640,6 +631,21 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
         .sum();
     assert_eq!(u(&report["chunks_received"]), published + 2, "{report}");
     assert_eq!(u(&report["chunks_accepted"]), published, "{report}");
+}
+
+/// lava-2's spec and the dims of one actor's share in these tests' runs.
+fn share_dims() -> (pegmarl_core::env::ScenarioSpec, ChunkDims) {
+    let spec = scenario_spec("lava-2").unwrap();
+    let dims = ChunkDims {
+        num_envs: ENVS_PER_ACTOR as u32,
+        steps_per_env: (SHARE_STEPS / ENVS_PER_ACTOR) as u32,
+        num_agents: spec.num_agents as u32,
+        global_state_dim: spec.global_state_dim as u32,
+        obs_dim: spec.obs_dim as u32,
+        personal_dim: spec.personal_dim as u32,
+        num_actions: spec.num_actions as u32,
+    };
+    (spec, dims)
 }
 
 /// The flat policy weights a learner checkpoint holds, in broadcast order.
@@ -1206,16 +1212,7 @@ fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resum
     actor1.signal(libc::SIGSTOP);
     // Once the learner waits (idle), the weights it last published are the version it takes.
     assert!(ticks_over_window(&[&learner.proc]) <= IDLE_TICKS);
-    let spec = scenario_spec("lava-2").unwrap();
-    let dims = ChunkDims {
-        num_envs: ENVS_PER_ACTOR as u32,
-        steps_per_env: (SHARE_STEPS / ENVS_PER_ACTOR) as u32,
-        num_agents: spec.num_agents as u32,
-        global_state_dim: spec.global_state_dim as u32,
-        obs_dim: spec.obs_dim as u32,
-        personal_dim: spec.personal_dim as u32,
-        num_actions: spec.num_actions as u32,
-    };
+    let (spec, dims) = share_dims();
     let node = TransportNode::create(&run.transport, run.actors.count, "injector").unwrap();
     let num_params = spec.num_agents
         * run
