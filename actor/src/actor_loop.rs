@@ -242,8 +242,18 @@ impl<'a> ActorLoop<'a> {
         self.waiting_since = Instant::now();
     }
 
+    /// The report with the link's counters as they are now.
+    pub(crate) fn report_now(&self) -> ActorReport {
+        ActorReport {
+            publisher: self.link.publisher_counters(),
+            weights: self.link.policy_counters(),
+            ..self.report.clone()
+        }
+    }
+
     /// Closes the link; the actor's report.
     pub(crate) fn finish(self) -> ActorReport {
+        let report = self.report_now();
         self.link.close();
         let why = if self.report.run_finished {
             "the learner finished the run"
@@ -257,7 +267,7 @@ impl<'a> ActorLoop<'a> {
             why,
             "actor stopped"
         );
-        self.report
+        report
     }
 }
 

@@ -51,6 +51,12 @@ pub async fn run_cli(args: ActorArgs, shutdown: impl Future<Output = ()>) -> any
                 "env_steps": report.env_steps,
                 "last_policy_version": report.last_policy_version,
                 "run_finished": report.run_finished,
+                "not_delivered": report.publisher.not_delivered,
+                "timed_out": report.publisher.timed_out,
+                "connect_retries": report.publisher.connect_retries,
+                "backpressure_waits": report.publisher.backpressure_waits,
+                "weights_received": report.weights.received,
+                "weights_rejected": report.weights.rejected,
             })
         );
     }

@@ -99,6 +99,10 @@ pub struct ActorReport {
     /// The learner finished the run (its final weights came): why the actor ended, when it
     /// did not stop on a signal.
     pub run_finished: bool,
+    /// The link's publishing counters (undelivered and timed-out sends, retries, waits).
+    pub publisher: pegmarl_transport::PublisherCounters,
+    /// Weight vectors received, accepted and rejected.
+    pub weights: pegmarl_transport::PolicyCounters,
 }
 
 /// Runs actor `actor_id` until `shutdown` resolves or the transport fails.
@@ -143,7 +147,7 @@ pub fn run_blocking(
         actor.collect()?;
         match actor.deliver(stamp.version, stop)? {
             Delivery::Taken => actor.delivered(stamp),
-            Delivery::Stopped => return Ok(actor.report),
+            Delivery::Stopped => return Ok(actor.report_now()),
             Delivery::RunFinished => {
                 actor.report.run_finished = true;
                 break;

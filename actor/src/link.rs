@@ -5,8 +5,8 @@
 use crate::grpc::{GrpcLink, GrpcLinkError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_transport::{
-    ChunkDims, OutgoingChunk, PolicyCounters, PolicyStamp, PolicySubscriber, TrajectoryPublisher,
-    TransportError, TransportNode,
+    ChunkDims, OutgoingChunk, PolicyCounters, PolicyStamp, PolicySubscriber, PublisherCounters,
+    TrajectoryPublisher, TransportError, TransportNode,
 };
 use std::time::Duration;
 
@@ -147,6 +147,25 @@ impl Link {
                 Ok(true)
             }
             Link::Grpc(_) => Ok(false),
+        }
+    }
+
+    /// Publishing counters on either route: on gRPC, `connect_retries` counts push streams
+    /// opened after the first and `backpressure_waits` is 0 (HTTP/2 flow control waits inside
+    /// the send).
+    pub fn publisher_counters(&self) -> PublisherCounters {
+        match self {
+            Link::SharedMemory(shm) => shm.publisher.counters(),
+            Link::Grpc(link) => {
+                let c = link.counters();
+                PublisherCounters {
+                    published: c.published,
+                    not_delivered: c.not_delivered,
+                    timed_out: c.timed_out,
+                    connect_retries: c.streams_opened.saturating_sub(1),
+                    backpressure_waits: 0,
+                }
+            }
         }
     }
 

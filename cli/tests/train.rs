@@ -37,6 +37,15 @@ fn write_config(dir: &Path, name: &str, mode: &str, steps: u64) -> std::path::Pa
 fn assert_every_actor_saw_the_end(summary: &serde_json::Value) {
     for actor in summary["actors"].as_array().unwrap() {
         assert_eq!(actor["run_finished"], true, "{summary}");
+        // The link's counters: a healthy run loses no send and rejects no weights.
+        assert_eq!(actor["not_delivered"], 0, "{summary}");
+        assert_eq!(actor["timed_out"], 0, "{summary}");
+        assert_eq!(actor["weights_rejected"], 0, "{summary}");
+        let got = actor["weights_received"].as_u64().unwrap();
+        assert!(
+            got >= actor["chunks_published"].as_u64().unwrap(),
+            "{summary}"
+        );
     }
 }
 
