@@ -135,6 +135,19 @@ pub fn run_blocking(
     stop: &AtomicBool,
     runtime: Option<&tokio::runtime::Handle>,
 ) -> Result<ActorReport, ActorError> {
+    let report = run_loop(config, actor_id, stop, runtime);
+    // The actor's node is gone now: if it was the run's last, its shared memory goes too.
+    pegmarl_transport::release_if_last(&config.transport);
+    report
+}
+
+/// The actor's loop until stopped or the run ended; its report.
+fn run_loop(
+    config: &ValidConfig,
+    actor_id: u32,
+    stop: &AtomicBool,
+    runtime: Option<&tokio::runtime::Handle>,
+) -> Result<ActorReport, ActorError> {
     let mut actor = ActorLoop::start(config, actor_id, runtime)?;
     while !stop.load(Ordering::Relaxed) {
         let Some(stamp) = actor.wait_for_weights()? else {

@@ -149,6 +149,20 @@ def check_accounting(summary: dict) -> dict:
         out["sequence_gaps"] += sum(a["sequence_gaps"] for a in learner["per_actor"])
         for name, n in seg.get("restarts", {}).items():
             out["actor_restarts"][name] = out["actor_restarts"].get(name, 0) + n
+    # Per actor id of the last launch: what the learner received from the id is what its
+    # last process published (its report) plus what processes killed before it published
+    # (their reports died with them); with no sequence gap, nothing between was lost.
+    last = next((s for s in reversed(summary.get("segments", [])) if s.get("learner")), None)
+    if last:
+        received = {a["actor_id"]: a for a in last["learner"]["per_actor"]}
+        out["per_actor"] = []
+        for actor in last["actors"]:
+            got = received.get(actor["actor_id"], {"received": 0, "sequence_gaps": 0})
+            out["per_actor"].append({
+                "actor_id": actor["actor_id"], "published_by_last_process": actor["chunks_published"],
+                "received": got["received"], "from_killed_processes": got["received"] - actor["chunks_published"],
+                "sequence_gaps": got["sequence_gaps"]})
+            out["balanced"] &= got["received"] >= actor["chunks_published"]
     return out
 
 

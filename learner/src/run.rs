@@ -175,6 +175,8 @@ fn run_blocking(
         links.publish_final(trainer.iteration(), trainer.policy_weights())?;
     }
     let counters = links.shutdown(handle)?;
+    // The learner's node is gone: if it was the run's last, its shared memory goes too.
+    pegmarl_transport::release_if_last(&config.transport);
     let report = final_report(&trainer, &collector, &counters);
     report.log();
     Ok(report)

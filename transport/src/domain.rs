@@ -58,6 +58,23 @@ pub fn remove_unused_domain(config: &TransportConfig) -> Result<DomainCleanup, T
     Ok(cleanup)
 }
 
+/// What a process of a run started by hand calls when its node is gone: releases the run's
+/// shared memory if no node of its prefix is alive any more (the last process out cleans up),
+/// and otherwise only the resources of dead nodes. Failures are logged, not returned: the
+/// process has finished its work.
+pub fn release_if_last(config: &TransportConfig) {
+    match remove_unused_domain(config) {
+        Ok(c) => tracing::debug!(
+            prefix = %config.prefix,
+            alive_nodes = c.alive_nodes,
+            dead_nodes = c.dead_nodes_removed,
+            segment_removed = c.global_segment_removed,
+            "released what the run left in shared memory"
+        ),
+        Err(e) => tracing::warn!(error = %e, "could not release the run's shared memory"),
+    }
+}
+
 /// Calls [`remove_unused_domain`] when dropped: declared before a test's or a benchmark's
 /// nodes, it runs after they are gone (locals drop in reverse order), also when the test fails.
 #[derive(Debug)]

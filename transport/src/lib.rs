@@ -39,7 +39,7 @@ pub use chunk::{
     Section, payload_from_le_bytes, payload_to_le_bytes, run_id_hash,
 };
 pub use counters::{ActorCounters, PublisherCounters, ReceiverCounters};
-pub use domain::{DomainCleanup, DomainRelease, remove_unused_domain};
+pub use domain::{DomainCleanup, DomainRelease, release_if_last, remove_unused_domain};
 pub use error::TransportError;
 pub use learner::LearnerEndpoint;
 pub use node::{ServiceNames, TransportNode};
