@@ -137,13 +137,7 @@ impl Link {
                     &mut shm.subscriber,
                     PolicySubscriber::create(&shm.node, shm.num_params)?,
                 );
-                let c = old.counters();
-                shm.earlier.received += c.received;
-                shm.earlier.accepted += c.accepted;
-                shm.earlier.rejected += c.rejected;
-                if c.last_rejection.is_some() {
-                    shm.earlier.last_rejection.clone_from(&c.last_rejection);
-                }
+                shm.earlier = shm.earlier.then(old.counters());
                 Ok(true)
             }
             Link::Grpc(_) => Ok(false),
@@ -172,16 +166,7 @@ impl Link {
     /// Weights received, accepted and rejected on either route (with the last reason).
     pub fn policy_counters(&self) -> PolicyCounters {
         match self {
-            Link::SharedMemory(shm) => {
-                let c = shm.subscriber.counters();
-                PolicyCounters {
-                    received: shm.earlier.received + c.received,
-                    accepted: shm.earlier.accepted + c.accepted,
-                    rejected: shm.earlier.rejected + c.rejected,
-                    last_rejection: (c.last_rejection.clone())
-                        .or_else(|| shm.earlier.last_rejection.clone()),
-                }
-            }
+            Link::SharedMemory(shm) => shm.earlier.then(shm.subscriber.counters()),
             Link::Grpc(link) => link.policy_counters(),
         }
     }

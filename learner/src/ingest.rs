@@ -658,6 +658,18 @@ mod tests {
         data
     }
 
+    /// The learner's endpoint the tests serve: [`dims`] chunks of version 0, any values.
+    fn endpoint(node: &TransportNode) -> LearnerEndpoint {
+        LearnerEndpoint::create(
+            node,
+            dims(),
+            0..=0,
+            NUM_PARAMS,
+            pegmarl_core::env::ValueBounds::ANY,
+        )
+        .unwrap()
+    }
+
     struct Fixture {
         runtime: tokio::runtime::Runtime,
         _node: TransportNode,
@@ -681,14 +693,7 @@ mod tests {
                 .unwrap();
             let config = transport(test);
             let node = TransportNode::create(&config, 4, "learner").unwrap();
-            let mut endpoint = LearnerEndpoint::create(
-                &node,
-                dims(),
-                0..=0,
-                NUM_PARAMS,
-                pegmarl_core::env::ValueBounds::ANY,
-            )
-            .unwrap();
+            let mut endpoint = endpoint(&node);
             let inbox = endpoint.open_remote_inbox(4).unwrap();
             let listener = runtime.block_on(TcpListener::bind("127.0.0.1:0")).unwrap();
             let server = IngestServer::start(
@@ -1120,14 +1125,7 @@ mod tests {
         let config = transport("limit");
         let _release = pegmarl_transport::DomainRelease::new(&config);
         let node = TransportNode::create(&config, 1, "learner").unwrap();
-        let mut endpoint = LearnerEndpoint::create(
-            &node,
-            dims(),
-            0..=0,
-            NUM_PARAMS,
-            pegmarl_core::env::ValueBounds::ANY,
-        )
-        .unwrap();
+        let mut endpoint = endpoint(&node);
         let payload_len = ChunkLayout::new(dims()).unwrap().total_len();
         let needed = chunk_message_bytes(payload_len);
         let start = |limit: usize, endpoint: &mut LearnerEndpoint| {

@@ -28,7 +28,7 @@ pub fn ingest_token(
         );
         return Ok(None);
     }
-    let path = run_dir.join(TOKEN_FILE);
+    let path = token_file(run_dir);
     let io = |source| LearnerError::IngestToken {
         path: path.clone(),
         source,

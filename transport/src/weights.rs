@@ -223,6 +223,22 @@ pub struct PolicyCounters {
     pub last_rejection: Option<String>,
 }
 
+impl PolicyCounters {
+    /// These counts followed by `later`'s (a subscriber replaced by a new one): sums, and the
+    /// later last rejection if it has one.
+    pub fn then(&self, later: &PolicyCounters) -> PolicyCounters {
+        PolicyCounters {
+            received: self.received + later.received,
+            accepted: self.accepted + later.accepted,
+            rejected: self.rejected + later.rejected,
+            last_rejection: later
+                .last_rejection
+                .clone()
+                .or_else(|| self.last_rejection.clone()),
+        }
+    }
+}
+
 type PolicyService = PortFactory<Ipc, [f32], PolicyHeader>;
 
 fn policy_service(node: &TransportNode) -> Result<(PolicyService, String), TransportError> {

@@ -105,16 +105,7 @@ pub async fn launch(
 /// dead nodes' resources and, when no other process uses the prefix, iceoryx2's per-prefix
 /// management segment — so runs leave nothing in /dev/shm.
 fn release_shared_memory(config: &RunConfig) {
-    match pegmarl_transport::remove_unused_domain(&config.transport) {
-        Ok(c) => tracing::debug!(
-            prefix = %config.transport.prefix,
-            dead_nodes = c.dead_nodes_removed,
-            other_nodes = c.alive_nodes,
-            segment_removed = c.global_segment_removed,
-            "released the run's shared memory"
-        ),
-        Err(e) => tracing::warn!(error = %e, "could not release the run's shared memory"),
-    }
+    pegmarl_transport::release_if_last(&config.transport);
 }
 
 /// The discriminator service on an ephemeral loopback port, with its checkpoints in the run
