@@ -1220,7 +1220,7 @@ fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resum
             .policy_spec(spec.obs_dim, spec.num_actions)
             .num_params();
     let mut weights = PolicySubscriber::create(&node, num_params).unwrap();
-    let version = weights
+    let mut version = weights
         .wait_for_version(0, PATIENCE)
         .unwrap()
         .expect("the learner's weights")
@@ -1233,25 +1233,48 @@ fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resum
         s.rewards.fill(3.0e38);
     }
     let mut forger = TrajectoryPublisher::create(&node, 0, dims).unwrap();
-    forger
-        .publish(
-            dims.steps_per_env,
-            &payload,
-            version,
-            ChunkFlags::END_OF_SHARE,
-        )
-        .unwrap();
+    // Shares queued before the freeze can let the learner finish an iteration after the
+    // version was read; a chunk of the old version is then refused as stale before its values
+    // are looked at. Forged again at the newest version until the learner judges its values.
+    let mut stale = 0;
+    loop {
+        forger
+            .publish(
+                dims.steps_per_env,
+                &payload,
+                version,
+                ChunkFlags::END_OF_SHARE,
+            )
+            .unwrap();
+        let line = loop {
+            let line = learner
+                .proc
+                .log_lines
+                .recv_timeout(PATIENCE)
+                .expect("a rejection line");
+            if line.contains("rejected trajectory chunk") {
+                break line;
+            }
+        };
+        if !line.contains("stale_policy") || stale == 5 {
+            assert!(line.contains("out_of_bounds"), "{line}");
+            break;
+        }
+        stale += 1;
+        version = weights.latest().unwrap().map_or(version, |w| w.version());
+    }
     actor0.signal(libc::SIGCONT);
     actor1.signal(libc::SIGCONT);
     let report = learner.finish();
     drop((forger, weights, node));
 
     assert_eq!(u(&report["iterations"]), iterations, "{report}");
-    assert_eq!(
-        report["rejected_by_reason"],
-        serde_json::json!({"out_of_bounds": 1}),
-        "{report}"
-    );
+    let expected = if stale == 0 {
+        serde_json::json!({"out_of_bounds": 1})
+    } else {
+        serde_json::json!({"out_of_bounds": 1, "stale_policy": stale})
+    };
+    assert_eq!(report["rejected_by_reason"], expected, "{report}");
     for row in &learner.rows {
         for column in ["value_loss", "policy_loss", "entropy"] {
             let v = row[column].as_f64().unwrap_or(f64::NAN);
