@@ -12,6 +12,7 @@
 //!   flags into a [`config::ValidConfig`];
 //! - [`demo`]: personalized demonstration sets (per-agent `(s, a, s')` rows) and their file format;
 //! - [`mode`]: the algorithm modes (mappo, magail, dm2, pegmarl) and reward forms;
+//! - [`parallel`]: independent per-agent work spread over a few threads;
 //! - [`process`]: tracing set-up and shutdown signals shared by every binary;
 #![deny(missing_docs)]
 
@@ -22,6 +23,7 @@ pub mod demo;
 pub mod env;
 pub mod lock_file;
 pub mod mode;
+pub mod parallel;
 pub mod policy;
 pub mod process;
 pub mod rollout;

@@ -37,6 +37,7 @@ pub mod settings;
 pub mod state;
 #[cfg(feature = "test-util")]
 pub mod test_util;
+mod update;
 pub mod validate;
 
 pub use error::ServiceError;

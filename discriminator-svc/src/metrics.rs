@@ -16,6 +16,8 @@ pub enum Rpc {
     Update,
     /// `ShapedReward`.
     ShapedReward,
+    /// `UpdateAndShape`.
+    UpdateAndShape,
     /// One message of `ShapedRewardStream`.
     ShapedRewardStream,
     /// `LoadDemonstrations`.
@@ -26,10 +28,11 @@ pub enum Rpc {
 
 impl Rpc {
     /// Every RPC, in the order of the service definition.
-    pub const ALL: [Rpc; 6] = [
+    pub const ALL: [Rpc; 7] = [
         Rpc::Info,
         Rpc::Update,
         Rpc::ShapedReward,
+        Rpc::UpdateAndShape,
         Rpc::ShapedRewardStream,
         Rpc::LoadDemonstrations,
         Rpc::Checkpoint,
@@ -41,6 +44,7 @@ impl Rpc {
             Rpc::Info => "Info",
             Rpc::Update => "Update",
             Rpc::ShapedReward => "ShapedReward",
+            Rpc::UpdateAndShape => "UpdateAndShape",
             Rpc::ShapedRewardStream => "ShapedRewardStream",
             Rpc::LoadDemonstrations => "LoadDemonstrations",
             Rpc::Checkpoint => "Checkpoint",
@@ -79,8 +83,8 @@ pub struct RpcCounts {
 /// Counters of every RPC: one set since the last report and one since the start.
 #[derive(Debug)]
 pub struct Metrics {
-    interval: [Counters; 6],
-    total: [Counters; 6],
+    interval: [Counters; Rpc::ALL.len()],
+    total: [Counters; Rpc::ALL.len()],
     /// When the counters were created; the interval start is kept relative to it.
     created: Instant,
     /// Nanoseconds from `created` to the start of the current interval.

@@ -345,7 +345,17 @@ impl NetTrainer {
         )
     }
 
-    /// `D` of `rows` (all of them), into `out`.
+    /// The logits of rows `idx` of `rows`, into `out`.
+    fn logits(&mut self, layout: &AgentLayout, rows: &Rows<'_>, idx: &[usize], out: &mut Vec<f32>) {
+        self.input.clear();
+        for &r in idx {
+            push_input(layout, rows, r, self.with_next, &mut self.input);
+        }
+        out.clear();
+        out.extend_from_slice(self.net.forward(&self.input, idx.len(), &mut self.ws));
+    }
+
+    /// `D` of rows `idx` of `rows`, into `out`.
     fn probabilities(
         &mut self,
         layout: &AgentLayout,
@@ -353,17 +363,8 @@ impl NetTrainer {
         idx: &[usize],
         out: &mut Vec<f32>,
     ) {
-        self.input.clear();
-        for &r in idx {
-            push_input(layout, rows, r, self.with_next, &mut self.input);
-        }
-        out.clear();
-        out.extend(
-            self.net
-                .forward(&self.input, idx.len(), &mut self.ws)
-                .iter()
-                .map(|&l| sigmoid(l)),
-        );
+        self.logits(layout, rows, idx, out);
+        out.iter_mut().for_each(|l| *l = sigmoid(*l));
     }
 }
 
@@ -451,6 +452,18 @@ pub struct AgentTrainer {
     policy_idx: Vec<usize>,
     demo_idx: Vec<usize>,
     probs: Vec<f32>,
+    /// Logits of every policy row of the last [`AgentTrainer::update`], after it.
+    policy_logits: PolicyLogits,
+}
+
+/// The updated networks' logits of every policy row of an update, in row order: exactly what
+/// [`Scorer::score`] computes for those rows with the new weights.
+#[derive(Debug, Default)]
+pub struct PolicyLogits {
+    /// `D_φ` logits.
+    pub behavior: Vec<f32>,
+    /// `D_φ̄` logits.
+    pub transition: Vec<f32>,
 }
 
 impl AgentTrainer {
@@ -474,7 +487,13 @@ impl AgentTrainer {
             policy_idx: Vec::new(),
             demo_idx: Vec::new(),
             probs: Vec::new(),
+            policy_logits: PolicyLogits::default(),
         }
+    }
+
+    /// The logits of every policy row of the last update, with the weights after it.
+    pub fn policy_logits(&self) -> &PolicyLogits {
+        &self.policy_logits
     }
 
     /// The current networks (a copy, for publishing an immutable snapshot).
@@ -536,12 +555,14 @@ impl AgentTrainer {
             ..UpdateStats::default()
         };
         for (which, (loss, penalty)) in [(0, (sums[0], sums[1])), (1, (sums[2], sums[3]))] {
-            let net = if which == 0 {
-                &mut self.behavior
+            let (net, logits) = if which == 0 {
+                (&mut self.behavior, &mut self.policy_logits.behavior)
             } else {
-                &mut self.transition
+                (&mut self.transition, &mut self.policy_logits.transition)
             };
-            net.probabilities(&self.layout, policy, &self.policy_idx, &mut self.probs);
+            net.logits(&self.layout, policy, &self.policy_idx, logits);
+            self.probs.clear();
+            self.probs.extend(logits.iter().map(|&l| sigmoid(l)));
             let acc_policy = fraction(&self.probs, |d| d < 0.5);
             let d_mean = self.probs.iter().map(|&d| f64::from(d)).sum::<f64>() / n.max(1) as f64;
             net.probabilities(&self.layout, demos, &self.demo_idx, &mut self.probs);

@@ -14,37 +14,18 @@ use crate::persist;
 use crate::reward::{RewardParams, ShapedRows, eta_at, shape_batch};
 use crate::settings::ServiceSettings;
 use crate::state::{Snapshot, SnapshotCell, Training};
-use crate::validate::{self, CheckedShaped, Limits};
+use crate::update::{AgentOutcome, INIT_STREAM, Shaping, derived_rng, train_agents};
+use crate::validate::{self, CheckedBatch, CheckedShaped, Limits};
 use pegmarl_core::config::StateViewSetting;
 use pegmarl_core::demo::{AgentDemos, DemoSet, DemoView, with_goal_holds};
 use pegmarl_core::mode::{Mode, RewardForm};
 use pegmarl_proto::discriminator::v1 as pb;
-use rand::SeedableRng;
-use rand_xoshiro::Xoshiro256PlusPlus;
 use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
 use tracing::{Instrument, field};
-
-/// Salts that separate the random streams derived from the run seed.
-const INIT_STREAM: u64 = 0xd15c_0000_0000_0001;
-const UPDATE_STREAM: u64 = 0xd15c_0000_0000_0002;
-
-/// A seeded generator for stream `stream`, step `k` and agent `agent`: every update draws its
-/// demonstration rows from a generator that depends only on (seed, iteration, agent), so a
-/// service restored from a checkpoint trains exactly as the one that wrote it would have.
-fn derived_rng(seed: u64, stream: u64, k: u64, agent: u64) -> Xoshiro256PlusPlus {
-    // SplitMix64 finaliser over the combined words.
-    let mut z = seed
-        ^ stream.rotate_left(17)
-        ^ k.wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        ^ agent.rotate_left(41);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    Xoshiro256PlusPlus::seed_from_u64(z ^ (z >> 31))
-}
 
 struct Inner {
     settings: ServiceSettings,
@@ -411,32 +392,71 @@ impl Discriminator {
         req: pb::UpdateRequest,
     ) -> Result<pb::UpdateResponse, ServiceError> {
         let checked = validate::check_update_request(&req, &self.inner.layouts, self.inner.limits)?;
+        let (update, _) = self.train(checked, req.batches, None).await?;
+        Ok(update)
+    }
+
+    /// `UpdateAndShape`: the `Update`, then every batch's shaped rewards from the logits the
+    /// update computed with its new weights (the rows are not scored a second time).
+    async fn update_and_shape_inner(
+        &self,
+        req: pb::UpdateAndShapeRequest,
+    ) -> Result<pb::UpdateAndShapeResponse, ServiceError> {
+        let mode = self.inner.settings.mode;
+        let checked = validate::check_update_and_shape_request(
+            &req,
+            &self.inner.layouts,
+            self.inner.limits,
+            mode != Mode::Magail,
+        )?;
+        let (update, outcomes) = self
+            .train(checked, req.batches, Some(req.env_rewards))
+            .await?;
+        let eta = eta_at(&self.inner.settings.discriminator, update.iteration, None);
+        let shaped = outcomes
+            .into_iter()
+            .map(|o| {
+                let out = o.shaped.expect("shaping was asked for");
+                pb::ShapedRewardResponse {
+                    agent: o.agent as u32,
+                    shaped_rewards: out.shaped,
+                    d_behavior: out.d_behavior,
+                    d_transition: out.d_transition,
+                    model_version: update.model_version,
+                    eta,
+                    iteration: update.iteration,
+                }
+            })
+            .collect();
+        Ok(pb::UpdateAndShapeResponse {
+            update: Some(update),
+            shaped,
+        })
+    }
+
+    /// Trains on validated batches under the training lock (on a blocking thread), publishes
+    /// the new snapshot and logs each agent's figures. With `env_rewards` every agent's rows
+    /// are also shaped, with η of the iteration after the update.
+    async fn train(
+        &self,
+        checked: Vec<CheckedBatch>,
+        batches: Vec<pb::TransitionBatch>,
+        env_rewards: Option<Vec<f32>>,
+    ) -> Result<(pb::UpdateResponse, Vec<AgentOutcome>), ServiceError> {
         let rows: usize = checked.iter().map(|c| c.rows).sum();
         tracing::Span::current().record("rows", rows);
         let mut training = self.inner.training.clone().lock_owned().await;
         let this = self.clone();
-        let (version, iteration, stats) = tokio::task::spawn_blocking(move || {
+        let (version, iteration, outcomes) = tokio::task::spawn_blocking(move || {
             let settings = &this.inner.settings;
-            let k = training.iteration;
+            let eta = eta_at(&settings.discriminator, training.iteration + 1, None);
+            let shaping = env_rewards.as_deref().map(|env_rewards| Shaping {
+                params: RewardParams::new(settings.mode, &settings.discriminator, eta),
+                env_rewards,
+            });
+            let outcomes = train_agents(&mut training, settings, &checked, &batches, shaping);
             let mut changed = vec![false; training.agents.len()];
-            let mut stats = Vec::with_capacity(checked.len());
-            for (c, batch) in checked.iter().zip(&req.batches) {
-                let policy = Rows {
-                    states: &batch.states,
-                    actions: &batch.actions,
-                    next_states: &batch.next_states,
-                };
-                let demos = training.demos[c.agent].clone();
-                let mut rng = derived_rng(settings.seed, UPDATE_STREAM, k, c.agent as u64);
-                let s = training.agents[c.agent].update(
-                    &settings.discriminator,
-                    &policy,
-                    &Rows::of_demos(&demos),
-                    &mut rng,
-                );
-                changed[c.agent] = true;
-                stats.push((c.agent, c.rows, s));
-            }
+            outcomes.iter().for_each(|o| changed[o.agent] = true);
             training.version += 1;
             training.iteration += 1;
             let previous = this.inner.snapshot.load();
@@ -444,15 +464,16 @@ impl Discriminator {
             this.inner
                 .snapshot
                 .publish(training.snapshot(Some((&previous, &changed))));
-            (training.version, training.iteration, stats)
+            (training.version, training.iteration, outcomes)
         })
         .await
         .map_err(|e| ServiceError::Internal(format!("update task: {e}")))?;
         tracing::Span::current().record("model_version", version);
-        for (agent, rows, s) in &stats {
+        for o in &outcomes {
+            let s = &o.stats;
             tracing::info!(
-                agent,
-                rows,
+                agent = o.agent,
+                rows = o.rows,
                 model_version = version,
                 behavior_loss = s.behavior.loss,
                 transition_loss = s.transition.loss,
@@ -463,14 +484,15 @@ impl Discriminator {
                 "discriminators updated"
             );
         }
-        Ok(pb::UpdateResponse {
-            agents: stats
-                .into_iter()
-                .map(|(agent, rows, s)| proto_stats(agent, rows, &s))
+        let update = pb::UpdateResponse {
+            agents: outcomes
+                .iter()
+                .map(|o| proto_stats(o.agent, o.rows, &o.stats))
                 .collect(),
             model_version: version,
             iteration,
-        })
+        };
+        Ok((update, outcomes))
     }
 
     async fn load_demonstrations_inner(
@@ -698,6 +720,29 @@ impl pb::discriminator_service_server::DiscriminatorService for Discriminator {
         let rows = result
             .as_ref()
             .map_or(0, |r| r.agents.iter().map(|a| a.policy_rows as usize).sum());
+        finish(timer, rows, result)
+    }
+
+    async fn update_and_shape(
+        &self,
+        req: Request<pb::UpdateAndShapeRequest>,
+    ) -> Result<Response<pb::UpdateAndShapeResponse>, Status> {
+        let timer = self.inner.metrics.start(Rpc::UpdateAndShape);
+        let span = tracing::info_span!(
+            "rpc",
+            rpc = "UpdateAndShape",
+            rows = field::Empty,
+            model_version = field::Empty
+        );
+        let result = self
+            .update_and_shape_inner(req.into_inner())
+            .instrument(span)
+            .await;
+        let rows = result.as_ref().map_or(0, |r| {
+            r.update
+                .as_ref()
+                .map_or(0, |u| u.agents.iter().map(|a| a.policy_rows as usize).sum())
+        });
         finish(timer, rows, result)
     }
 

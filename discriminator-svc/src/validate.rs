@@ -4,7 +4,9 @@
 use crate::error::ServiceError;
 use crate::model::AgentLayout;
 use pegmarl_core::config::MAX_ETA;
-use pegmarl_proto::discriminator::v1::{ShapedRewardRequest, TransitionBatch, UpdateRequest};
+use pegmarl_proto::discriminator::v1::{
+    ShapedRewardRequest, TransitionBatch, UpdateAndShapeRequest, UpdateRequest,
+};
 
 /// Per-request limits from the service config.
 #[derive(Debug, Clone, Copy)]
@@ -173,38 +175,7 @@ pub fn check_shaped_request(
     };
     let checked = check_batch(batch, "batch", layouts, limits, needs_next)?;
     let has_env_rewards = !req.env_rewards.is_empty();
-    if (has_env_rewards || needs_env_reward) && req.env_rewards.len() != checked.rows {
-        return Err(ServiceError::invalid(
-            "env_rewards",
-            None,
-            format!(
-                "{} values, expected one per row ({} rows)",
-                req.env_rewards.len(),
-                checked.rows
-            ),
-        ));
-    }
-    if let Some(row) = first_non_finite(&req.env_rewards) {
-        return Err(ServiceError::invalid(
-            "env_rewards",
-            Some(row),
-            format!("value {} is not finite", req.env_rewards[row]),
-        ));
-    }
-    if let Some(row) = req
-        .env_rewards
-        .iter()
-        .position(|r| r.abs() > MAX_ABS_ENV_REWARD)
-    {
-        return Err(ServiceError::invalid(
-            "env_rewards",
-            Some(row),
-            format!(
-                "value {} is outside [-{MAX_ABS_ENV_REWARD:e}, {MAX_ABS_ENV_REWARD:e}]",
-                req.env_rewards[row]
-            ),
-        ));
-    }
+    check_env_rewards(&req.env_rewards, checked.rows, needs_env_reward)?;
     if let Some(eta) = req.eta
         && !(eta.is_finite() && (0.0..=MAX_ETA).contains(&eta))
     {
@@ -221,6 +192,43 @@ pub fn check_shaped_request(
     })
 }
 
+/// Checks a request's `env_rewards`: one per row (may be empty unless `needed`), each finite
+/// and within [`MAX_ABS_ENV_REWARD`].
+fn check_env_rewards(env_rewards: &[f32], rows: usize, needed: bool) -> Result<(), ServiceError> {
+    if (!env_rewards.is_empty() || needed) && env_rewards.len() != rows {
+        return Err(ServiceError::invalid(
+            "env_rewards",
+            None,
+            format!(
+                "{} values, expected one per row ({} rows)",
+                env_rewards.len(),
+                rows
+            ),
+        ));
+    }
+    if let Some(row) = first_non_finite(env_rewards) {
+        return Err(ServiceError::invalid(
+            "env_rewards",
+            Some(row),
+            format!("value {} is not finite", env_rewards[row]),
+        ));
+    }
+    if let Some(row) = env_rewards
+        .iter()
+        .position(|r| r.abs() > MAX_ABS_ENV_REWARD)
+    {
+        return Err(ServiceError::invalid(
+            "env_rewards",
+            Some(row),
+            format!(
+                "value {} is outside [-{MAX_ABS_ENV_REWARD:e}, {MAX_ABS_ENV_REWARD:e}]",
+                env_rewards[row]
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Checks an `Update` request: at least one batch, each valid with next states, each agent at
 /// most once.
 pub fn check_update_request(
@@ -228,7 +236,17 @@ pub fn check_update_request(
     layouts: &[AgentLayout],
     limits: Limits,
 ) -> Result<Vec<CheckedBatch>, ServiceError> {
-    if req.batches.is_empty() {
+    check_update_batches(&req.batches, layouts, limits)
+}
+
+/// The batches of an `Update` or `UpdateAndShape`: at least one, each valid with next states,
+/// each agent at most once.
+fn check_update_batches(
+    batches: &[TransitionBatch],
+    layouts: &[AgentLayout],
+    limits: Limits,
+) -> Result<Vec<CheckedBatch>, ServiceError> {
+    if batches.is_empty() {
         return Err(ServiceError::invalid(
             "batches",
             None,
@@ -236,8 +254,8 @@ pub fn check_update_request(
         ));
     }
     let mut seen = vec![false; layouts.len()];
-    let mut checked = Vec::with_capacity(req.batches.len());
-    for (i, batch) in req.batches.iter().enumerate() {
+    let mut checked = Vec::with_capacity(batches.len());
+    for (i, batch) in batches.iter().enumerate() {
         let c = check_batch(batch, &format!("batches[{i}]"), layouts, limits, true)?;
         if std::mem::replace(&mut seen[c.agent], true) {
             return Err(ServiceError::invalid(
@@ -248,6 +266,30 @@ pub fn check_update_request(
         }
         checked.push(c);
     }
+    Ok(checked)
+}
+
+/// Checks an `UpdateAndShape` request: its batches as an `Update`'s, every batch with the rows
+/// of the first, and one team reward per row (required unless `needs_env_reward` is false).
+pub fn check_update_and_shape_request(
+    req: &UpdateAndShapeRequest,
+    layouts: &[AgentLayout],
+    limits: Limits,
+    needs_env_reward: bool,
+) -> Result<Vec<CheckedBatch>, ServiceError> {
+    let checked = check_update_batches(&req.batches, layouts, limits)?;
+    let rows = checked[0].rows;
+    if let Some((i, c)) = checked.iter().enumerate().find(|(_, c)| c.rows != rows) {
+        return Err(ServiceError::invalid(
+            format!("batches[{i}].actions"),
+            None,
+            format!(
+                "{} rows, expected the {rows} rows of batches[0]: the team reward is shared",
+                c.rows
+            ),
+        ));
+    }
+    check_env_rewards(&req.env_rewards, rows, needs_env_reward)?;
     Ok(checked)
 }
 

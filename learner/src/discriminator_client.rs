@@ -1,7 +1,8 @@
-//! The learner's side of the discriminator service: one `Update` with every agent's policy
-//! rows, then `ShapedReward` per agent, turning an iteration's rollouts into the rewards PPO
-//! trains on. No RPC per step: an iteration makes `1 + N` calls (more only when a batch exceeds
-//! the service's row limit).
+//! The learner's side of the discriminator service: one `UpdateAndShape` with every agent's
+//! policy rows turns an iteration's rollouts into the rewards PPO trains on. No RPC per step: an
+//! iteration makes one call (`Update` requests and `ShapedReward` per agent only when a batch
+//! exceeds the service's row limit; `ShapedReward` and a separate `Update` with
+//! `discriminator.shaping_lag = 1`, see [`crate::shaping`]).
 
 use crate::mappo::TrainRewards;
 use pegmarl_core::config::{MAX_MESSAGE_LIMIT, ServiceConfig, StateViewSetting};
@@ -80,6 +81,19 @@ pub struct DiscriminatorStats {
     pub d_transition_below_half: Vec<f64>,
     /// Model version the rewards came from.
     pub model_version: u64,
+}
+
+impl DiscriminatorStats {
+    /// Takes the losses and accuracies of `update` (an `Update` reported apart from the
+    /// shaping, with `discriminator.shaping_lag = 1`).
+    pub fn take_update_figures(&mut self, update: &DiscriminatorStats) {
+        self.behavior_loss = update.behavior_loss;
+        self.transition_loss = update.transition_loss;
+        self.behavior_acc_policy = update.behavior_acc_policy;
+        self.behavior_acc_expert = update.behavior_acc_expert;
+        self.transition_acc_policy = update.transition_acc_policy;
+        self.transition_acc_expert = update.transition_acc_expert;
+    }
 }
 
 /// A connected client that has checked the service against the run.
@@ -249,7 +263,9 @@ impl DiscriminatorClient {
     }
 
     /// Trains the discriminators on the rollouts' policy rows, then returns the shaped reward of
-    /// every row for every agent (in [`TrainRewards`] layout) and the iteration's statistics.
+    /// every row for every agent (in [`TrainRewards`] layout) and the iteration's statistics:
+    /// Algorithm 1's discriminator steps, in one `UpdateAndShape` round trip (or, when the rows
+    /// exceed the service's row limit, `Update` requests then `ShapedReward` per agent).
     ///
     /// An unreachable service is asked again, with pauses from 20 ms growing to 0.5 s, for up
     /// to the reconnect timeout ([`Self::with_reconnect`]); the whole exchange is repeated, so
@@ -262,10 +278,67 @@ impl DiscriminatorClient {
         &mut self,
         rollouts: &[&Rollout],
     ) -> Result<(TrainRewards, DiscriminatorStats), ShapingError> {
+        let rows = self.rows_of(rollouts);
+        match self.retrying(Exchange::UpdateAndShape, &rows).await? {
+            Answer::Shaped(shaped) => Ok(shaped.into_rewards(rollouts)),
+            Answer::Updated(_) => unreachable!("UpdateAndShape answers shaped rows"),
+        }
+    }
+
+    /// The shaped rewards of the rollouts' rows with the discriminators as they are (no update):
+    /// `discriminator.shaping_lag = 1`, whose update runs meanwhile ([`Self::update`]).
+    /// Retried like [`Self::update_and_shape`].
+    pub async fn shape(
+        &mut self,
+        rollouts: &[&Rollout],
+    ) -> Result<(TrainRewards, DiscriminatorStats), ShapingError> {
+        let rows = self.rows_of(rollouts);
+        match self.retrying(Exchange::Shape, &rows).await? {
+            Answer::Shaped(shaped) => Ok(shaped.into_rewards(rollouts)),
+            Answer::Updated(_) => unreachable!("ShapedReward answers shaped rows"),
+        }
+    }
+
+    /// Trains the discriminators on `rows` (from [`Self::rows_of`]) and returns the losses and
+    /// accuracies. Retried like [`Self::update_and_shape`].
+    pub async fn update(
+        &mut self,
+        rows: &IterationRows,
+    ) -> Result<DiscriminatorStats, ShapingError> {
+        match self.retrying(Exchange::Update, rows).await? {
+            Answer::Updated(stats) => Ok(stats),
+            Answer::Shaped(_) => unreachable!("Update answers figures only"),
+        }
+    }
+
+    /// Every agent's batch of the rollouts' rows (in the agent's state view) and the team
+    /// reward: what the calls of one iteration send.
+    pub fn rows_of(&self, rollouts: &[&Rollout]) -> IterationRows {
+        let n = rollouts.first().map_or(0, |r| r.num_agents);
+        IterationRows {
+            batches: (0..n)
+                .map(|a| agent_batch(rollouts, a, self.views[a]))
+                .collect(),
+            // The team reward is every agent's environment reward.
+            team: rollouts
+                .iter()
+                .flat_map(|r| r.rewards.iter().copied())
+                .collect(),
+        }
+    }
+
+    /// Runs `exchange` on `rows` until it succeeds or fails for good: a transient failure (the
+    /// service unreachable or killed mid-call) is repeated after a pause, and the service is
+    /// checked again before each repeat, for up to the reconnect timeout.
+    async fn retrying(
+        &mut self,
+        exchange: Exchange,
+        rows: &IterationRows,
+    ) -> Result<Answer, ShapingError> {
         let deadline = Instant::now() + self.reconnect.timeout;
         let mut pause = RETRY_PAUSE_MIN;
         loop {
-            let error = match self.try_update_and_shape(rollouts).await {
+            let error = match self.exchange_once(exchange, rows).await {
                 Err(ShapingError::Rpc { rpc, status }) if is_transient(&status) => {
                     ShapingError::Rpc { rpc, status }
                 }
@@ -312,37 +385,76 @@ impl DiscriminatorClient {
             })
     }
 
+    /// One attempt at `exchange`.
+    async fn exchange_once(
+        &mut self,
+        exchange: Exchange,
+        rows: &IterationRows,
+    ) -> Result<Answer, ShapingError> {
+        match exchange {
+            Exchange::UpdateAndShape => self.try_update_and_shape(rows).await.map(Answer::Shaped),
+            Exchange::Shape => {
+                let mut shaped = Shaped::default();
+                self.call_shape(rows, &mut shaped).await?;
+                Ok(Answer::Shaped(shaped))
+            }
+            Exchange::Update => {
+                let mut stats = DiscriminatorStats::default();
+                self.call_update(&rows.batches, &mut stats).await?;
+                Ok(Answer::Updated(stats))
+            }
+        }
+    }
+
     /// Algorithm 1's discriminator steps for one iteration: Update both discriminators of
     /// every agent with this iteration's rows, then score the same rows with the updated ones.
-    async fn try_update_and_shape(
-        &mut self,
-        rollouts: &[&Rollout],
-    ) -> Result<(TrainRewards, DiscriminatorStats), ShapingError> {
-        let n = rollouts.first().map_or(0, |r| r.num_agents);
-        let batches: Vec<pb::TransitionBatch> = (0..n)
-            .map(|a| agent_batch(rollouts, a, self.views[a]))
-            .collect();
-        let mut stats = DiscriminatorStats::default();
-        self.update(&batches, &mut stats).await?;
-        // The team reward is every agent's environment reward.
-        let team: Vec<f32> = rollouts
-            .iter()
-            .flat_map(|r| r.rewards.iter().copied())
-            .collect();
-        let shaped = self.shape(&batches, &team, &mut stats).await?;
-        Ok((per_rollout(&shaped, rollouts), stats))
+    async fn try_update_and_shape(&mut self, rows: &IterationRows) -> Result<Shaped, ShapingError> {
+        let total_rows = rows.team.len();
+        let mut shaped = Shaped::default();
+        if total_rows > self.max_rows {
+            self.call_update(&rows.batches, &mut shaped.stats).await?;
+            self.call_shape(rows, &mut shaped).await?;
+            return Ok(shaped);
+        }
+        let request = pb::UpdateAndShapeRequest {
+            batches: rows.batches.clone(),
+            env_rewards: rows.team.clone(),
+        };
+        let response = self
+            .client
+            .update_and_shape(self.request(request))
+            .await
+            .map_err(|status| ShapingError::Rpc {
+                rpc: "UpdateAndShape",
+                status: Box::new(status),
+            })?
+            .into_inner();
+        let update = response.update.unwrap_or_default();
+        UpdateSums::default().add(&update).write(&mut shaped.stats);
+        if response.shaped.len() != rows.batches.len() {
+            return Err(ShapingError::ShortResponse {
+                rpc: "UpdateAndShape",
+                expected: rows.batches.len(),
+                got: response.shaped.len(),
+            });
+        }
+        shaped.start(rows.batches.len(), total_rows);
+        for (agent, r) in response.shaped.iter().enumerate() {
+            shaped.add(agent, r, total_rows, "UpdateAndShape")?;
+        }
+        shaped.finish(total_rows);
+        Ok(shaped)
     }
 
     /// Update, in as many requests as the row limit needs (each one a training step); the
     /// losses and accuracies in `stats` are the means over requests and agents.
-    async fn update(
+    async fn call_update(
         &mut self,
         batches: &[pb::TransitionBatch],
         stats: &mut DiscriminatorStats,
     ) -> Result<(), ShapingError> {
         let total_rows = batches.first().map_or(0, |b| b.actions.len());
-        let mut sums = [0.0f64; 6];
-        let mut updates = 0usize;
+        let mut sums = UpdateSums::default();
         for start in (0..total_rows).step_by(self.max_rows) {
             let end = (start + self.max_rows).min(total_rows);
             let request = pb::UpdateRequest {
@@ -357,53 +469,27 @@ impl DiscriminatorClient {
                     status: Box::new(status),
                 })?
                 .into_inner();
-            for a in &response.agents {
-                for (sum, v) in sums.iter_mut().zip([
-                    a.behavior_loss,
-                    a.transition_loss,
-                    a.behavior_accuracy_policy,
-                    a.behavior_accuracy_expert,
-                    a.transition_accuracy_policy,
-                    a.transition_accuracy_expert,
-                ]) {
-                    *sum += f64::from(v);
-                }
-                updates += 1;
-            }
+            sums.add(&response);
         }
-        let per = updates.max(1) as f64;
-        [
-            stats.behavior_loss,
-            stats.transition_loss,
-            stats.behavior_acc_policy,
-            stats.behavior_acc_expert,
-            stats.transition_acc_policy,
-            stats.transition_acc_expert,
-        ] = sums.map(|s| s / per);
+        sums.write(stats);
         Ok(())
     }
 
     /// ShapedReward of every agent's rows (in requests of at most the row limit) with the team
-    /// reward as the environment reward; returns the shaped rewards per agent and records the
-    /// mean discriminator outputs in `stats`.
-    async fn shape(
+    /// reward as the environment reward, into `shaped`.
+    async fn call_shape(
         &mut self,
-        batches: &[pb::TransitionBatch],
-        team: &[f32],
-        stats: &mut DiscriminatorStats,
-    ) -> Result<Vec<Vec<f32>>, ShapingError> {
-        let total_rows = team.len();
-        let mut shaped: Vec<Vec<f32>> = batches
-            .iter()
-            .map(|_| Vec::with_capacity(total_rows))
-            .collect();
-        let mut outputs = DiscriminatorOutputs::new(batches.len());
-        for (agent, batch) in batches.iter().enumerate() {
+        rows: &IterationRows,
+        shaped: &mut Shaped,
+    ) -> Result<(), ShapingError> {
+        let total_rows = rows.team.len();
+        shaped.start(rows.batches.len(), total_rows);
+        for (agent, batch) in rows.batches.iter().enumerate() {
             for start in (0..total_rows).step_by(self.max_rows) {
                 let end = (start + self.max_rows).min(total_rows);
                 let request = pb::ShapedRewardRequest {
                     batch: Some(slice_batch(batch, start, end)),
-                    env_rewards: team[start..end].to_vec(),
+                    env_rewards: rows.team[start..end].to_vec(),
                     eta: None,
                 };
                 let response = self
@@ -415,20 +501,126 @@ impl DiscriminatorClient {
                         status: Box::new(status),
                     })?
                     .into_inner();
-                if response.shaped_rewards.len() != end - start {
-                    return Err(ShapingError::ShortResponse {
-                        rpc: "ShapedReward",
-                        expected: end - start,
-                        got: response.shaped_rewards.len(),
-                    });
-                }
-                shaped[agent].extend_from_slice(&response.shaped_rewards);
-                outputs.add(agent, &response);
-                stats.model_version = response.model_version;
+                shaped.add(agent, &response, end - start, "ShapedReward")?;
             }
         }
-        outputs.write(total_rows, stats);
-        Ok(shaped)
+        shaped.finish(total_rows);
+        Ok(())
+    }
+}
+
+/// What a call of one iteration does with its rows.
+#[derive(Debug, Clone, Copy)]
+enum Exchange {
+    /// Update, then shape with the updated discriminators.
+    UpdateAndShape,
+    /// Shape with the discriminators as they are.
+    Shape,
+    /// Update only.
+    Update,
+}
+
+/// What an [`Exchange`] answered.
+#[derive(Debug)]
+enum Answer {
+    Shaped(Shaped),
+    Updated(DiscriminatorStats),
+}
+
+/// One iteration's rows as the service takes them.
+#[derive(Debug, Clone, Default)]
+pub struct IterationRows {
+    /// Per agent, its `(s, a, s')` rows of every rollout, in rollout order.
+    pub batches: Vec<pb::TransitionBatch>,
+    /// The team reward of every row.
+    pub team: Vec<f32>,
+}
+
+/// Sums of the losses and accuracies of `Update` responses.
+#[derive(Debug, Default)]
+struct UpdateSums {
+    sums: [f64; 6],
+    updates: usize,
+}
+
+impl UpdateSums {
+    fn add(&mut self, response: &pb::UpdateResponse) -> &mut Self {
+        for a in &response.agents {
+            for (sum, v) in self.sums.iter_mut().zip([
+                a.behavior_loss,
+                a.transition_loss,
+                a.behavior_accuracy_policy,
+                a.behavior_accuracy_expert,
+                a.transition_accuracy_policy,
+                a.transition_accuracy_expert,
+            ]) {
+                *sum += f64::from(v);
+            }
+            self.updates += 1;
+        }
+        self
+    }
+
+    /// The means over requests and agents, into `stats`.
+    fn write(&self, stats: &mut DiscriminatorStats) {
+        let per = self.updates.max(1) as f64;
+        [
+            stats.behavior_loss,
+            stats.transition_loss,
+            stats.behavior_acc_policy,
+            stats.behavior_acc_expert,
+            stats.transition_acc_policy,
+            stats.transition_acc_expert,
+        ] = self.sums.map(|s| s / per);
+    }
+}
+
+/// The shaped rewards of one iteration, per agent over all rollouts' rows, and its statistics.
+#[derive(Debug, Default)]
+struct Shaped {
+    per_agent: Vec<Vec<f32>>,
+    outputs: Option<DiscriminatorOutputs>,
+    stats: DiscriminatorStats,
+}
+
+impl Shaped {
+    fn start(&mut self, agents: usize, rows: usize) {
+        self.per_agent = (0..agents).map(|_| Vec::with_capacity(rows)).collect();
+        self.outputs = Some(DiscriminatorOutputs::new(agents));
+    }
+
+    /// Appends one response of `expected` rows for `agent`.
+    fn add(
+        &mut self,
+        agent: usize,
+        response: &pb::ShapedRewardResponse,
+        expected: usize,
+        rpc: &'static str,
+    ) -> Result<(), ShapingError> {
+        if response.shaped_rewards.len() != expected {
+            return Err(ShapingError::ShortResponse {
+                rpc,
+                expected,
+                got: response.shaped_rewards.len(),
+            });
+        }
+        self.per_agent[agent].extend_from_slice(&response.shaped_rewards);
+        if let Some(outputs) = &mut self.outputs {
+            outputs.add(agent, response);
+        }
+        self.stats.model_version = response.model_version;
+        Ok(())
+    }
+
+    /// Records the mean discriminator outputs over `rows` rows per agent.
+    fn finish(&mut self, rows: usize) {
+        if let Some(outputs) = &self.outputs {
+            outputs.write(rows, &mut self.stats);
+        }
+    }
+
+    fn into_rewards(self, rollouts: &[&Rollout]) -> (TrainRewards, DiscriminatorStats) {
+        (per_rollout(&self.per_agent, rollouts), self.stats)
     }
 }
 

@@ -12,8 +12,9 @@
 //!   [`presence`] deciding whom to wait for) → [`trainer`] (shaped rewards and MAPPO, metrics and
 //!   checkpoints, independent of where rollouts come from) → [`metrics`] (metrics.csv/jsonl) →
 //!   publish → [`report`] (what the learner did), with [`error`] for why it stopped;
-//! - [`discriminator_client`]: the gRPC client of the discriminator service (Update and
-//!   ShapedReward of an iteration); the shaping math lives in the service;
+//! - [`shaping`]: the discriminator phase of an iteration (Algorithm 1's update-then-shape, or
+//!   the lagged variant) over [`discriminator_client`], the gRPC client of the service; the
+//!   shaping math lives in the service;
 //! - [`mappo`] (all agents, an iteration) and [`ppo`] (GAE, losses, the per-agent update);
 //! - [`in_process`]: rollout workers inside the learner's own process (tests, `pegmarl
 //!   demos`), not the separate actor processes;
@@ -40,6 +41,7 @@ pub mod report;
 pub mod run;
 pub mod run_dir;
 pub mod run_lock;
+pub mod shaping;
 pub mod suboptimal;
 pub mod tensorboard;
 pub mod trainer;

@@ -6,10 +6,12 @@ use crate::ppo::gae::{CriticValues, GaeInput, GaeParams, RolloutShape, gae, next
 use crate::ppo::update::{AgentNets, AgentRollout, UpdateStats, UpdateWorkspace, ppo_update};
 use pegmarl_core::config::{PpoConfig, TimeLimit};
 use pegmarl_core::env::ScenarioSpec;
+use pegmarl_core::parallel::{for_each_mut, threads_for};
 use pegmarl_core::policy::write_weights;
 use pegmarl_core::rollout::Rollout;
 use pegmarl_nn::{MlpSpec, MlpWorkspace};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// The reward PPO trains on, for every rollout of the iteration: `N · T · E` values per rollout,
 /// agent-major (agent `a`'s rows at `a · T·E ..`), rows time-major like the rollout.
@@ -124,6 +126,13 @@ pub struct Mappo {
     config: PpoConfig,
     obs_dim: usize,
     global_dim: usize,
+    /// One set of buffers per agent, so that the agents' updates can run side by side.
+    work: Vec<AgentWork>,
+}
+
+/// The buffers of one agent's update: its gathered rows, the critic's values and GAE.
+#[derive(Debug)]
+struct AgentWork {
     ws: UpdateWorkspace,
     critic_ws: MlpWorkspace,
     batch: AgentBatch,
@@ -155,16 +164,7 @@ impl Mappo {
             config: config.clone(),
             obs_dim: spec.obs_dim,
             global_dim: spec.global_state_dim,
-            ws: UpdateWorkspace::default(),
-            critic_ws: MlpWorkspace::new(),
-            batch: AgentBatch::default(),
-            values: Vec::new(),
-            next_values: Vec::new(),
-            terminal_values: Vec::new(),
-            bootstrap_values: Vec::new(),
-            done: Vec::new(),
-            advantages: Vec::new(),
-            returns: Vec::new(),
+            work: (0..spec.num_agents).map(|_| AgentWork::new()).collect(),
         }
     }
 
@@ -188,7 +188,10 @@ impl Mappo {
         write_weights(self.agents.iter().map(|a| &a.policy), out);
     }
 
-    /// One MAPPO iteration over `rollouts` with the rewards in `rewards`.
+    /// One MAPPO iteration over `rollouts` with the rewards in `rewards`: GAE and a PPO update
+    /// per agent, the agents side by side on up to `ppo.threads` threads. Each agent shuffles
+    /// its minibatches with a generator seeded from `rng` (one draw per agent, in agent order),
+    /// so the result does not depend on the number of threads.
     pub fn update(
         &mut self,
         rollouts: &[&Rollout],
@@ -200,14 +203,31 @@ impl Mappo {
             rewards.per_rollout.len(),
             "one reward vector per rollout"
         );
-        let params = GaeParams {
-            gamma: self.config.gamma as f32,
-            lambda: self.config.gae_lambda as f32,
+        let shapes = Shapes {
+            obs_dim: self.obs_dim,
+            global_dim: self.global_dim,
+            params: GaeParams {
+                gamma: self.config.gamma as f32,
+                lambda: self.config.gae_lambda as f32,
+            },
+            time_limit: self.config.time_limit,
         };
-        let mut stats = MappoStats::default();
-        for agent in 0..self.agents.len() {
-            self.gather_agent(agent, rollouts, rewards, params);
-            let b = &self.batch;
+        let config = &self.config;
+        let mut jobs: Vec<AgentJob<'_>> = self
+            .agents
+            .iter_mut()
+            .zip(&mut self.work)
+            .map(|(nets, work)| AgentJob {
+                nets,
+                work,
+                seed: rng.random(),
+                stats: UpdateStats::default(),
+            })
+            .collect();
+        let threads = threads_for(config.threads, jobs.len());
+        for_each_mut(&mut jobs, threads, |agent, job| {
+            job.work.gather(job.nets, agent, rollouts, rewards, shapes);
+            let b = &job.work.batch;
             let rollout = AgentRollout {
                 obs: &b.obs,
                 global_states: &b.global,
@@ -217,22 +237,53 @@ impl Mappo {
                 advantages: &b.advantages,
                 returns: &b.returns,
             };
-            stats.per_agent.push(ppo_update(
-                &mut self.agents[agent],
-                rollout,
-                &self.config,
-                rng,
-                &mut self.ws,
-            ));
+            let mut agent_rng = Xoshiro256PlusPlus::seed_from_u64(job.seed);
+            job.stats = ppo_update(job.nets, rollout, config, &mut agent_rng, &mut job.work.ws);
+        });
+        MappoStats {
+            per_agent: jobs.into_iter().map(|j| j.stats).collect(),
         }
-        stats
+    }
+}
+
+/// One agent's update in flight: its networks, its buffers and its generator's seed.
+struct AgentJob<'a> {
+    nets: &'a mut AgentNets,
+    work: &'a mut AgentWork,
+    seed: u64,
+    stats: UpdateStats,
+}
+
+/// What gathering an agent's rows needs to know of the run.
+#[derive(Debug, Clone, Copy)]
+struct Shapes {
+    obs_dim: usize,
+    global_dim: usize,
+    params: GaeParams,
+    time_limit: TimeLimit,
+}
+
+impl AgentWork {
+    fn new() -> Self {
+        AgentWork {
+            ws: UpdateWorkspace::default(),
+            critic_ws: MlpWorkspace::new(),
+            batch: AgentBatch::default(),
+            values: Vec::new(),
+            next_values: Vec::new(),
+            terminal_values: Vec::new(),
+            bootstrap_values: Vec::new(),
+            done: Vec::new(),
+            advantages: Vec::new(),
+            returns: Vec::new(),
+        }
     }
 
     /// The critic's values of every state `rollout` visited, of the states where episodes
     /// ended and of the states after the last step, into `self.values`, `self.terminal_values`
     /// and `self.bootstrap_values`.
-    fn critic_values(&mut self, agent: usize, rollout: &Rollout) {
-        let critic = &self.agents[agent].critic;
+    fn critic_values(&mut self, nets: &AgentNets, rollout: &Rollout) {
+        let critic = &nets.critic;
         let rows = rollout.rows();
         self.values.clear();
         self.values.extend_from_slice(critic.forward(
@@ -255,14 +306,15 @@ impl Mappo {
     }
 
     /// Fills `self.batch` with `agent`'s rows of every rollout, with GAE advantages.
-    fn gather_agent(
+    fn gather(
         &mut self,
+        nets: &AgentNets,
         agent: usize,
         rollouts: &[&Rollout],
         rewards: &TrainRewards,
-        params: GaeParams,
+        shapes: Shapes,
     ) {
-        let (o, g) = (self.obs_dim, self.global_dim);
+        let (o, g) = (shapes.obs_dim, shapes.global_dim);
         self.batch.clear();
         for (r, rollout) in rollouts.iter().enumerate() {
             let (rows, e_count) = (rollout.rows(), rollout.num_envs);
@@ -276,7 +328,7 @@ impl Mappo {
                 num_envs: e_count,
             };
 
-            self.critic_values(agent, rollout);
+            self.critic_values(nets, rollout);
             self.done.clear();
             self.done.extend((0..rows).map(|i| rollout.done(i)));
             next_values(
@@ -292,13 +344,13 @@ impl Mappo {
             self.advantages.resize(rows, 0.0);
             self.returns.resize(rows, 0.0);
             // With `time_limit = terminal` every episode end stops the bootstrap.
-            let terminated = match self.config.time_limit {
+            let terminated = match shapes.time_limit {
                 TimeLimit::Bootstrap => &rollout.terminated[..],
                 TimeLimit::Terminal => &self.done[..],
             };
             gae(
                 shape,
-                params,
+                shapes.params,
                 GaeInput {
                     rewards: agent_rewards,
                     values: &self.values,
@@ -397,16 +449,81 @@ mod tests {
                 ..PpoConfig::default()
             };
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
-            let mut mappo = Mappo::new(&spec, &config, &mut rng);
-            mappo.gather_agent(0, &[&rollout], &rewards, params);
-            let cut_value = mappo.terminal_values[0];
-            (mappo.batch.returns[0], cut_value)
+            let mappo = Mappo::new(&spec, &config, &mut rng);
+            let shapes = Shapes {
+                obs_dim: spec.obs_dim,
+                global_dim: spec.global_state_dim,
+                params,
+                time_limit,
+            };
+            let mut work = AgentWork::new();
+            work.gather(&mappo.agents[0], 0, &[&rollout], &rewards, shapes);
+            let cut_value = work.terminal_values[0];
+            (work.batch.returns[0], cut_value)
         };
         let (bootstrapped, cut_value) = target_of_first_row(TimeLimit::Bootstrap);
         assert!(cut_value.abs() > 1e-4, "V(s_T) = {cut_value}");
         assert!((bootstrapped - (0.5 + 0.9 * cut_value)).abs() < 1e-6);
         let (terminal, _) = target_of_first_row(TimeLimit::Terminal);
         assert_eq!(terminal, 0.5);
+    }
+
+    /// The agents' updates side by side give the networks of the agents one after the other,
+    /// bit for bit (each agent's generator is seeded from the trainer's, in agent order).
+    #[test]
+    fn parallel_updates_equal_serial_ones_bit_for_bit() {
+        let spec = scenario_spec("lava-4").unwrap();
+        let mut worker = RolloutWorker::new("lava-4", 8, 5).unwrap();
+        let mut rollouts = Vec::new();
+        let mut policy_rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let config = PpoConfig {
+            lr: 1e-3,
+            buffer_steps: 512,
+            ..PpoConfig::default()
+        };
+        let seed_mappo = Mappo::new(&spec, &config, &mut policy_rng);
+        let mut weights = Vec::new();
+        seed_mappo.write_policy_weights(&mut weights);
+        let mut policies =
+            PolicySet::from_weights(&seed_mappo.policy_spec(), spec.num_agents, &weights).unwrap();
+        for _ in 0..2 {
+            let mut rollout = Rollout::new(&spec, 8, 32);
+            worker
+                .collect(&mut policies, ActionSelection::Sample, &mut rollout)
+                .unwrap();
+            rollouts.push(rollout);
+        }
+        let refs: Vec<&Rollout> = rollouts.iter().collect();
+        let rewards = TrainRewards::team(&refs);
+        let run = |threads: u32| {
+            let config = PpoConfig {
+                threads,
+                ..config.clone()
+            };
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+            let mut mappo = Mappo::new(&spec, &config, &mut rng);
+            let mut stats = Vec::new();
+            for _ in 0..2 {
+                stats.push(mappo.update(&refs, &rewards, &mut rng));
+            }
+            let params: Vec<u32> = mappo
+                .agents()
+                .iter()
+                .flat_map(|a| a.policy.params().iter().chain(a.critic.params()))
+                .map(|v| v.to_bits())
+                .collect();
+            (params, stats, rng.random::<u64>())
+        };
+        let serial = run(1);
+        for threads in [2, 3, 4] {
+            let parallel = run(threads);
+            assert!(
+                parallel.0 == serial.0,
+                "weights differ with {threads} threads"
+            );
+            assert_eq!(parallel.1, serial.1, "statistics with {threads} threads");
+            assert_eq!(parallel.2, serial.2, "the trainer's generator moved alike");
+        }
     }
 
     #[test]

@@ -191,7 +191,7 @@ mod tests {
         };
         let band = ReturnBand::new(9.28, &c.suboptimal);
         let dir = tempfile::tempdir().unwrap();
-        let found = earliest_checkpoint_in_band("door-easy:agent1", &c, 1, band, Some(dir.path()))
+        let found = earliest_checkpoint_in_band("door-easy:agent1", &c, 2, band, Some(dir.path()))
             .await
             .unwrap();
         let r = &found.report;

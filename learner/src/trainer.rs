@@ -5,9 +5,10 @@
 //! it rollouts collected in-process — the training code is the same.
 
 use crate::discriminator_client::{DiscriminatorClient, ShapingError};
-use crate::mappo::{Mappo, TrainRewards};
+use crate::mappo::Mappo;
 use crate::metrics::IterationMetrics;
 use crate::ppo::update::UpdateStats;
+use crate::shaping::Shaper;
 use pegmarl_core::checkpoint::{Checkpoint, CheckpointError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::{EnvError, ScenarioSpec, scenario_spec_with};
@@ -88,7 +89,7 @@ pub struct Trainer {
     config: RunConfig,
     spec: ScenarioSpec,
     mappo: Mappo,
-    discriminator: Option<DiscriminatorClient>,
+    shaper: Shaper,
     rng: Xoshiro256PlusPlus,
     iteration: u64,
     env_steps: u64,
@@ -115,11 +116,12 @@ impl Trainer {
         let mappo = Mappo::new(&spec, &config.ppo, &mut rng);
         let mut weights = Vec::new();
         mappo.write_policy_weights(&mut weights);
+        let shaper = Shaper::new(discriminator, config.mode, config.discriminator.shaping_lag);
         Ok(Trainer {
             config,
             spec,
             mappo,
-            discriminator,
+            shaper,
             rng,
             iteration: 0,
             env_steps: 0,
@@ -144,9 +146,7 @@ impl Trainer {
     /// Discriminator-service calls repeated because the service was unreachable (0 without
     /// a service).
     pub fn discriminator_retries(&self) -> u64 {
-        self.discriminator
-            .as_ref()
-            .map_or(0, DiscriminatorClient::retries)
+        self.shaper.retries()
     }
 
     /// The MAPPO networks.
@@ -186,16 +186,7 @@ impl Trainer {
         let steps: u64 = rollouts.iter().map(|r| r.rows() as u64).sum();
 
         let disc_start = Instant::now();
-        let (rewards, disc) = match (
-            &mut self.discriminator,
-            self.config.mode.uses_discriminator(),
-        ) {
-            (Some(client), true) => {
-                let (rewards, stats) = client.update_and_shape(rollouts).await?;
-                (rewards, Some(stats))
-            }
-            _ => (TrainRewards::team(rollouts), None),
-        };
+        let (rewards, disc) = self.shaper.rewards(rollouts).await?;
         let discriminator_s = disc_start.elapsed().as_secs_f64();
 
         let ppo_start = Instant::now();
@@ -302,8 +293,14 @@ impl Trainer {
         if !self.discriminator_checkpoints {
             return;
         }
-        let Some(client) = self.discriminator.as_mut() else {
-            return;
+        // The service checkpoints after it has trained on every iteration handed to it.
+        let client = match self.shaper.settled_client().await {
+            Ok(Some(client)) => client,
+            Ok(None) => return,
+            Err(e) => {
+                tracing::warn!(error = %e, "discriminator service update failed before its checkpoint");
+                return;
+            }
         };
         match client.checkpoint().await {
             Ok(model_version) => {

@@ -150,6 +150,48 @@ pub fn grad_log_prob(logits_row: &[f32], action: usize, out: &mut [f32]) {
     out[action] += 1.0;
 }
 
+/// What PPO's policy loss needs of one row, from one pass over its exponentials: returns
+/// `(ln p(action), H)` as [`log_prob`] and [`entropy`] compute them (the same operations, so the
+/// same values), and writes [`grad_log_prob`] into `grad_log_p` and [`grad_entropy`] into
+/// `grad_h` (within a few ulps of those functions: `p` is `e^{z-max} / Σ` instead of
+/// `e^{ln p}`). Five exponentials and one logarithm for five actions, where the four separate
+/// calls take twenty and three.
+///
+/// # Panics
+/// If `action` is out of range or an output has another length than the row.
+pub fn policy_row(
+    logits_row: &[f32],
+    action: usize,
+    grad_log_p: &mut [f32],
+    grad_h: &mut [f32],
+) -> (f32, f32) {
+    let k = logits_row.len();
+    assert!(action < k, "policy_row: action = {action} out of range");
+    assert!(
+        grad_log_p.len() == k && grad_h.len() == k,
+        "policy_row: output lengths"
+    );
+    let max = logits_row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    let mut weighted = 0.0;
+    for (e, &z) in grad_log_p.iter_mut().zip(logits_row) {
+        *e = (z - max).exp();
+        sum += *e;
+        weighted += *e * (z - max);
+    }
+    let ln_sum = sum.ln();
+    let h = ln_sum - weighted / sum;
+    let inv = 1.0 / sum;
+    for ((g, gh), &z) in grad_log_p.iter_mut().zip(grad_h.iter_mut()).zip(logits_row) {
+        let p = *g * inv;
+        let log_p = z - max - ln_sum;
+        *gh = -p * (log_p + h);
+        *g = -p;
+    }
+    grad_log_p[action] += 1.0;
+    (logits_row[action] - max - ln_sum, h)
+}
+
 /// `d H / d logits_j = -p_j (ln p_j + H)`, into `out`.
 ///
 /// From `H = -Σ p_i ln p_i` and `d p_i / d z_j = p_i (δ_ij - p_j)`.
@@ -275,6 +317,34 @@ mod tests {
     /// With actions 1 and 3 of five masked, log-probs, entropy and sampling are those of the
     /// softmax over actions {0, 2, 4} (hand values from python3, float64), and the gradients
     /// are 0 at the masked actions.
+    #[test]
+    fn one_pass_row_terms_agree_with_the_separate_functions() {
+        let rows: [&[f32]; 4] = [
+            &[0.3, -1.2, 2.0, 0.0, 0.7],
+            &[5.0, 5.0, 5.0, 5.0, 5.0],
+            &[40.0, -3.0, MASKED_LOGIT, 1.0, MASKED_LOGIT],
+            &[-0.01, 0.02],
+        ];
+        for z in rows {
+            for action in 0..z.len() {
+                if z[action] == MASKED_LOGIT {
+                    continue;
+                }
+                let (mut g, mut gh) = (vec![0.0; z.len()], vec![0.0; z.len()]);
+                let (lp, h) = policy_row(z, action, &mut g, &mut gh);
+                assert_eq!(lp.to_bits(), log_prob(z, action).to_bits(), "{z:?}");
+                assert_eq!(h.to_bits(), entropy(z).to_bits(), "{z:?}");
+                let (mut g_ref, mut gh_ref) = (vec![0.0; z.len()], vec![0.0; z.len()]);
+                grad_log_prob(z, action, &mut g_ref);
+                grad_entropy(z, &mut gh_ref);
+                for j in 0..z.len() {
+                    assert!((g[j] - g_ref[j]).abs() <= 1e-6, "{z:?} {j}");
+                    assert!((gh[j] - gh_ref[j]).abs() <= 1e-6, "{z:?} {j}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn masked_logits_give_the_distribution_over_available_actions() {
         let mut z = [1.0f32, 7.0, 2.0, -3.0, 0.5];

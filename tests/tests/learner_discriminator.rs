@@ -168,7 +168,7 @@ async fn an_unreachable_service_is_retried_until_the_timeout_or_a_stop() {
         .with_reconnect(Duration::from_millis(200), stop.clone());
     let err = retrying.update_and_shape(&[&r]).await.unwrap_err();
     assert!(
-        matches!(&err, ShapingError::Rpc { rpc: "Update", status } if status.code() == pegmarl_proto::tonic::Code::Unavailable),
+        matches!(&err, ShapingError::Rpc { rpc: "UpdateAndShape", status } if status.code() == pegmarl_proto::tonic::Code::Unavailable),
         "{err}"
     );
     assert!(retrying.retries() >= 2, "{}", retrying.retries());

@@ -27,15 +27,24 @@ pub enum ResumeMismatch {
     },
 }
 
+/// Settings a resumed run may change freely: how many threads do the same work.
+pub const RESUME_FREE: [&str; 2] = ["ppo.threads", "service.threads"];
+
 impl RunConfig {
     /// Whether `requested` may continue the run whose own config is `self`: the same in every
-    /// field but `total_env_steps` (and the dotted keys in `ignore`), with a budget no smaller.
+    /// field but `total_env_steps`, the thread counts (which never change a result:
+    /// [`RESUME_FREE`]) and the dotted keys in `ignore`, with a budget no smaller.
     pub fn resume_mismatch(
         &self,
         requested: &RunConfig,
         ignore: &[&str],
     ) -> Option<ResumeMismatch> {
-        let ignore: Vec<&str> = ignore.iter().copied().chain(["total_env_steps"]).collect();
+        let ignore: Vec<&str> = ignore
+            .iter()
+            .copied()
+            .chain(["total_env_steps"])
+            .chain(RESUME_FREE)
+            .collect();
         if let Some(d) = self.first_difference(requested, &ignore) {
             return Some(ResumeMismatch::Field(d));
         }
@@ -141,5 +150,13 @@ mod tests {
             Some(ResumeMismatch::Field(d)) if d.field == "seed"
         ));
         assert_eq!(own.resume_mismatch(&other, &["seed"]), None);
+        let mut threads = own.clone();
+        threads.ppo.threads = 1;
+        threads.service.threads = 3;
+        assert_eq!(
+            own.resume_mismatch(&threads, &[]),
+            None,
+            "threads change no result"
+        );
     }
 }

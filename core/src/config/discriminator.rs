@@ -101,6 +101,13 @@ pub struct DiscriminatorConfig {
     /// agent's full observation for joint sets), or `personal` / `observation` to insist on one
     /// (a set of the other view is then refused at start, naming both). Default `auto`.
     pub view: StateViewSetting,
+    /// Iterations between the discriminators that shape a batch and the batch. `0` is
+    /// Algorithm 1: iteration k's rows update D, then the updated D shapes them (one
+    /// `UpdateAndShape` round trip) before PPO. `1` shapes iteration k's rows with D as it was
+    /// after iteration k − 1 and runs iteration k's `Update` while PPO trains, so the two
+    /// overlap (faster on two cores; docs/RESULTS.md measures what it does to learning).
+    /// `0` or `1`. Default `0`.
+    pub shaping_lag: u32,
 }
 
 /// `discriminator.view`: the state view a run's discriminators take.
@@ -159,6 +166,7 @@ impl Default for DiscriminatorConfig {
             state_scale: 1.0,
             goal_hold_steps: 0,
             view: StateViewSetting::Auto,
+            shaping_lag: 0,
         }
     }
 }
@@ -221,6 +229,11 @@ impl DiscriminatorConfig {
         v.positive(self.init_hidden_gain, "discriminator.init_hidden_gain");
         v.positive(self.init_output_gain, "discriminator.init_output_gain");
         v.positive(self.state_scale, "discriminator.state_scale");
+        v.check(
+            self.shaping_lag <= 1,
+            "discriminator.shaping_lag",
+            "must be 0 or 1",
+        );
         v.check(
             self.goal_hold_steps <= 1000,
             "discriminator.goal_hold_steps",

@@ -61,6 +61,10 @@ pub struct PpoConfig {
     /// learner stops with the reason (the run is being fed data it cannot learn from).
     /// Default `5`.
     pub max_skipped_iterations: u32,
+    /// Threads the learner runs the agents' PPO updates (GAE, critic and policy steps) on; the
+    /// agents are independent, so the result is the same for any value. `0` = one per core
+    /// the process may use, capped at the number of agents. Default `0`.
+    pub threads: u32,
 }
 
 /// How PPO's returns treat an episode that ended at the time limit (truncated, not terminated).
@@ -125,6 +129,7 @@ impl Default for PpoConfig {
             time_limit: TimeLimit::Bootstrap,
             skip_grad_norm: 1e6,
             max_skipped_iterations: 5,
+            threads: 0,
         }
     }
 }

@@ -43,6 +43,11 @@ pub struct ServiceConfig {
     /// (restarting from its checkpoint on the same address) before it gives up; `0` fails on
     /// the first error. The iteration waits meanwhile. Default `60000`.
     pub reconnect_timeout_ms: u64,
+    /// Threads an `Update` (or `UpdateAndShape`) trains the agents' discriminators on; the
+    /// agents are independent (each has its own random stream), so the result is the same for
+    /// any value. `0` = one per core the service may use, capped at the number of agents.
+    /// Default `0`.
+    pub threads: u32,
 }
 
 impl Default for ServiceConfig {
@@ -59,6 +64,7 @@ impl Default for ServiceConfig {
             metrics_interval_s: 10,
             inline_rows: 1024,
             reconnect_timeout_ms: 60_000,
+            threads: 0,
         }
     }
 }

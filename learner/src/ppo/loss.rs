@@ -89,7 +89,8 @@ pub fn policy_loss(
         let grad = &mut grad_logits[i * k..(i + 1) * k];
         let action = usize::from(batch.actions[i]);
         let advantage = batch.advantages[i];
-        let log_prob = categorical::log_prob(z, action);
+        let grad_h = &mut scratch[..k];
+        let (log_prob, entropy) = categorical::policy_row(z, action, grad, grad_h);
         let log_ratio = log_prob - batch.old_log_probs[i];
         let ratio = log_ratio.exp();
         let unclipped = ratio * advantage;
@@ -101,16 +102,13 @@ pub fn policy_loss(
         }
         // Surrogate gradient: flows through ρ unless the clipped term is strictly smaller.
         if unclipped <= clipped_term {
-            categorical::grad_log_prob(z, action, grad);
             let scale = -advantage * ratio * inv_rows;
             grad.iter_mut().for_each(|g| *g *= scale);
         } else {
             grad.fill(0.0);
         }
         // Entropy bonus gradient.
-        entropy_sum += f64::from(categorical::entropy(z));
-        let grad_h = &mut scratch[..k];
-        categorical::grad_entropy(z, grad_h);
+        entropy_sum += f64::from(entropy);
         let scale = -params.entropy_coef * inv_rows;
         for (g, h) in grad.iter_mut().zip(grad_h.iter()) {
             *g += scale * h;
