@@ -57,6 +57,7 @@ pub async fn run_cli(args: ActorArgs, shutdown: impl Future<Output = ()>) -> any
                 "backpressure_waits": report.publisher.backpressure_waits,
                 "weights_received": report.weights.received,
                 "weights_rejected": report.weights.rejected,
+                "rss_peak_mib": pegmarl_core::process::own_peak_rss_mib(),
             })
         );
     }

@@ -68,3 +68,38 @@ pub fn unix_seconds() -> f64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())
 }
+
+/// Peak resident set size (`VmHWM`) of process `pid` in MiB, from `/proc/<pid>/status`; `None`
+/// where it cannot be read (not Linux, the process is gone).
+pub fn peak_rss_mib(pid: u32) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    vm_hwm_mib(&status)
+}
+
+/// This process's peak resident set size in MiB ([`peak_rss_mib`]).
+pub fn own_peak_rss_mib() -> Option<f64> {
+    peak_rss_mib(std::process::id())
+}
+
+/// The `VmHWM:` line of a `/proc/<pid>/status` text, in MiB.
+fn vm_hwm_mib(status: &str) -> Option<f64> {
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+#[cfg(test)]
+mod peak_rss_tests {
+    use super::*;
+
+    #[test]
+    fn the_peak_is_read_from_the_status_text_in_mib() {
+        let status = "Name:\tpegmarl\nVmPeak:\t  900000 kB\nVmHWM:\t   20480 kB\nVmRSS:\t 10 kB\n";
+        assert_eq!(vm_hwm_mib(status), Some(20.0));
+        assert_eq!(vm_hwm_mib("Name: x\n"), None);
+        if cfg!(target_os = "linux") {
+            let own = own_peak_rss_mib().expect("this process's status");
+            assert!(own > 1.0 && own < 100_000.0, "{own}");
+        }
+    }
+}

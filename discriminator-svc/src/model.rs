@@ -208,7 +208,8 @@ pub struct NetStats {
     pub gradient_penalty: f32,
     /// Fraction of policy rows with `D < 0.5`, after the update.
     pub accuracy_policy: f32,
-    /// Fraction of sampled demonstration rows with `D ≥ 0.5`, after the update.
+    /// Fraction of sampled demonstration rows (up to [`ACCURACY_DEMO_ROWS`]) with `D ≥ 0.5`,
+    /// after the update.
     pub accuracy_expert: f32,
     /// Mean `D` over the policy rows, after the update.
     pub d_policy_mean: f32,
@@ -233,6 +234,11 @@ struct Minibatch<'a> {
     demos: &'a Rows<'a>,
     demo_idx: &'a [usize],
 }
+
+/// Largest forward pass after an update, in rows: the network's buffers stay the size of a
+/// training minibatch (1,024 rows at the default `batch_size`) instead of growing to every
+/// policy row of the request (which took the lava-4 service from ~25 to ~55 MiB resident).
+pub const FORWARD_CHUNK_ROWS: usize = 1024;
 
 /// Training state of one network: parameters, optimiser and scratch buffers.
 #[derive(Debug)]
@@ -345,14 +351,17 @@ impl NetTrainer {
         )
     }
 
-    /// The logits of rows `idx` of `rows`, into `out`.
+    /// The logits of rows `idx` of `rows`, into `out`, in forward passes of at most
+    /// [`FORWARD_CHUNK_ROWS`] rows (each row's logit does not depend on the pass it is in).
     fn logits(&mut self, layout: &AgentLayout, rows: &Rows<'_>, idx: &[usize], out: &mut Vec<f32>) {
-        self.input.clear();
-        for &r in idx {
-            push_input(layout, rows, r, self.with_next, &mut self.input);
-        }
         out.clear();
-        out.extend_from_slice(self.net.forward(&self.input, idx.len(), &mut self.ws));
+        for chunk in idx.chunks(FORWARD_CHUNK_ROWS) {
+            self.input.clear();
+            for &r in chunk {
+                push_input(layout, rows, r, self.with_next, &mut self.input);
+            }
+            out.extend_from_slice(self.net.forward(&self.input, chunk.len(), &mut self.ws));
+        }
     }
 
     /// `D` of rows `idx` of `rows`, into `out`.
@@ -439,6 +448,12 @@ fn add_penalty_gradient(
     net.backward(&mut s.ws, &s.grad_out, grads, None);
     weight * (penalty / pairs as f64) as f32
 }
+
+/// Demonstration rows sampled (with replacement) for the expert accuracy reported after an
+/// update: a diagnostic, estimated to about ±1.6 % (one standard deviation at 50 %) from this
+/// many rows. Scoring as many rows as the update's policy rows (4,096 on lava-4) was about an
+/// eighth of the service's network work, and changed no reward.
+pub const ACCURACY_DEMO_ROWS: usize = 1024;
 
 /// Training state of one agent's two discriminators.
 #[derive(Debug)]
@@ -544,12 +559,13 @@ impl AgentTrainer {
             }
         }
         let mean = |s: f64| (s / f64::from(steps.max(1))) as f32;
-        // Accuracy after the update on all policy rows and as many sampled demonstration rows.
+        // Accuracy after the update on all policy rows (their logits are the shaping's too) and
+        // on up to ACCURACY_DEMO_ROWS sampled demonstration rows.
         self.policy_idx.clear();
         self.policy_idx.extend(0..n);
         self.demo_idx.clear();
         self.demo_idx
-            .extend((0..n).map(|_| rng.random_range(0..demos.len())));
+            .extend((0..n.min(ACCURACY_DEMO_ROWS)).map(|_| rng.random_range(0..demos.len())));
         let mut stats = UpdateStats {
             gradient_steps: steps,
             ..UpdateStats::default()

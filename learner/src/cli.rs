@@ -72,6 +72,7 @@ pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> a
     if args.report_json {
         let mut line = serde_json::to_value(&report).expect("the report serialises");
         line["report"] = "learner".into();
+        line["rss_peak_mib"] = pegmarl_core::process::own_peak_rss_mib().into();
         println!("{line}");
     }
     Ok(())

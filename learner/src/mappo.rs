@@ -119,6 +119,11 @@ impl AgentBatch {
     }
 }
 
+/// Largest forward pass of the critic outside the minibatch steps (values for GAE), in rows:
+/// every agent has buffers of its own, and at a whole iteration's rows (4,096) they made the
+/// lava-4 learner ~18 MiB larger.
+pub const FORWARD_CHUNK_ROWS: usize = 1024;
+
 /// All agents' networks and the buffers an iteration reuses.
 #[derive(Debug)]
 pub struct Mappo {
@@ -285,24 +290,22 @@ impl AgentWork {
     fn critic_values(&mut self, nets: &AgentNets, rollout: &Rollout) {
         let critic = &nets.critic;
         let rows = rollout.rows();
-        self.values.clear();
-        self.values.extend_from_slice(critic.forward(
-            &rollout.global_state,
-            rows,
-            &mut self.critic_ws,
-        ));
-        self.terminal_values.clear();
-        self.terminal_values.extend_from_slice(critic.forward(
-            &rollout.terminal_global_state,
-            rows,
-            &mut self.critic_ws,
-        ));
-        self.bootstrap_values.clear();
-        self.bootstrap_values.extend_from_slice(critic.forward(
-            &rollout.bootstrap_global_state,
-            rollout.num_envs,
-            &mut self.critic_ws,
-        ));
+        for (states, count, out) in [
+            (&rollout.global_state, rows, &mut self.values),
+            (
+                &rollout.terminal_global_state,
+                rows,
+                &mut self.terminal_values,
+            ),
+            (
+                &rollout.bootstrap_global_state,
+                rollout.num_envs,
+                &mut self.bootstrap_values,
+            ),
+        ] {
+            out.clear();
+            critic.forward_chunked(states, count, FORWARD_CHUNK_ROWS, &mut self.critic_ws, out);
+        }
     }
 
     /// Fills `self.batch` with `agent`'s rows of every rollout, with GAE advantages.

@@ -186,6 +186,33 @@ impl Mlp {
         Ok(())
     }
 
+    /// [`Mlp::forward`] in passes of at most `chunk_rows` samples, appending every output to
+    /// `out`: the same values (a sample's output does not depend on the others in its pass) with
+    /// `ws` sized for `chunk_rows` samples instead of `batch`.
+    ///
+    /// # Panics
+    /// If `input` does not hold `batch` samples or `chunk_rows` is 0.
+    pub fn forward_chunked(
+        &self,
+        input: &[f32],
+        batch: usize,
+        chunk_rows: usize,
+        ws: &mut MlpWorkspace,
+        out: &mut Vec<f32>,
+    ) {
+        assert!(chunk_rows > 0, "mlp forward_chunked: chunk_rows = 0");
+        assert_eq!(
+            input.len(),
+            batch * self.spec.input,
+            "mlp forward_chunked: input length for batch = {batch}, input_dim = {}",
+            self.spec.input
+        );
+        for chunk in input.chunks(chunk_rows * self.spec.input) {
+            let rows = chunk.len() / self.spec.input;
+            out.extend_from_slice(self.forward(chunk, rows, ws));
+        }
+    }
+
     /// Batched forward. `input` is batch*input_dim, sample-contiguous (row i = input[i*in..(i+1)*in]).
     /// Returns the output slice (batch*output_dim, sample-contiguous) held in `ws`. No allocation
     /// once ws has grown to `batch`.
@@ -384,6 +411,44 @@ impl MlpWorkspace {
         self.delta_next.resize(widest * batch, 0.0);
         self.transposed.resize(largest, 0.0);
         self.batch = None;
+    }
+}
+
+#[cfg(test)]
+mod chunk_tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn chunked_forward_passes_give_the_outputs_of_one_pass() {
+        let spec = MlpSpec {
+            input: 9,
+            hidden: vec![64, 64],
+            output: 1,
+            activation: Activation::Tanh,
+        };
+        let net = Mlp::new(
+            spec,
+            2f32.sqrt(),
+            1.0,
+            &mut rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3),
+        );
+        let batch = 1000;
+        let input: Vec<f32> = (0..batch * 9)
+            .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
+            .collect();
+        let mut ws = MlpWorkspace::new();
+        let whole: Vec<u32> = net
+            .forward(&input, batch, &mut ws)
+            .iter()
+            .map(|v| v.to_bits())
+            .collect();
+        for chunk in [1, 7, 256, 999, 1000, 4096] {
+            let mut out = Vec::new();
+            net.forward_chunked(&input, batch, chunk, &mut MlpWorkspace::new(), &mut out);
+            let bits: Vec<u32> = out.iter().map(|v| v.to_bits()).collect();
+            assert!(bits == whole, "chunks of {chunk} rows");
+        }
     }
 }
 

@@ -204,10 +204,15 @@ pub fn ppo_update(
         return stats;
     }
     stats.explained_variance = {
-        let values = nets
-            .critic
-            .forward(rollout.global_states, rows, &mut ws.critic_ws);
-        explained_variance(values, rollout.returns)
+        ws.values.clear();
+        nets.critic.forward_chunked(
+            rollout.global_states,
+            rows,
+            crate::mappo::FORWARD_CHUNK_ROWS,
+            &mut ws.critic_ws,
+            &mut ws.values,
+        );
+        explained_variance(&ws.values, rollout.returns)
     };
 
     let minibatches = (config.minibatches as usize).clamp(1, rows);

@@ -74,6 +74,10 @@ pub struct TrainBenchArgs {
     /// Keep the run here instead of in a temporary directory (must not hold a run).
     #[arg(long)]
     run_dir: Option<PathBuf>,
+    /// Override a field of the preset, as `pegmarl train --set` does (repeatable), e.g.
+    /// `--set discriminator.shaping_lag=1` or `--set ppo.threads=1`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
 }
 
 /// How long one delivery may take before the benchmark calls the route broken.
@@ -88,6 +92,9 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     config.actors.count = args.actors;
     config.total_env_steps = args.steps;
     config.seed = args.seed;
+    for assignment in &args.set {
+        config.set(assignment)?;
+    }
     let tag = format!("{}", std::process::id());
     config.transport.prefix = format!("pmbt{tag}_");
     config.transport.run_id = format!("bench-train-{tag}");
@@ -159,6 +166,7 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         args.deliveries,
     )?);
 
+    let peaks = peak_rss(&summary);
     let figures = serde_json::json!({
         "scenario": args.scenario,
         "mode": args.mode.as_str(),
@@ -178,6 +186,9 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         "launch_wall_s": launch_wall_s,
         "processes_cpu_s": processes_cpu_s,
         "env_steps_per_processes_cpu_s": last.env_steps as f64 / processes_cpu_s.max(1e-9),
+        "rss_peak_mib_total": peaks.values().sum::<f64>(),
+        "rss_peak_mib": peaks,
+        "overrides": args.set,
     });
     if args.json {
         println!("{}", serde_json::to_string(&figures)?);
@@ -187,6 +198,25 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Each process's peak resident set (MiB) from the run's summary: the learner, every actor,
+/// the discriminator service and the launcher (this process, whose figure is read after the
+/// run and before the chunk deliveries).
+fn peak_rss(summary: &serde_json::Value) -> std::collections::BTreeMap<String, f64> {
+    let mut peaks = std::collections::BTreeMap::new();
+    let mut add = |name: String, report: &serde_json::Value| {
+        if let Some(mib) = report["rss_peak_mib"].as_f64() {
+            peaks.insert(name, mib);
+        }
+    };
+    add("learner".into(), &summary["learner"]);
+    add("discriminator".into(), &summary["discriminator"]);
+    add("launcher".into(), &summary["launcher"]);
+    for actor in summary["actors"].as_array().into_iter().flatten() {
+        add(format!("actor-{}", actor["actor_id"]), actor);
+    }
+    peaks
 }
 
 /// User + system CPU seconds of every child process this process has waited for.

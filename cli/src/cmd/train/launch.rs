@@ -85,6 +85,12 @@ pub async fn launch(
     let finished = status.success() && !progress.interrupted;
     let restarts = supervisor.restarts();
     let actor_reports = stop_actors(supervisor.actors, finished).await;
+    // Its peak so far is its peak: the shutdown checkpoint allocates little.
+    let discriminator_rss = supervisor
+        .discriminator
+        .as_ref()
+        .and_then(|d| d.proc.child.id())
+        .and_then(pegmarl_core::process::peak_rss_mib);
     if let Some(d) = supervisor.discriminator {
         d.proc.stop(STOP_GRACE).await?;
     }
@@ -98,7 +104,19 @@ pub async fn launch(
             log_tail(&files.logs, "learner")
         );
     }
-    write_summary(run_dir, resume, progress, actor_reports, restarts)
+    let reports = Reports {
+        actors: actor_reports,
+        discriminator_rss_peak_mib: discriminator_rss,
+    };
+    write_summary(run_dir, resume, progress, reports, restarts)
+}
+
+/// What the children said (or what was read of them) when they stopped.
+struct Reports {
+    /// The actors' JSON reports.
+    actors: Vec<serde_json::Value>,
+    /// The discriminator service's peak resident set, read just before it was stopped.
+    discriminator_rss_peak_mib: Option<f64>,
 }
 
 /// Removes what the run's processes (all ended now) left in shared memory under its prefix —
@@ -336,7 +354,8 @@ async fn stop_actors(actors: Vec<Supervised>, finished: bool) -> Vec<serde_json:
     reports
 }
 
-/// `summary.json`: the learner's and the actors' reports and whether Ctrl-C stopped the run.
+/// `summary.json`: the learner's and the actors' reports (each with its process's peak resident
+/// set, as are the service's and the launcher's), and whether Ctrl-C stopped the run.
 /// A resumed run keeps every segment: `segments` lists each launch's reports (oldest first),
 /// `whole_run` sums the chunk counters over them and takes the final iteration and env steps;
 /// the top-level reports are this segment's.
@@ -344,7 +363,7 @@ fn write_summary(
     run_dir: &Path,
     resume: bool,
     progress: Progress,
-    actor_reports: Vec<serde_json::Value>,
+    reports: Reports,
     restarts: std::collections::BTreeMap<String, u32>,
 ) -> anyhow::Result<serde_json::Value> {
     let learner_report: serde_json::Value = progress
@@ -355,7 +374,9 @@ fn write_summary(
         .unwrap_or(serde_json::Value::Null);
     let segment = serde_json::json!({
         "learner": learner_report,
-        "actors": actor_reports,
+        "actors": reports.actors,
+        "discriminator": { "rss_peak_mib": reports.discriminator_rss_peak_mib },
+        "launcher": { "rss_peak_mib": pegmarl_core::process::own_peak_rss_mib() },
         "interrupted": progress.interrupted,
         "restarts": restarts,
     });
