@@ -2,6 +2,7 @@
 //! centralised on the global state; each iteration runs GAE on the reward PPO optimises (the
 //! environment's or the discriminator-shaped one) and a PPO update per agent.
 
+use crate::ppo::FORWARD_CHUNK_ROWS;
 use crate::ppo::gae::{CriticValues, GaeInput, GaeParams, RolloutShape, gae, next_values};
 use crate::ppo::update::{AgentNets, AgentRollout, UpdateStats, UpdateWorkspace, ppo_update};
 use pegmarl_core::config::{PpoConfig, TimeLimit};
@@ -118,11 +119,6 @@ impl AgentBatch {
         self.returns.clear();
     }
 }
-
-/// Largest forward pass of the critic outside the minibatch steps (values for GAE), in rows:
-/// every agent has buffers of its own, and at a whole iteration's rows (4,096) they made the
-/// lava-4 learner ~18 MiB larger.
-pub const FORWARD_CHUNK_ROWS: usize = 1024;
 
 /// All agents' networks and the buffers an iteration reuses.
 #[derive(Debug)]

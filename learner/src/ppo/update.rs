@@ -2,6 +2,7 @@
 //! policy loss on the agent's actor, the value loss on its centralised critic, global-norm
 //! gradient clipping and Adam — in that order, readable top to bottom.
 
+use super::FORWARD_CHUNK_ROWS;
 use super::loss::{PolicyBatch, PolicyLossParams, normalize_advantages, policy_loss, value_loss};
 use pegmarl_core::config::PpoConfig;
 use pegmarl_nn::{Adam, AdamConfig, Mlp, MlpWorkspace, categorical, clip_grad_norm};
@@ -187,6 +188,36 @@ pub fn explained_variance(values: &[f32], returns: &[f32]) -> f32 {
     }
 }
 
+/// The critic's explained variance of the rollout's returns before the update, from forward
+/// passes of at most [`FORWARD_CHUNK_ROWS`] rows.
+fn critic_explained_variance(
+    critic: &Mlp,
+    rollout: &AgentRollout<'_>,
+    ws: &mut UpdateWorkspace,
+) -> f32 {
+    ws.values.clear();
+    critic.forward_chunked(
+        rollout.global_states,
+        rollout.rows(),
+        FORWARD_CHUNK_ROWS,
+        &mut ws.critic_ws,
+        &mut ws.values,
+    );
+    explained_variance(&ws.values, rollout.returns)
+}
+
+/// Logs a skipped PPO step with the figures that made it skip.
+fn warn_skipped(step: &UpdateStats, config: &PpoConfig) {
+    tracing::warn!(
+        policy_loss = step.policy_loss,
+        value_loss = step.value_loss,
+        policy_grad_norm = step.policy_grad_norm,
+        critic_grad_norm = step.critic_grad_norm,
+        skip_grad_norm = config.skip_grad_norm,
+        "PPO step skipped: non-finite loss or exploding gradient (parameters unchanged)"
+    );
+}
+
 /// Runs `config.epochs × config.minibatches` PPO steps on one agent.
 pub fn ppo_update(
     nets: &mut AgentNets,
@@ -203,17 +234,7 @@ pub fn ppo_update(
     if rows == 0 {
         return stats;
     }
-    stats.explained_variance = {
-        ws.values.clear();
-        nets.critic.forward_chunked(
-            rollout.global_states,
-            rows,
-            crate::mappo::FORWARD_CHUNK_ROWS,
-            &mut ws.critic_ws,
-            &mut ws.values,
-        );
-        explained_variance(&ws.values, rollout.returns)
-    };
+    stats.explained_variance = critic_explained_variance(&nets.critic, &rollout, ws);
 
     let minibatches = (config.minibatches as usize).clamp(1, rows);
     let mb_rows = rows / minibatches;
@@ -251,14 +272,7 @@ pub fn ppo_update(
                     steps += 1;
                 }
                 Err(step) => {
-                    tracing::warn!(
-                        policy_loss = step.policy_loss,
-                        value_loss = step.value_loss,
-                        policy_grad_norm = step.policy_grad_norm,
-                        critic_grad_norm = step.critic_grad_norm,
-                        skip_grad_norm = config.skip_grad_norm,
-                        "PPO step skipped: non-finite loss or exploding gradient (parameters unchanged)"
-                    );
+                    warn_skipped(&step, config);
                     skipped += 1;
                 }
             }
