@@ -5,6 +5,7 @@
 
 pub mod discriminator;
 pub mod envs;
+pub mod learn;
 pub mod nn;
 pub mod train;
 pub mod transport;
@@ -27,6 +28,10 @@ pub enum BenchCommand {
     /// The discriminator gRPC service over loopback: ShapedReward/Update throughput and
     /// small-request latency under 1, 16 and 64 concurrent clients.
     Discriminator(discriminator::DiscriminatorArgs),
+    /// Time to solve: per seed a real `pegmarl train` until the 10-iteration moving averages
+    /// reach 0.9 × the oracle return and 90 % success (docs/RESULTS.md's bar); the wall-clock
+    /// seconds and env steps to it per seed and their medians.
+    Learn(learn::LearnBenchArgs),
 }
 
 /// Runs a `pegmarl bench` subcommand.
@@ -37,6 +42,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Transport(args) => transport::run(&args),
         BenchCommand::Discriminator(args) => discriminator::run(&args),
         BenchCommand::Train(args) => train::run(&args),
+        BenchCommand::Learn(args) => learn::run(&args),
     }
 }
 

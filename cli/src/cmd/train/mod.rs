@@ -63,6 +63,10 @@ pub struct TrainArgs {
     /// instead of shared memory, as actors on other hosts do.
     #[arg(long, default_value_t = 0)]
     grpc_actors: u32,
+    /// Print the run's summary (summary.json) as one JSON object at the end, instead of the
+    /// line that says what the run reached and where its plots are.
+    #[arg(long)]
+    json: bool,
 }
 
 /// The run's resolved config: file or preset, then the command-line overrides, with a run id
@@ -186,6 +190,7 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
             run_dir.display()
         );
     }
+    let started = std::time::Instant::now();
     let summary = launch(
         &config,
         run_dir,
@@ -195,6 +200,43 @@ pub async fn run(args: TrainArgs) -> anyhow::Result<()> {
     )
     .await?;
     crate::cmd::plot::plot_run(run_dir, &config)?;
-    println!("{}", serde_json::to_string(&summary)?);
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        println!(
+            "{}",
+            outcome_line(run_dir, started.elapsed().as_secs_f64())?
+        );
+    }
     Ok(())
+}
+
+/// Iterations the end-of-run line averages the return and success rate over (the "final"
+/// figures of docs/RESULTS.md).
+const FINAL_ITERATIONS: usize = 10;
+
+/// What a finished run reached, in one line: env steps, this launch's wall time, the mean
+/// return and success rate of its last [`FINAL_ITERATIONS`] iterations, and its files.
+fn outcome_line(run_dir: &std::path::Path, wall_s: f64) -> anyhow::Result<String> {
+    use crate::cmd::plot::read_metric;
+    let returns = read_metric(run_dir, "mean_return")?;
+    let success = read_metric(run_dir, "success_rate")?;
+    let steps = returns.last().map_or(0.0, |p| p.0);
+    let last_mean = |points: &[(f64, f64)]| {
+        let tail: Vec<f64> = points
+            .iter()
+            .rev()
+            .take(FINAL_ITERATIONS)
+            .map(|p| p.1)
+            .filter(|v| v.is_finite())
+            .collect();
+        (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
+    };
+    let figure = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map_or("—".to_owned(), f);
+    let d = run_dir.display();
+    Ok(format!(
+        "trained {steps:.0} env steps in {wall_s:.1} s: mean return {}, success {} (last {FINAL_ITERATIONS} iterations); plots {d}/learning_curve.png, {d}/success_rate.png; metrics {d}/metrics.csv; summary {d}/summary.json (--json prints it)",
+        figure(last_mean(&returns), &|r| format!("{r:.2}")),
+        figure(last_mean(&success), &|s| format!("{:.0} %", 100.0 * s)),
+    ))
 }
