@@ -29,7 +29,7 @@ use anyhow::{Context, bail, ensure};
 use clap::Args;
 use pegmarl_actor::grpc::GrpcLink;
 use pegmarl_core::config::{RunConfig, TransportConfig};
-use pegmarl_core::env::scenario_spec;
+use pegmarl_core::env::{ScenarioSpec, scenario_spec};
 use pegmarl_core::mode::Mode;
 use pegmarl_learner::ingest::{IngestOptions, IngestServer};
 use pegmarl_learner::metrics::IterationMetrics;
@@ -68,16 +68,29 @@ pub struct TrainBenchArgs {
     /// Master seed of the run.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Deliveries of the chunk per route for the chunk figures.
-    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u32).range(10..=100_000))]
+    /// Deliveries of the chunk per route for the chunk figures (0: no chunk figures).
+    #[arg(long, default_value_t = 300, value_parser = deliveries)]
     deliveries: u32,
     /// Keep the run here instead of in a temporary directory (must not hold a run).
     #[arg(long)]
     run_dir: Option<PathBuf>,
+    /// Demonstration set of the run (`pegmarl train --demos`); scenarios without a BFS expert
+    /// (coopnav-wall, smax) need one in the modes that use demonstrations.
+    #[arg(long)]
+    demos: Option<PathBuf>,
     /// Override a field of the preset, as `pegmarl train --set` does (repeatable), e.g.
     /// `--set discriminator.shaping_lag=1` or `--set ppo.threads=1`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+}
+
+/// `--deliveries`: 0, or 10 to 100,000 (a median of fewer than 10 says little).
+fn deliveries(s: &str) -> Result<u32, String> {
+    match s.parse::<u32>() {
+        Ok(n) if n == 0 || (10..=100_000).contains(&n) => Ok(n),
+        Ok(n) => Err(format!("{n} is neither 0 nor in 10..=100000")),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// How long one delivery may take before the benchmark calls the route broken.
@@ -92,6 +105,9 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     config.actors.count = args.actors;
     config.total_env_steps = args.steps;
     config.seed = args.seed;
+    if let Some(d) = &args.demos {
+        config.demos = Some(d.clone());
+    }
     for assignment in &args.set {
         config.set(assignment)?;
     }
@@ -146,26 +162,7 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let env_steps_per_s =
         (last.env_steps - first.env_steps) as f64 / (last.wall_s - first.wall_s).max(1e-9);
 
-    let dims = ChunkDims {
-        num_envs: config.actors.envs_per_actor,
-        steps_per_env: config.share_steps_per_env() as u32,
-        num_agents: spec.num_agents as u32,
-        global_state_dim: spec.global_state_dim as u32,
-        obs_dim: spec.obs_dim as u32,
-        personal_dim: spec.personal_dim as u32,
-        num_actions: spec.num_actions as u32,
-    };
-    let layout = ChunkLayout::new(dims)?;
-    let payload = chunk_payload(&layout, &mut Xoshiro256PlusPlus::seed_from_u64(args.seed));
-    let iceoryx2_us = median_us(iceoryx2_deliveries(&tag, dims, &payload, args.deliveries)?);
-    let grpc_us = median_us(grpc_deliveries(
-        &runtime,
-        &tag,
-        dims,
-        &payload,
-        args.deliveries,
-    )?);
-
+    let chunk = chunk_figures(args, &spec, &config, &runtime, &tag)?;
     let peaks = peak_rss(&summary);
     let figures = serde_json::json!({
         "scenario": args.scenario,
@@ -179,16 +176,17 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         "transport_s": mean(|r| r.transport_s),
         "discriminator_s": mean(|r| r.discriminator_s),
         "ppo_s": mean(|r| r.ppo_s),
-        "iceoryx2_chunk_us": iceoryx2_us,
-        "grpc_chunk_us": grpc_us,
-        "grpc_over_iceoryx2": grpc_us / iceoryx2_us,
-        "chunk_bytes": CHUNK_HEADER_BYTES + layout.total_len() * 4,
+        "iceoryx2_chunk_us": chunk.iceoryx2_us,
+        "grpc_chunk_us": chunk.grpc_us,
+        "grpc_over_iceoryx2": chunk.iceoryx2_us.zip(chunk.grpc_us).map(|(i, g)| g / i),
+        "chunk_bytes": chunk.bytes,
         "launch_wall_s": launch_wall_s,
         "processes_cpu_s": processes_cpu_s,
         "env_steps_per_processes_cpu_s": last.env_steps as f64 / processes_cpu_s.max(1e-9),
         "rss_peak_mib_total": peaks.values().sum::<f64>(),
         "rss_peak_mib": peaks,
         "overrides": args.set,
+        "demos": args.demos.as_ref().map(|d| d.display().to_string()),
     });
     if args.json {
         println!("{}", serde_json::to_string(&figures)?);
@@ -198,6 +196,69 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// The run's chunk delivered over each route: median microseconds (`None` where skipped).
+struct ChunkFigures {
+    bytes: usize,
+    iceoryx2_us: Option<f64>,
+    grpc_us: Option<f64>,
+}
+
+/// Delivers one chunk of the run's share size `--deliveries` times over iceoryx2 and over gRPC
+/// (none with `--deliveries 0`; no gRPC figure for a chunk above the run's gRPC message limit,
+/// e.g. SMAX's 51,200-step shares, which a gRPC actor could not send either).
+fn chunk_figures(
+    args: &TrainBenchArgs,
+    spec: &ScenarioSpec,
+    config: &RunConfig,
+    runtime: &tokio::runtime::Runtime,
+    tag: &str,
+) -> anyhow::Result<ChunkFigures> {
+    let dims = ChunkDims {
+        num_envs: config.actors.envs_per_actor,
+        steps_per_env: config.share_steps_per_env() as u32,
+        num_agents: spec.num_agents as u32,
+        global_state_dim: spec.global_state_dim as u32,
+        obs_dim: spec.obs_dim as u32,
+        personal_dim: spec.personal_dim as u32,
+        num_actions: spec.num_actions as u32,
+    };
+    let layout = ChunkLayout::new(dims)?;
+    let bytes = CHUNK_HEADER_BYTES + layout.total_len() * 4;
+    if args.deliveries == 0 {
+        return Ok(ChunkFigures {
+            bytes,
+            iceoryx2_us: None,
+            grpc_us: None,
+        });
+    }
+    let payload = chunk_payload(&layout, &mut Xoshiro256PlusPlus::seed_from_u64(args.seed));
+    let iceoryx2_us = median_us(iceoryx2_deliveries(tag, dims, &payload, args.deliveries)?);
+    let fits_grpc = bytes < config.transport.grpc_max_message_bytes;
+    if !fits_grpc {
+        tracing::info!(
+            chunk_bytes = bytes,
+            grpc_max_message_bytes = config.transport.grpc_max_message_bytes,
+            "no gRPC chunk figure: the run's chunk is above the gRPC message limit"
+        );
+    }
+    let grpc_us = if fits_grpc {
+        Some(median_us(grpc_deliveries(
+            runtime,
+            tag,
+            dims,
+            &payload,
+            args.deliveries,
+        )?))
+    } else {
+        None
+    };
+    Ok(ChunkFigures {
+        bytes,
+        iceoryx2_us: Some(iceoryx2_us),
+        grpc_us,
+    })
 }
 
 /// Each process's peak resident set (MiB) from the run's summary: the learner, every actor,
@@ -379,7 +440,7 @@ fn grpc_deliveries(
         node.run_id_hash(),
         payload.len(),
         1,
-        IngestOptions::from_transport(&config),
+        IngestOptions::from_transport(&config, 1),
     )?;
     let url = format!("http://{}", server.local_addr());
     let mut link = GrpcLink::connect(runtime.handle(), &config, &url, 0, dims, 1)?;
