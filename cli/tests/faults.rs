@@ -1292,3 +1292,138 @@ fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resum
         actor.stop_with_report();
     }
 }
+
+/// Messages in flight at once in the memory probe below.
+const CONCURRENT_MESSAGES: usize = 32;
+
+/// The outside client's memory finding, run again against a live learner: a lava-2 run with one
+/// actor and 16,384-step iterations (one 2.9 MB chunk per iteration) trains two iterations,
+/// its actor is frozen, and 32 `PushChunks` streams on connections of their own, released
+/// together, each send one message the size of the run's largest chunk (the most the sized
+/// message limit lets through). At most `actors.count + 1` streams are admitted at once; the
+/// others are refused before any of their messages is read, so the learner's peak RSS stays
+/// within twice its peak while training (measured: 38 → 49 MiB; with the cap lifted, 38 →
+/// 115–119 MiB). Every stream is either forwarded (its chunk then
+/// rejected by validation: its header is zeros) or refused, and the learner's report counts
+/// both.
+#[test]
+fn concurrent_chunk_sized_messages_leave_the_learners_peak_memory_within_twice_its_baseline() {
+    use pegmarl_proto::learner::v1 as pb;
+    use pegmarl_proto::tonic;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = d.join("memory.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "scenario = \"lava-2\"\nmode = \"mappo\"\nseed = 5\ntotal_env_steps = 327680\n\
+             [ppo]\nbuffer_steps = 16384\n[actors]\ncount = 1\nenvs_per_actor = 16\n\
+             [transport]\nprefix = \"f{}_memory\"\nrun_id = \"memory\"\n",
+            std::process::id()
+        ),
+    )
+    .unwrap();
+    let _release = shared_memory_release("memory");
+    let run = RunConfig::load(&config).unwrap();
+    let spec = scenario_spec("lava-2").unwrap();
+    let layout = ChunkLayout::new(ChunkDims {
+        num_envs: run.actors.envs_per_actor,
+        steps_per_env: run.share_steps_per_env() as u32,
+        num_agents: spec.num_agents as u32,
+        global_state_dim: spec.global_state_dim as u32,
+        obs_dim: spec.obs_dim as u32,
+        personal_dim: spec.personal_dim as u32,
+        num_actions: spec.num_actions as u32,
+    })
+    .unwrap();
+    let run_dir = d.join("run");
+    let mut learner = LearnerRun::start(
+        d,
+        "learner",
+        &config,
+        &run_dir,
+        &["--grpc-bind", "127.0.0.1:0"],
+    );
+    let addr = learner.row_where("the grpc address", |v| v.get("grpc_addr").is_some());
+    let url = format!("http://{}", addr["grpc_addr"].as_str().unwrap());
+    let token = std::fs::read_to_string(run_dir.join("grpc.token")).unwrap();
+    let actor = start_actor(d, "actor-0", &config, 0);
+    learner.row_where("two iterations", |r| u(&r["iteration"]) >= 2);
+    actor.signal(libc::SIGSTOP);
+    let pid = learner.proc.child.id();
+    let baseline = pegmarl_core::process::peak_rss_mib(pid).unwrap();
+
+    let payload = vec![0u8; layout.total_len() * 4];
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let outcomes: Vec<Result<u64, tonic::Status>> = runtime.block_on(async {
+        let start = std::sync::Arc::new(tokio::sync::Barrier::new(CONCURRENT_MESSAGES));
+        let mut tasks = Vec::new();
+        for _ in 0..CONCURRENT_MESSAGES {
+            let channel = tonic::transport::Endpoint::from_shared(url.clone())
+                .unwrap()
+                .connect()
+                .await
+                .unwrap();
+            let mut client = pb::trajectory_ingest_client::TrajectoryIngestClient::new(channel);
+            let message = pb::TrajectoryChunk {
+                header: vec![0u8; pegmarl_transport::CHUNK_HEADER_BYTES].into(),
+                payload: payload.clone().into(),
+            };
+            let mut request = tonic::Request::new(tokio_stream::iter(vec![message]));
+            request.metadata_mut().insert(
+                "authorization",
+                format!("Bearer {}", token.trim()).parse().unwrap(),
+            );
+            let start = start.clone();
+            tasks.push(tokio::spawn(async move {
+                start.wait().await;
+                client
+                    .push_chunks(request)
+                    .await
+                    .map(|r| r.into_inner().chunks_forwarded)
+            }));
+        }
+        let mut outcomes = Vec::new();
+        for task in tasks {
+            outcomes.push(task.await.unwrap());
+        }
+        outcomes
+    });
+    let peak = pegmarl_core::process::peak_rss_mib(pid).unwrap();
+    let refused = outcomes
+        .iter()
+        .filter(|o| matches!(o, Err(s) if s.code() == tonic::Code::ResourceExhausted))
+        .count();
+    let forwarded = outcomes.iter().filter(|o| matches!(o, Ok(1))).count();
+    assert_eq!(
+        refused + forwarded,
+        CONCURRENT_MESSAGES,
+        "each stream forwarded its one message or was refused: {outcomes:?}"
+    );
+    eprintln!(
+        "learner peak RSS {baseline:.1} MiB before, {peak:.1} MiB after {CONCURRENT_MESSAGES} \
+         messages of {} bytes ({forwarded} forwarded, {refused} refused)",
+        payload.len()
+    );
+    assert!(
+        peak <= 2.0 * baseline,
+        "peak RSS {peak:.1} MiB after the probe, {baseline:.1} MiB before"
+    );
+
+    actor.signal(libc::SIGCONT);
+    let report = learner.proc.stop_with_report();
+    actor.stop_with_report();
+    let ingest = &report["grpc_ingest"];
+    assert_eq!(
+        u(&ingest["streams"]),
+        CONCURRENT_MESSAGES as u64,
+        "{report}"
+    );
+    assert_eq!(u(&ingest["forwarded"]), forwarded as u64, "{report}");
+    assert_eq!(
+        u(&ingest["over_capacity_streams"]),
+        refused as u64,
+        "{report}"
+    );
+    assert_eq!(u(&report["chunks_rejected"]), forwarded as u64, "{report}");
+}

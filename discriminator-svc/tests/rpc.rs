@@ -529,51 +529,6 @@ async fn gzip_requests_are_served_and_the_limit_applies_decompressed() {
     h.stop().await;
 }
 
-/// Sends raw bytes as a request body: what a client with a wrong schema or a corrupt message
-/// sends.
-#[derive(Debug, Clone, Default)]
-struct RawBytes;
-
-impl tonic::codec::Codec for RawBytes {
-    type Encode = Vec<u8>;
-    type Decode = ();
-    type Encoder = RawBytes;
-    type Decoder = RawBytes;
-    fn encoder(&mut self) -> Self::Encoder {
-        RawBytes
-    }
-    fn decoder(&mut self) -> Self::Decoder {
-        RawBytes
-    }
-}
-
-impl tonic::codec::Encoder for RawBytes {
-    type Item = Vec<u8>;
-    type Error = tonic::Status;
-    fn encode(
-        &mut self,
-        item: Vec<u8>,
-        dst: &mut tonic::codec::EncodeBuf<'_>,
-    ) -> Result<(), tonic::Status> {
-        use bytes::BufMut;
-        dst.put_slice(&item);
-        Ok(())
-    }
-}
-
-impl tonic::codec::Decoder for RawBytes {
-    type Item = ();
-    type Error = tonic::Status;
-    fn decode(
-        &mut self,
-        src: &mut tonic::codec::DecodeBuf<'_>,
-    ) -> Result<Option<()>, tonic::Status> {
-        use bytes::Buf;
-        src.advance(src.remaining());
-        Ok(Some(()))
-    }
-}
-
 /// A request body that is not a protobuf message is the client's fault: INVALID_ARGUMENT
 /// (prost's codec says INTERNAL, which retry policies read as the server's failure), and the
 /// service goes on answering.
@@ -589,7 +544,7 @@ async fn undecodable_requests_are_invalid_argument() {
             tonic::codegen::http::uri::PathAndQuery::from_static(
                 "/pegmarl.discriminator.v1.DiscriminatorService/ShapedReward",
             ),
-            RawBytes,
+            pegmarl_proto::codec::RawBytesCodec,
         )
         .await
         .unwrap_err();

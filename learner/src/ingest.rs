@@ -127,6 +127,55 @@ pub struct IngestCounters {
     /// `PushChunks` streams refused because a live stream holds their actor id (or because
     /// they switched ids).
     pub refused_streams: AtomicU64,
+    /// `PushChunks` streams refused on arrival, before any message was read, because
+    /// [`IngestOptions::max_chunk_streams`] streams were open.
+    pub over_capacity_streams: AtomicU64,
+    /// `PushChunks` messages that were not a protobuf encoding of a chunk (the codec's
+    /// INVALID_ARGUMENT); each ended its stream.
+    pub undecodable: AtomicU64,
+    /// `PushChunks` messages above the message limit, refused from their length prefix before
+    /// their body was read (OUT_OF_RANGE, or RESOURCE_EXHAUSTED for a compressed one); each
+    /// ended its stream.
+    pub over_limit: AtomicU64,
+}
+
+/// The ingest's counters at one moment, as the learner's report carries them
+/// (`grpc_ingest` in `--report-json` and summary.json).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct IngestSummary {
+    /// `PushChunks` streams opened (refused ones included).
+    pub streams: u64,
+    /// Chunks forwarded to validation (accepted or rejected there, by reason).
+    pub forwarded: u64,
+    /// Messages that were not a chunk (header or payload length).
+    pub malformed: u64,
+    /// Messages that were not a protobuf encoding of a chunk.
+    pub undecodable: u64,
+    /// Messages above the message limit.
+    pub over_limit: u64,
+    /// Streams refused because a live stream held their actor id.
+    pub refused_streams: u64,
+    /// Streams refused because `max_chunk_streams` were open.
+    pub over_capacity_streams: u64,
+    /// `SubscribePolicy` streams opened.
+    pub policy_subscriptions: u64,
+}
+
+impl IngestCounters {
+    /// The counters now.
+    pub fn summary(&self) -> IngestSummary {
+        let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        IngestSummary {
+            streams: get(&self.streams),
+            forwarded: get(&self.forwarded),
+            malformed: get(&self.malformed),
+            undecodable: get(&self.undecodable),
+            over_limit: get(&self.over_limit),
+            refused_streams: get(&self.refused_streams),
+            over_capacity_streams: get(&self.over_capacity_streams),
+            policy_subscriptions: get(&self.policy_subscriptions),
+        }
+    }
 }
 
 #[derive(Debug)]
@@ -140,6 +189,41 @@ struct Inner {
     run_id_hash: u64,
     /// Actor id → the live `PushChunks` stream that holds it ([`IdClaim`]).
     owners: std::sync::Mutex<std::collections::HashMap<u32, u64>>,
+    /// One permit per `PushChunks` stream that may be open at once.
+    chunk_streams: Arc<tokio::sync::Semaphore>,
+    max_chunk_streams: usize,
+}
+
+impl Inner {
+    /// Takes a stream slot, or refuses the stream before any of its messages is read.
+    fn admit_stream(&self, stream_id: u64) -> Result<tokio::sync::OwnedSemaphorePermit, Status> {
+        self.chunk_streams.clone().try_acquire_owned().map_err(|_| {
+            self.counters
+                .over_capacity_streams
+                .fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(
+                stream_id,
+                max_chunk_streams = self.max_chunk_streams,
+                "remote actor stream refused: the ingest's chunk streams are all open"
+            );
+            Status::resource_exhausted(format!(
+                "at most {} chunk streams at once (actors.count + 1); this one is refused",
+                self.max_chunk_streams
+            ))
+        })
+    }
+
+    /// Counts a `PushChunks` message that tonic could not hand over (undecodable, over the
+    /// limit); other stream errors (a reset, a closed connection) end the stream uncounted.
+    fn count_stream_error(&self, status: &Status, stream_id: u64, message_index: u64) {
+        let counter = match status.code() {
+            tonic::Code::InvalidArgument => &self.counters.undecodable,
+            tonic::Code::OutOfRange | tonic::Code::ResourceExhausted => &self.counters.over_limit,
+            _ => return,
+        };
+        counter.fetch_add(1, Ordering::Relaxed);
+        tracing::warn!(stream_id, message_index, code = ?status.code(), error = status.message(), "chunk message refused before decoding");
+    }
 }
 
 /// A stream's hold on its actor id: the first chunk claims it, and it is released when the
@@ -224,10 +308,12 @@ impl IngestStop {
 }
 
 /// The service feeding `chunks` (the learner receiver's inbox), the broadcast the learner
-/// publishes weights of run `run_id_hash` to, and the switch that stops it.
+/// publishes weights of run `run_id_hash` to, and the switch that stops it; at most
+/// `max_chunk_streams` `PushChunks` streams at once.
 pub fn ingest_service(
     chunks: RemoteChunkSender,
     run_id_hash: u64,
+    max_chunk_streams: usize,
 ) -> (IngestService, PolicyBroadcast, IngestStop) {
     let (policy_tx, policy_rx) = watch::channel(None);
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -240,6 +326,8 @@ pub fn ingest_service(
             counters: IngestCounters::default(),
             run_id_hash,
             owners: std::sync::Mutex::new(std::collections::HashMap::new()),
+            chunk_streams: Arc::new(tokio::sync::Semaphore::new(max_chunk_streams)),
+            max_chunk_streams,
         }),
     };
     let broadcast = PolicyBroadcast {
@@ -286,18 +374,29 @@ pub struct IngestOptions {
     /// TLS of the ingest (`transport.grpc_tls`): served with TLS only when it has a
     /// certificate and key.
     pub tls: TlsConfig,
+    /// Most `PushChunks` streams open at once: `actors.count + 1` (every actor one, plus one
+    /// for an actor that reconnects before the server has seen its old stream end). A stream
+    /// beyond it is refused with RESOURCE_EXHAUSTED before any of its messages is read, so the
+    /// messages being decoded at once are bounded by it.
+    pub max_chunk_streams: usize,
 }
 
 impl IngestOptions {
-    /// The options of `transport`.
-    pub fn from_transport(transport: &TransportConfig) -> Self {
+    /// The options of `transport` for a run of `actors` actors.
+    pub fn from_transport(transport: &TransportConfig, actors: u32) -> Self {
         IngestOptions {
             max_message_bytes: transport.grpc_max_message_bytes,
             token: transport.grpc_token.clone(),
             tls: transport.grpc_tls.clone(),
+            max_chunk_streams: actors as usize + 1,
         }
     }
 }
+
+/// Most HTTP/2 streams open at once on one connection: an actor uses two (`PushChunks`,
+/// `SubscribePolicy`), health checks and reflection one each; more are refused by HTTP/2
+/// (REFUSED_STREAM) before they reach a handler.
+pub const MAX_STREAMS_PER_CONNECTION: u32 = 8;
 
 /// Serves `service` on `listener` with `server` (a builder carrying the TLS of
 /// `options.tls`, from [`server_builder`]) until [`IngestStop::stop`] is called.
@@ -327,6 +426,7 @@ pub async fn serve(
         reason: format!("reflection: {e}"),
     })?;
     server
+        .max_concurrent_streams(Some(MAX_STREAMS_PER_CONNECTION))
         .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
         .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
         .add_service(health)
@@ -359,6 +459,7 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
         let stream_id = inner.next_stream.fetch_add(1, Ordering::Relaxed) + 1;
         inner.counters.streams.fetch_add(1, Ordering::Relaxed);
         let peer = request.remote_addr();
+        let _slot = inner.admit_stream(stream_id)?;
         tracing::info!(stream_id, ?peer, "remote actor stream opened");
         let mut inbound = request.into_inner();
         let mut stop = inner.stop.clone();
@@ -370,7 +471,9 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
         };
         loop {
             let message = tokio::select! {
-                message = inbound.message() => message?,
+                message = inbound.message() => message.inspect_err(|status| {
+                    inner.count_stream_error(status, stream_id, forwarded);
+                })?,
                 _ = stop.wait_for(|stopped| *stopped) => {
                     return Err(Status::unavailable("the learner is stopping"));
                 }
@@ -538,7 +641,8 @@ impl IngestServer {
         let addr = listener
             .local_addr()
             .unwrap_or_else(|_| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
-        let (service, broadcast, stop) = ingest_service(chunks, run_id_hash);
+        let (service, broadcast, stop) =
+            ingest_service(chunks, run_id_hash, options.max_chunk_streams.max(1));
         let auth = options.token.is_some();
         let tls = options.tls.server_files().is_some();
         let task = handle.spawn(serve(server, service.clone(), listener, options));
@@ -580,14 +684,18 @@ impl IngestServer {
     }
 
     /// Ends every stream, stops the server and waits for it (from a thread outside the
-    /// runtime, e.g. the learner's blocking worker).
-    pub fn shutdown_blocking(self, handle: &tokio::runtime::Handle) -> Result<(), IngestError> {
+    /// runtime, e.g. the learner's blocking worker); the counters at the end.
+    pub fn shutdown_blocking(
+        self,
+        handle: &tokio::runtime::Handle,
+    ) -> Result<IngestSummary, IngestError> {
         self.stop.stop();
         let addr = self.addr.to_string();
         handle.block_on(self.task).map_err(|e| IngestError {
             addr,
             reason: e.to_string(),
-        })?
+        })??;
+        Ok(self.service.counters().summary())
     }
 }
 
@@ -707,6 +815,7 @@ mod tests {
                     max_message_bytes: 1 << 20,
                     token: token.map(str::to_owned),
                     tls: TlsConfig::default(),
+                    max_chunk_streams: 4,
                 },
             )
             .unwrap();
@@ -927,6 +1036,113 @@ mod tests {
     }
 
     #[test]
+    fn chunk_streams_beyond_the_cap_are_refused_before_a_message_is_read() {
+        let mut f = Fixture::new("cap");
+        let layout = ChunkLayout::new(dims()).unwrap();
+        let chunk = |actor| {
+            let header = ChunkHeader::for_chunk(
+                pegmarl_transport::run_id_hash("ingest-test"),
+                actor,
+                0,
+                0,
+                ChunkFlags::END_OF_SHARE,
+                &layout,
+                one_episode(),
+            );
+            encode_chunk(&header, &payload(&layout))
+        };
+        // The fixture's cap is 4: four actors' streams stay open, each proven admitted by its
+        // first chunk reaching the receiver.
+        let mut open = Vec::new();
+        for actor in 0..4 {
+            let (tx, rx) = tokio::sync::mpsc::channel(1);
+            let mut client = f.client();
+            let task = f.runtime.spawn(async move {
+                client
+                    .push_chunks(tokio_stream::wrappers::ReceiverStream::new(rx))
+                    .await
+            });
+            tx.blocking_send(chunk(actor)).unwrap();
+            drop(f.endpoint.recv_timeout(PATIENCE).unwrap().unwrap());
+            open.push((tx, task));
+        }
+        let refused = f.push(vec![chunk(0)]).unwrap_err();
+        assert_eq!(
+            refused.code(),
+            tonic::Code::ResourceExhausted,
+            "{refused:?}"
+        );
+        assert!(
+            refused.message().contains("at most 4 chunk streams"),
+            "{refused:?}"
+        );
+        let counters = f.server().counters().summary();
+        assert_eq!(
+            (counters.over_capacity_streams, counters.forwarded),
+            (1, 4),
+            "the refused stream's chunk was never read: {counters:?}"
+        );
+        // A stream that ends frees its slot.
+        let (tx, task) = open.pop().unwrap();
+        drop(tx);
+        assert_eq!(
+            f.runtime
+                .block_on(task)
+                .unwrap()
+                .unwrap()
+                .into_inner()
+                .chunks_forwarded,
+            1
+        );
+        assert_eq!(f.push(vec![chunk(3)]).unwrap(), 1);
+        drop(open);
+    }
+
+    #[test]
+    fn undecodable_and_oversized_messages_end_their_stream_and_are_counted() {
+        let f = Fixture::new("undecodable");
+        let limit = f.server().max_message_bytes();
+        let path = tonic::codegen::http::uri::PathAndQuery::from_static(
+            "/pegmarl.learner.v1.TrajectoryIngest/PushChunks",
+        );
+        let send = |body: Vec<u8>| {
+            let path = path.clone();
+            let channel = f.channel();
+            f.runtime.block_on(async {
+                let mut grpc = tonic::client::Grpc::new(channel);
+                grpc.ready().await.unwrap();
+                grpc.client_streaming(
+                    tonic::Request::new(tokio_stream::iter(vec![body])),
+                    path,
+                    pegmarl_proto::codec::RawBytesCodec,
+                )
+                .await
+                .unwrap_err()
+            })
+        };
+        // Field 1 with wire type 7, which does not exist.
+        let undecodable = send(vec![0x0f, 0xff, 0xff]);
+        assert_eq!(
+            undecodable.code(),
+            tonic::Code::InvalidArgument,
+            "{undecodable:?}"
+        );
+        let oversized = send(vec![0; limit + 1]);
+        assert_eq!(oversized.code(), tonic::Code::OutOfRange, "{oversized:?}");
+        let counters = f.server().counters().summary();
+        assert_eq!(
+            (
+                counters.undecodable,
+                counters.over_limit,
+                counters.malformed,
+                counters.forwarded
+            ),
+            (1, 1, 0, 0),
+            "{counters:?}"
+        );
+    }
+
+    #[test]
     fn bad_chunks_are_rejected_counted_and_the_stream_keeps_working() {
         let mut f = Fixture::new("bad");
         let layout = ChunkLayout::new(dims()).unwrap();
@@ -1141,6 +1357,7 @@ mod tests {
                     max_message_bytes: limit,
                     token: None,
                     tls: TlsConfig::default(),
+                    max_chunk_streams: 4,
                 },
             )
         };

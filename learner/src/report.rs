@@ -1,6 +1,7 @@
 //! What the learner did, as one serialisable value: the `--report-json` line, the end-of-run
 //! log line and the `pegmarl train` summary all come from [`LearnerReport`].
 
+use crate::ingest::IngestSummary;
 use pegmarl_transport::ReceiverCounters;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -40,6 +41,9 @@ pub struct LearnerReport {
     pub timed_out_iterations: u64,
     /// Discriminator-service calls repeated because the service was unreachable.
     pub discriminator_retries: u64,
+    /// The gRPC ingest's counters (streams, refusals, messages that never became a chunk),
+    /// when it was served.
+    pub grpc_ingest: Option<IngestSummary>,
 }
 
 /// Accepted chunks the learner did not train on, by reason.
@@ -128,6 +132,7 @@ impl LearnerReport {
             },
             timed_out_iterations: counts.timed_out_iterations,
             discriminator_retries: counts.discriminator_retries,
+            grpc_ingest: None,
         }
     }
 

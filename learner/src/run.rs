@@ -6,7 +6,7 @@
 use crate::collect::{ShareCollector, Shares};
 use crate::discriminator_client::{DiscriminatorClient, ShapingError};
 use crate::error::LearnerError;
-use crate::ingest::{IngestOptions, IngestServer};
+use crate::ingest::{IngestOptions, IngestServer, IngestSummary};
 use crate::metrics::{IterationMetrics, MetricsWriter};
 use crate::report::{LearnerReport, LoopCounts};
 use crate::run_dir::RunDir;
@@ -174,10 +174,13 @@ fn run_blocking(
         // A stopped learner (Ctrl-C) publishes none: its actors wait for it to be resumed.
         links.publish_final(trainer.iteration(), trainer.policy_weights())?;
     }
-    let counters = links.shutdown(handle)?;
+    let (counters, ingest) = links.shutdown(handle)?;
     // The learner's node is gone: if it was the run's last, its shared memory goes too.
     pegmarl_transport::release_if_last(&config.transport);
-    let report = final_report(&trainer, &collector, &counters);
+    let report = LearnerReport {
+        grpc_ingest: ingest,
+        ..final_report(&trainer, &collector, &counters)
+    };
     report.log();
     Ok(report)
 }
@@ -298,7 +301,7 @@ impl Links {
                 weights_len,
                 IngestOptions {
                     token,
-                    ..IngestOptions::from_transport(&config.transport)
+                    ..IngestOptions::from_transport(&config.transport, config.actors.count)
                 },
             )?),
             None => None,
@@ -333,11 +336,16 @@ impl Links {
         Ok(())
     }
 
-    /// Stops the gRPC ingest; returns the receiver's final counters.
-    fn shutdown(self, handle: &tokio::runtime::Handle) -> Result<ReceiverCounters, LearnerError> {
-        if let Some(server) = self.remote {
-            server.shutdown_blocking(handle)?;
-        }
-        Ok(self.endpoint.trajectories().counters().clone())
+    /// Stops the gRPC ingest; returns the receiver's final counters and, if it was served,
+    /// the ingest's.
+    fn shutdown(
+        self,
+        handle: &tokio::runtime::Handle,
+    ) -> Result<(ReceiverCounters, Option<IngestSummary>), LearnerError> {
+        let ingest = match self.remote {
+            Some(server) => Some(server.shutdown_blocking(handle)?),
+            None => None,
+        };
+        Ok((self.endpoint.trajectories().counters().clone(), ingest))
     }
 }

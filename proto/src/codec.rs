@@ -63,3 +63,47 @@ impl<U: Message + Default> Decoder for InvalidArgumentDecoder<U> {
         self.0.buffer_settings()
     }
 }
+
+/// A codec that sends its items as they are, bytes for bytes, and reads any answer as `()`:
+/// what a client with a wrong schema, a corrupt message or a hostile sender puts on the wire.
+/// For tests and probes of the services' handling of undecodable and oversized messages
+/// (`tonic::client::Grpc::unary` / `client_streaming` with this codec).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RawBytesCodec;
+
+impl Codec for RawBytesCodec {
+    type Encode = Vec<u8>;
+    type Decode = ();
+    type Encoder = RawBytesCodec;
+    type Decoder = RawBytesCodec;
+    fn encoder(&mut self) -> Self::Encoder {
+        RawBytesCodec
+    }
+    fn decoder(&mut self) -> Self::Decoder {
+        RawBytesCodec
+    }
+}
+
+impl tonic::codec::Encoder for RawBytesCodec {
+    type Item = Vec<u8>;
+    type Error = Status;
+    fn encode(
+        &mut self,
+        item: Vec<u8>,
+        dst: &mut tonic::codec::EncodeBuf<'_>,
+    ) -> Result<(), Status> {
+        use prost::bytes::BufMut;
+        dst.put_slice(&item);
+        Ok(())
+    }
+}
+
+impl Decoder for RawBytesCodec {
+    type Item = ();
+    type Error = Status;
+    fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<()>, Status> {
+        use prost::bytes::Buf;
+        src.advance(src.remaining());
+        Ok(Some(()))
+    }
+}
