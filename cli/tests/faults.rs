@@ -1300,12 +1300,13 @@ const CONCURRENT_MESSAGES: usize = 32;
 /// actor and 16,384-step iterations (one 2.9 MB chunk per iteration) trains two iterations,
 /// its actor is frozen, and 32 `PushChunks` streams on connections of their own, released
 /// together, each send one message the size of the run's largest chunk (the most the sized
-/// message limit lets through). At most `actors.count + 1` streams are admitted at once; the
-/// others are refused before any of their messages is read, so the learner's peak RSS stays
+/// message limit lets through). At most `actors.count + 4` connections are held and
+/// `actors.count + 1` streams admitted at once; the other connections are closed as they are
+/// accepted and the other streams refused before any of their messages is read, so the learner's peak RSS stays
 /// within twice its peak while training (measured: 38 → 49 MiB; with the cap lifted, 38 →
-/// 115–119 MiB). Every stream is either forwarded (its chunk then
-/// rejected by validation: its header is zeros) or refused, and the learner's report counts
-/// both.
+/// 115–119 MiB). Every stream is forwarded (its chunk then rejected
+/// by validation: its header is zeros), refused, or finds its connection closed, and the
+/// learner's report counts each.
 #[test]
 fn concurrent_chunk_sized_messages_leave_the_learners_peak_memory_within_twice_its_baseline() {
     use pegmarl_proto::learner::v1 as pb;
@@ -1359,11 +1360,10 @@ fn concurrent_chunk_sized_messages_leave_the_learners_peak_memory_within_twice_i
         let start = std::sync::Arc::new(tokio::sync::Barrier::new(CONCURRENT_MESSAGES));
         let mut tasks = Vec::new();
         for _ in 0..CONCURRENT_MESSAGES {
+            // Lazy: a connection beyond the cap fails the call, not the set-up.
             let channel = tonic::transport::Endpoint::from_shared(url.clone())
                 .unwrap()
-                .connect()
-                .await
-                .unwrap();
+                .connect_lazy();
             let mut client = pb::trajectory_ingest_client::TrajectoryIngestClient::new(channel);
             let message = pb::TrajectoryChunk {
                 header: vec![0u8; pegmarl_transport::CHUNK_HEADER_BYTES].into(),
@@ -1390,19 +1390,22 @@ fn concurrent_chunk_sized_messages_leave_the_learners_peak_memory_within_twice_i
         outcomes
     });
     let peak = pegmarl_core::process::peak_rss_mib(pid).unwrap();
+    // Streams the server admitted forwarded their one message; the others were refused
+    // (RESOURCE_EXHAUSTED) or found their connection closed (the client sees a cancelled call
+    // or a broken pipe, depending on how far it got).
+    let forwarded = outcomes.iter().filter(|o| matches!(o, Ok(1))).count();
     let refused = outcomes
         .iter()
         .filter(|o| matches!(o, Err(s) if s.code() == tonic::Code::ResourceExhausted))
         .count();
-    let forwarded = outcomes.iter().filter(|o| matches!(o, Ok(1))).count();
-    assert_eq!(
-        refused + forwarded,
-        CONCURRENT_MESSAGES,
-        "each stream forwarded its one message or was refused: {outcomes:?}"
+    assert!(
+        outcomes.iter().all(|o| matches!(o, Ok(1) | Err(_))),
+        "{outcomes:?}"
     );
     eprintln!(
         "learner peak RSS {baseline:.1} MiB before, {peak:.1} MiB after {CONCURRENT_MESSAGES} \
-         messages of {} bytes ({forwarded} forwarded, {refused} refused)",
+         messages of {} bytes ({forwarded} forwarded, {refused} streams refused, the rest \
+         on connections closed at accept)",
         payload.len()
     );
     assert!(
@@ -1415,14 +1418,15 @@ fn concurrent_chunk_sized_messages_leave_the_learners_peak_memory_within_twice_i
     actor.stop_with_report();
     let ingest = &report["grpc_ingest"];
     assert_eq!(
-        u(&ingest["streams"]),
+        u(&ingest["streams"]) + u(&ingest["refused_connections"]),
         CONCURRENT_MESSAGES as u64,
-        "{report}"
+        "every connection was accepted with its stream or closed at accept: {report}"
     );
+    assert!(u(&ingest["refused_connections"]) > 0, "{report}");
     assert_eq!(u(&ingest["forwarded"]), forwarded as u64, "{report}");
     assert_eq!(
-        u(&ingest["over_capacity_streams"]),
-        refused as u64,
+        u(&ingest["over_capacity_streams"]) + u(&ingest["forwarded"]),
+        u(&ingest["streams"]),
         "{report}"
     );
     assert_eq!(u(&report["chunks_rejected"]), forwarded as u64, "{report}");

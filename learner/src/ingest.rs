@@ -137,6 +137,9 @@ pub struct IngestCounters {
     /// their body was read (OUT_OF_RANGE, or RESOURCE_EXHAUSTED for a compressed one); each
     /// ended its stream.
     pub over_limit: AtomicU64,
+    /// Connections closed as they were accepted because [`IngestOptions::max_connections`]
+    /// were open.
+    pub refused_connections: Arc<AtomicU64>,
 }
 
 /// The ingest's counters at one moment, as the learner's report carries them
@@ -157,6 +160,8 @@ pub struct IngestSummary {
     pub refused_streams: u64,
     /// Streams refused because `max_chunk_streams` were open.
     pub over_capacity_streams: u64,
+    /// Connections closed on arrival because `max_connections` were open.
+    pub refused_connections: u64,
     /// `SubscribePolicy` streams opened.
     pub policy_subscriptions: u64,
 }
@@ -173,6 +178,7 @@ impl IngestCounters {
             over_limit: get(&self.over_limit),
             refused_streams: get(&self.refused_streams),
             over_capacity_streams: get(&self.over_capacity_streams),
+            refused_connections: get(&self.refused_connections),
             policy_subscriptions: get(&self.policy_subscriptions),
         }
     }
@@ -379,6 +385,10 @@ pub struct IngestOptions {
     /// beyond it is refused with RESOURCE_EXHAUSTED before any of its messages is read, so the
     /// messages being decoded at once are bounded by it.
     pub max_chunk_streams: usize,
+    /// Most connections open at once: `actors.count + 4` (an actor holds one; the rest for
+    /// health checks, reflection and an actor whose old connection is still being torn
+    /// down). A connection beyond it is closed as it is accepted.
+    pub max_connections: usize,
 }
 
 impl IngestOptions {
@@ -389,6 +399,7 @@ impl IngestOptions {
             token: transport.grpc_token.clone(),
             tls: transport.grpc_tls.clone(),
             max_chunk_streams: actors as usize + 1,
+            max_connections: actors as usize + 4,
         }
     }
 }
@@ -411,7 +422,11 @@ pub async fn serve(
         .map(|a| a.to_string())
         .unwrap_or_default();
     let mut stop = service.inner.stop.clone();
-    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    let incoming = crate::connection_cap::capped(
+        TcpIncoming::from(listener).with_nodelay(Some(true)),
+        options.max_connections.max(1),
+        service.inner.counters.refused_connections.clone(),
+    );
     // Health and reflection as on the discriminator's port, without the token (they reveal
     // that the ingest is served, nothing of the run).
     let (health_reporter, health) = tonic_health::server::health_reporter();
@@ -816,6 +831,7 @@ mod tests {
                     token: token.map(str::to_owned),
                     tls: TlsConfig::default(),
                     max_chunk_streams: 4,
+                    max_connections: 16,
                 },
             )
             .unwrap();
@@ -1358,6 +1374,7 @@ mod tests {
                     token: None,
                     tls: TlsConfig::default(),
                     max_chunk_streams: 4,
+                    max_connections: 16,
                 },
             )
         };

@@ -27,6 +27,7 @@
 
 pub mod cli;
 pub mod collect;
+pub mod connection_cap;
 pub mod discriminator_client;
 pub mod error;
 pub mod in_process;
