@@ -1327,16 +1327,8 @@ fn concurrent_chunk_sized_messages_leave_the_learners_peak_memory_within_twice_i
     let _release = shared_memory_release("memory");
     let run = RunConfig::load(&config).unwrap();
     let spec = scenario_spec("lava-2").unwrap();
-    let layout = ChunkLayout::new(ChunkDims {
-        num_envs: run.actors.envs_per_actor,
-        steps_per_env: run.share_steps_per_env() as u32,
-        num_agents: spec.num_agents as u32,
-        global_state_dim: spec.global_state_dim as u32,
-        obs_dim: spec.obs_dim as u32,
-        personal_dim: spec.personal_dim as u32,
-        num_actions: spec.num_actions as u32,
-    })
-    .unwrap();
+    let layout =
+        ChunkLayout::new(pegmarl_transport::rollout_chunk::share_dims(&spec, &run)).unwrap();
     let run_dir = d.join("run");
     let mut learner = LearnerRun::start(
         d,

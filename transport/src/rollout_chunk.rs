@@ -3,6 +3,8 @@
 //! validated chunk back into a rollout.
 
 use crate::{ChunkDims, ChunkLayout, ChunkView, Done, EpisodeSummary, LayoutError};
+use pegmarl_core::config::RunConfig;
+use pegmarl_core::env::ScenarioSpec;
 use pegmarl_core::rollout::{EpisodeStats, Rollout};
 
 /// The header's episode summary of a rollout's ended episodes (counts saturate at `u32`).
@@ -42,6 +44,21 @@ pub fn dims_of(rollout: &Rollout) -> ChunkDims {
         obs_dim: rollout.obs_dim as u32,
         personal_dim: rollout.personal_dim as u32,
         num_actions: rollout.num_actions as u32,
+    }
+}
+
+/// The chunk dims of one actor's share in a run of `config` on the scenario `spec` describes:
+/// `actors.envs_per_actor` envs × the run's share steps per env (what an actor of the run
+/// publishes per iteration, and the largest chunk the learner takes).
+pub fn share_dims(spec: &ScenarioSpec, config: &RunConfig) -> ChunkDims {
+    ChunkDims {
+        num_envs: config.actors.envs_per_actor,
+        steps_per_env: config.share_steps_per_env() as u32,
+        num_agents: spec.num_agents as u32,
+        global_state_dim: spec.global_state_dim as u32,
+        obs_dim: spec.obs_dim as u32,
+        personal_dim: spec.personal_dim as u32,
+        num_actions: spec.num_actions as u32,
     }
 }
 

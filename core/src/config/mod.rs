@@ -326,6 +326,18 @@ mod tests {
         assert_eq!(RunConfig::from_toml_str(&text, None).unwrap(), c);
     }
 
+    /// `transport.chunk_steps` never did anything and is no longer written; run directories
+    /// written before carry it, and still load.
+    #[test]
+    fn a_config_with_the_removed_chunk_steps_key_loads_and_is_written_without_it() {
+        let mut old = RunConfig::default().to_toml_string();
+        old = old.replacen("[transport]\n", "[transport]\nchunk_steps = 1024\n", 1);
+        assert!(old.contains("chunk_steps = 1024"));
+        let c = RunConfig::from_toml_str(&old, None).unwrap();
+        assert_eq!(c.transport.legacy_chunk_steps, Some(1024));
+        assert!(!c.to_toml_string().contains("chunk_steps"));
+    }
+
     /// A written config cut at any line boundary is refused (naming the file), where it used to
     /// load with defaults for its missing sections (a 4-actor run read back with 2); a file
     /// written by hand, without the marker, may still leave sections out.

@@ -20,8 +20,11 @@ pub struct TransportConfig {
     /// Milliseconds the learner waits for an actor's share before dropping it from the
     /// iteration. Default `10000`.
     pub actor_timeout_ms: u64,
-    /// Env steps per trajectory chunk (per actor). Default `1024`.
-    pub chunk_steps: u32,
+    /// Not used: an actor publishes each share as one chunk. Configs written before it was
+    /// removed carry `chunk_steps = 1024`; the key is still read (and ignored) so their runs
+    /// load and resume, and it is no longer written.
+    #[serde(rename = "chunk_steps", skip_serializing)]
+    pub legacy_chunk_steps: Option<u32>,
     /// Chunks the learner's queue holds per actor before backpressure blocks that actor's
     /// `send` (nothing is dropped: the actor waits). Default `4`.
     pub learner_queue_chunks: usize,
@@ -68,7 +71,7 @@ impl Default for TransportConfig {
             run_id: "default".to_owned(),
             publisher_headroom: 4,
             actor_timeout_ms: 10_000,
-            chunk_steps: 1024,
+            legacy_chunk_steps: None,
             learner_queue_chunks: 4,
             learner_max_borrowed_chunks: 8,
             send_timeout_ms: 30_000,
@@ -112,11 +115,6 @@ impl TransportConfig {
         v.check(
             self.actor_timeout_ms >= 1,
             "transport.actor_timeout_ms",
-            "must be >= 1",
-        );
-        v.check(
-            self.chunk_steps >= 1,
-            "transport.chunk_steps",
             "must be >= 1",
         );
         v.check(

@@ -215,15 +215,7 @@ fn chunk_figures(
     runtime: &tokio::runtime::Runtime,
     tag: &str,
 ) -> anyhow::Result<ChunkFigures> {
-    let dims = ChunkDims {
-        num_envs: config.actors.envs_per_actor,
-        steps_per_env: config.share_steps_per_env() as u32,
-        num_agents: spec.num_agents as u32,
-        global_state_dim: spec.global_state_dim as u32,
-        obs_dim: spec.obs_dim as u32,
-        personal_dim: spec.personal_dim as u32,
-        num_actions: spec.num_actions as u32,
-    };
+    let dims = pegmarl_transport::rollout_chunk::share_dims(spec, config);
     let layout = ChunkLayout::new(dims)?;
     let bytes = CHUNK_HEADER_BYTES + layout.total_len() * 4;
     if args.deliveries == 0 {
