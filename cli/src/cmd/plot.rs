@@ -78,6 +78,16 @@ impl GroupBy {
 
 /// `(env_steps, metric)` of every row of a run's metrics.csv.
 pub fn read_metric(run_dir: &Path, metric: &str) -> anyhow::Result<Vec<(f64, f64)>> {
+    let [points] = read_metrics(run_dir, [metric])?;
+    Ok(points)
+}
+
+/// `(env_steps, metric)` of every row of a run's metrics.csv for each of `metrics`, from one
+/// read of the file; an empty cell (an iteration without episodes) is `NaN`.
+pub fn read_metrics<const N: usize>(
+    run_dir: &Path,
+    metrics: [&str; N],
+) -> anyhow::Result<[Vec<(f64, f64)>; N]> {
     let path = run_dir.join("metrics.csv");
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -93,8 +103,12 @@ pub fn read_metric(run_dir: &Path, metric: &str) -> anyhow::Result<Vec<(f64, f64
             .position(|h| *h == name)
             .with_context(|| format!("{}: no column `{name}`", path.display()))
     };
-    let (xc, yc) = (col("env_steps")?, col(metric)?);
-    let mut points = Vec::new();
+    let xc = col("env_steps")?;
+    let mut ycs = [0; N];
+    for (yc, metric) in ycs.iter_mut().zip(metrics) {
+        *yc = col(metric)?;
+    }
+    let mut columns: [Vec<(f64, f64)>; N] = std::array::from_fn(|_| Vec::new());
     for (i, line) in lines.enumerate() {
         let cells: Vec<&str> = line.split(',').collect();
         if cells.len() != header.len() {
@@ -109,16 +123,28 @@ pub fn read_metric(run_dir: &Path, metric: &str) -> anyhow::Result<Vec<(f64, f64
         let x: f64 = cells[xc]
             .parse()
             .with_context(|| format!("{} line {}: env_steps", path.display(), i + 2))?;
-        let y = if cells[yc].is_empty() {
-            f64::NAN
-        } else {
-            cells[yc]
-                .parse()
-                .with_context(|| format!("{} line {}: {metric}", path.display(), i + 2))?
-        };
-        points.push((x, y));
+        for ((points, &yc), metric) in columns.iter_mut().zip(&ycs).zip(metrics) {
+            let y = if cells[yc].is_empty() {
+                f64::NAN
+            } else {
+                cells[yc]
+                    .parse()
+                    .with_context(|| format!("{} line {}: {metric}", path.display(), i + 2))?
+            };
+            points.push((x, y));
+        }
     }
-    Ok(points)
+    Ok(columns)
+}
+
+/// The mean of the finite values among the last `window` points (`None` if there are none).
+pub fn tail_mean(points: &[(f64, f64)], window: usize) -> Option<f64> {
+    let tail: Vec<f64> = points[points.len().saturating_sub(window)..]
+        .iter()
+        .map(|p| p.1)
+        .filter(|y| y.is_finite())
+        .collect();
+    (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
 }
 
 /// The marker scripts/experiments/stop_at_bar.py leaves in a run it stopped after the bar.
@@ -135,15 +161,12 @@ fn hold_to(points: &mut Vec<(f64, f64)>, end: f64) {
         return;
     }
     let step = points[n - 1].0 - points[n - 2].0;
-    let tail: Vec<f64> = points[n.saturating_sub(HOLD_WINDOW)..]
-        .iter()
-        .map(|p| p.1)
-        .filter(|y| y.is_finite())
-        .collect();
-    if step <= 0.0 || tail.is_empty() {
+    let Some(level) = tail_mean(points, HOLD_WINDOW) else {
+        return;
+    };
+    if step <= 0.0 {
         return;
     }
-    let level = tail.iter().sum::<f64>() / tail.len() as f64;
     let mut x = points[n - 1].0 + step;
     while x <= end {
         points.push((x, level));

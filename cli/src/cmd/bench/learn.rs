@@ -128,15 +128,9 @@ fn bar_row(rows: &[Row], target_return: Option<f64>) -> Option<Row> {
 /// The rows of a run's metrics.csv so far (none while it does not exist or a line is being
 /// written).
 fn read_rows(run_dir: &Path) -> Vec<Row> {
-    if !run_dir.join("metrics.csv").exists() {
-        return Vec::new();
-    }
-    let column = |name| crate::cmd::plot::read_metric(run_dir, name).ok();
-    let (Some(ret), Some(suc), Some(wall)) = (
-        column("mean_return"),
-        column("success_rate"),
-        column("wall_s"),
-    ) else {
+    let Ok([ret, suc, wall]) =
+        crate::cmd::plot::read_metrics(run_dir, ["mean_return", "success_rate", "wall_s"])
+    else {
         return Vec::new();
     };
     ret.iter()

@@ -218,20 +218,10 @@ const FINAL_ITERATIONS: usize = 10;
 /// What a finished run reached, in one line: env steps, this launch's wall time, the mean
 /// return and success rate of its last [`FINAL_ITERATIONS`] iterations, and its files.
 fn outcome_line(run_dir: &std::path::Path, wall_s: f64) -> anyhow::Result<String> {
-    use crate::cmd::plot::read_metric;
-    let returns = read_metric(run_dir, "mean_return")?;
-    let success = read_metric(run_dir, "success_rate")?;
+    use crate::cmd::plot::{read_metrics, tail_mean};
+    let [returns, success] = read_metrics(run_dir, ["mean_return", "success_rate"])?;
     let steps = returns.last().map_or(0.0, |p| p.0);
-    let last_mean = |points: &[(f64, f64)]| {
-        let tail: Vec<f64> = points
-            .iter()
-            .rev()
-            .take(FINAL_ITERATIONS)
-            .map(|p| p.1)
-            .filter(|v| v.is_finite())
-            .collect();
-        (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
-    };
+    let last_mean = |points: &[(f64, f64)]| tail_mean(points, FINAL_ITERATIONS);
     let figure = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map_or("—".to_owned(), f);
     let d = run_dir.display();
     Ok(format!(
