@@ -735,6 +735,24 @@ mod tests {
         }
     }
 
+    /// The header of a valid end-of-share chunk of the test run from `actor`.
+    fn share_header(layout: &ChunkLayout, actor: u32, sequence: u64) -> ChunkHeader {
+        ChunkHeader::for_chunk(
+            pegmarl_transport::run_id_hash("ingest-test"),
+            actor,
+            sequence,
+            0,
+            ChunkFlags::END_OF_SHARE,
+            layout,
+            one_episode(),
+        )
+    }
+
+    /// A valid end-of-share chunk of the test run from `actor`, as a gRPC message.
+    fn share_message(layout: &ChunkLayout, actor: u32, sequence: u64) -> pb::TrajectoryChunk {
+        encode_chunk(&share_header(layout, actor, sequence), &payload(layout))
+    }
+
     /// Bound for waits that end as soon as the awaited event happens.
     const PATIENCE: Duration = Duration::from_secs(20);
     const NUM_PARAMS: usize = 6;
@@ -1000,18 +1018,7 @@ mod tests {
     fn a_second_stream_claiming_a_live_actor_id_is_refused_while_the_first_keeps_its_share() {
         let mut f = Fixture::new("owner");
         let layout = ChunkLayout::new(dims()).unwrap();
-        let chunk = |sequence| {
-            let header = ChunkHeader::for_chunk(
-                pegmarl_transport::run_id_hash("ingest-test"),
-                1,
-                sequence,
-                0,
-                ChunkFlags::END_OF_SHARE,
-                &layout,
-                one_episode(),
-            );
-            encode_chunk(&header, &payload(&layout))
-        };
+        let chunk = |sequence| share_message(&layout, 1, sequence);
         // The real actor's stream stays open between its chunks.
         let (tx, rx) = tokio::sync::mpsc::channel(4);
         let mut client = f.client();
@@ -1055,18 +1062,7 @@ mod tests {
     fn chunk_streams_beyond_the_cap_are_refused_before_a_message_is_read() {
         let mut f = Fixture::new("cap");
         let layout = ChunkLayout::new(dims()).unwrap();
-        let chunk = |actor| {
-            let header = ChunkHeader::for_chunk(
-                pegmarl_transport::run_id_hash("ingest-test"),
-                actor,
-                0,
-                0,
-                ChunkFlags::END_OF_SHARE,
-                &layout,
-                one_episode(),
-            );
-            encode_chunk(&header, &payload(&layout))
-        };
+        let chunk = |actor| share_message(&layout, actor, 0);
         // The fixture's cap is 4: four actors' streams stay open, each proven admitted by its
         // first chunk reaching the receiver.
         let mut open = Vec::new();
@@ -1162,17 +1158,7 @@ mod tests {
     fn bad_chunks_are_rejected_counted_and_the_stream_keeps_working() {
         let mut f = Fixture::new("bad");
         let layout = ChunkLayout::new(dims()).unwrap();
-        let header = |sequence| {
-            ChunkHeader::for_chunk(
-                pegmarl_transport::run_id_hash("ingest-test"),
-                1,
-                sequence,
-                0,
-                ChunkFlags::END_OF_SHARE,
-                &layout,
-                one_episode(),
-            )
-        };
+        let header = |sequence| share_header(&layout, 1, sequence);
         let mut wrong_version = header(0);
         wrong_version.layout_version = 9;
         let wrong_dims_layout = ChunkLayout::new(ChunkDims {
@@ -1242,17 +1228,7 @@ mod tests {
     fn an_actor_whose_stream_breaks_rejoins_on_a_new_stream() {
         let mut f = Fixture::new("rejoin");
         let layout = ChunkLayout::new(dims()).unwrap();
-        let header = |sequence| {
-            ChunkHeader::for_chunk(
-                pegmarl_transport::run_id_hash("ingest-test"),
-                2,
-                sequence,
-                0,
-                ChunkFlags::END_OF_SHARE,
-                &layout,
-                one_episode(),
-            )
-        };
+        let header = |sequence| share_header(&layout, 2, sequence);
         // A stream that delivers one chunk, then dies without ending (the actor was killed).
         let (tx, rx) = mpsc::channel(1);
         let mut client = f.client();
@@ -1319,22 +1295,9 @@ mod tests {
             chunk_message_bytes(layout.total_len()) + MESSAGE_HEADROOM_BYTES
         );
         assert!(limit < 1 << 20, "below the configured limit: {limit}");
-        let header = ChunkHeader::for_chunk(
-            pegmarl_transport::run_id_hash("ingest-test"),
-            0,
-            0,
-            0,
-            ChunkFlags::END_OF_SHARE,
-            &layout,
-            one_episode(),
-        );
-        assert_eq!(
-            f.push(vec![encode_chunk(&header, &payload(&layout))])
-                .unwrap(),
-            1
-        );
+        assert_eq!(f.push(vec![share_message(&layout, 0, 0)]).unwrap(), 1);
         let too_big = pb::TrajectoryChunk {
-            header: Bytes::copy_from_slice(&header.to_le_bytes()),
+            header: Bytes::copy_from_slice(&share_header(&layout, 0, 0).to_le_bytes()),
             payload: Bytes::from(vec![0u8; limit]),
         };
         let refused = f.push(vec![too_big]).unwrap_err();
