@@ -1,5 +1,8 @@
-//! One actor's state across iterations and the steps of its loop: wait for newer weights →
-//! collect a share → deliver it as one chunk (retrying while no learner takes it) → record.
+//! One actor's state across iterations and the steps of its loop: wait for newer weights (or
+//! a new split of their chunks) → collect a chunk → deliver it (retrying while no learner takes
+//! it) → record, as many chunks as the learner's [`Demand`] asks of this actor for the weights.
+//!
+//! [`Demand`]: pegmarl_transport::Demand
 
 use crate::id_lock::ActorIdLock;
 use crate::link::{Link, LinkError};
@@ -10,7 +13,8 @@ use pegmarl_core::policy::{ActionSelection, PolicySet};
 use pegmarl_core::rollout::{Rollout, RolloutWorker};
 use pegmarl_nn::MlpSpec;
 use pegmarl_transport::{
-    ChunkFlags, EpisodeSummary, OutgoingChunk, PolicyStamp, TransportError, rollout_chunk,
+    ChunkFlags, ChunkQuota, EpisodeSummary, OutgoingChunk, PolicyStamp, TransportError,
+    rollout_chunk,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -47,10 +51,14 @@ pub(crate) struct ActorLoop<'a> {
     link: Link,
     policies: Option<PolicySet>,
     payload: Vec<f32>,
-    /// The weights the last share was collected with: the actor collects again for newer ones,
-    /// or for any from a restarted learner (which waits for a share of its checkpoint's
-    /// version, possibly one this actor already delivered to its predecessor).
-    last_used: Option<PolicyStamp>,
+    /// The weights (and revision of their demand) last received: the actor waits for newer
+    /// ones, or any from a restarted learner (which waits for chunks of its checkpoint's
+    /// version, possibly ones this actor already delivered to its predecessor).
+    last_seen: Option<PolicyStamp>,
+    /// Chunks the learner asks of this actor with the loaded weights.
+    quota: u32,
+    /// Chunks delivered with the loaded weights.
+    delivered_with_these: u32,
     /// A subscriber that joined while the learner was being created can miss its hand-over of
     /// the weights; one that has waited this long without any re-subscribes (a new join
     /// announcement the learner answers).
@@ -68,10 +76,10 @@ impl<'a> ActorLoop<'a> {
         actor_id: u32,
         runtime: Option<&tokio::runtime::Handle>,
     ) -> Result<Self, ActorError> {
-        if actor_id >= config.actors.count {
+        if actor_id >= config.actors.max_ids() {
             return Err(ActorError::ActorId {
                 id: actor_id,
-                count: config.actors.count,
+                max: config.actors.max_ids(),
             });
         }
         // Before anything reaches the learner: a second live actor with this id stops here.
@@ -101,7 +109,9 @@ impl<'a> ActorLoop<'a> {
             link,
             policies: None,
             payload: Vec::new(),
-            last_used: None,
+            last_seen: None,
+            quota: 0,
+            delivered_with_these: 0,
             resubscribe_after: Duration::from_millis(config.transport.actor_timeout_ms)
                 .max(RESUBSCRIBE_MIN),
             waiting_since: Instant::now(),
@@ -110,17 +120,33 @@ impl<'a> ActorLoop<'a> {
         })
     }
 
-    /// Waits up to [`STOP_CHECK`] for weights newer than the last share's and loads them into
-    /// the policies; `None` when none came (after re-subscribing if the wait grew too long).
+    /// Waits up to [`STOP_CHECK`] for weights newer than the last ones seen (or the same with
+    /// a new split of their chunks), loads them into the policies when they are new, and takes
+    /// this actor's quota from their demand; `None` when none came (after re-subscribing if
+    /// the wait grew too long).
     pub(crate) fn wait_for_weights(&mut self) -> Result<Option<PolicyStamp>, ActorError> {
-        let Some((stamp, weights)) = self
+        let Some((stamp, demand, weights)) = self
             .link
-            .wait_for_newer(self.last_used.as_ref(), STOP_CHECK)?
+            .wait_for_newer(self.last_seen.as_ref(), STOP_CHECK)?
         else {
             self.give_up_if_nothing_fits()?;
             self.resubscribe_if_waited_too_long()?;
             return Ok(None);
         };
+        let same_weights = self.last_seen.is_some_and(|l| l.same_weights(&stamp));
+        self.last_seen = Some(stamp);
+        if !same_weights || self.policies.is_none() {
+            self.delivered_with_these = 0;
+        }
+        self.quota = match demand.quota_of(self.actor_id) {
+            ChunkQuota::Chunks(n) => n,
+            // Not counted by the learner (new, or dropped while it went on delivering): one
+            // chunk more makes it count again.
+            ChunkQuota::Join => self.delivered_with_these + 1,
+        };
+        if same_weights && self.policies.is_some() {
+            return Ok(Some(stamp));
+        }
         match self.policies.as_mut() {
             Some(p) => p.set_weights(weights)?,
             None => {
@@ -170,7 +196,7 @@ impl<'a> ActorLoop<'a> {
                     actor_id = self.actor_id,
                     run_id = %self.config.transport.run_id,
                     scenario = %self.config.scenario,
-                    last_policy_version = self.last_used.map(|s| s.version),
+                    last_policy_version = self.last_seen.map(|s| s.version),
                     "no weights for a while, subscribed again"
                 );
             }
@@ -179,7 +205,20 @@ impl<'a> ActorLoop<'a> {
         Ok(())
     }
 
-    /// Collects one share with the loaded policies into the chunk payload.
+    /// Whether the learner asks this actor for another chunk with the loaded weights.
+    pub(crate) fn owes_chunk(&self) -> bool {
+        self.delivered_with_these < self.quota
+    }
+
+    /// Whether newer weights, or a new split of these weights' chunks, are already here.
+    pub(crate) fn newer_weights_here(&mut self) -> Result<bool, ActorError> {
+        Ok(self
+            .link
+            .wait_for_newer(self.last_seen.as_ref(), Duration::ZERO)?
+            .is_some())
+    }
+
+    /// Collects one chunk with the loaded policies into the chunk payload.
     pub(crate) fn collect(&mut self) -> Result<(), ActorError> {
         let policies = self
             .policies
@@ -191,8 +230,8 @@ impl<'a> ActorLoop<'a> {
         Ok(())
     }
 
-    /// Publishes the share as one chunk; retries while no learner listens (it may be
-    /// restarting) and gives up only on stop.
+    /// Publishes the collected chunk; retries while no learner listens (it may be restarting)
+    /// and gives up only on stop.
     pub(crate) fn deliver(
         &mut self,
         version: u64,
@@ -223,7 +262,7 @@ impl<'a> ActorLoop<'a> {
                         // does so right after subscribing) instead of spinning on `send`.
                         self.link.wait_for_learner(STOP_CHECK)?;
                     }
-                    if final_weights_here(&mut self.link, self.last_used.as_ref())? {
+                    if final_weights_here(&mut self.link, self.last_seen.as_ref())? {
                         return Ok(Delivery::RunFinished);
                     }
                 }
@@ -233,12 +272,12 @@ impl<'a> ActorLoop<'a> {
         }
     }
 
-    /// Records a delivered share collected with `stamp`'s weights.
+    /// Records a delivered chunk collected with `stamp`'s weights.
     pub(crate) fn delivered(&mut self, stamp: PolicyStamp) {
         self.report.chunks_published = self.link.published();
         self.report.env_steps += self.rollout.rows() as u64;
         self.report.last_policy_version = Some(stamp.version);
-        self.last_used = Some(stamp);
+        self.delivered_with_these += 1;
         self.waiting_since = Instant::now();
     }
 
@@ -276,5 +315,5 @@ impl<'a> ActorLoop<'a> {
 fn final_weights_here(link: &mut Link, last: Option<&PolicyStamp>) -> Result<bool, ActorError> {
     Ok(link
         .wait_for_newer(last, Duration::ZERO)?
-        .is_some_and(|(stamp, _)| stamp.is_final()))
+        .is_some_and(|(stamp, _, _)| stamp.is_final()))
 }

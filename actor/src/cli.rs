@@ -5,14 +5,15 @@ use std::future::Future;
 use std::path::PathBuf;
 
 /// PegMARL rollout actor: steps vectorised environments with the learner's latest policy and
-/// streams trajectory chunks to it over iceoryx2 shared memory. Start `actors.count` of them
-/// (ids 0..count) against one learner; a restarted actor rejoins on its own.
+/// streams trajectory chunks to it over iceoryx2 shared memory. Start up to `actors.max` of them
+/// (ids 0..max; `max` defaults to `actors.count`) against one learner, at any time: an actor
+/// joins a running learner, and a restarted one rejoins, on its own.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ActorArgs {
     /// Run configuration (TOML); must be the learner's. Without it the defaults are used.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// This actor's id, in 0..actors.count.
+    /// This actor's id, in 0..actors.max (which defaults to actors.count).
     #[arg(long, default_value_t = 0)]
     pub actor_id: u32,
     /// Print the final counters as one JSON object on stdout when stopping.

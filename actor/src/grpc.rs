@@ -293,7 +293,7 @@ impl GrpcLink {
         &mut self,
         last: Option<&PolicyStamp>,
         timeout: Duration,
-    ) -> Result<Option<(PolicyStamp, &[f32])>, GrpcLinkError> {
+    ) -> Result<Option<crate::link::NewWeights<'_>>, GrpcLinkError> {
         self.check_refused()?;
         let mut policy = self.policy.clone();
         let last = last.copied();
@@ -313,7 +313,10 @@ impl GrpcLink {
             return Ok(None);
         };
         self.current = Some(ready);
-        Ok(self.current.as_ref().map(|w| (w.stamp(), &w.values[..])))
+        Ok(self
+            .current
+            .as_ref()
+            .map(|w| (w.stamp(), &w.header.demand, &w.values[..])))
     }
 
     /// [`GrpcLinkError::Refused`] if the learner has refused this actor's credentials.

@@ -31,13 +31,15 @@ pub enum ActorError {
     /// The configuration was rejected.
     #[error(transparent)]
     Config(#[from] ConfigError),
-    /// The actor id is not below `actors.count`.
-    #[error("actor id {id} is out of range: actors.count = {count}")]
+    /// The actor id is not below `actors.max` (which defaults to `actors.count`).
+    #[error(
+        "actor id {id} is out of range: ids are 0..actors.max = {max} (actors.max defaults to actors.count)"
+    )]
     ActorId {
         /// The id given.
         id: u32,
-        /// The configured actor count.
-        count: u32,
+        /// The number of actor ids (`actors.max`).
+        max: u32,
     },
     /// Another live actor of the run has this id.
     #[error(transparent)]
@@ -157,12 +159,19 @@ fn run_loop(
             actor.report.run_finished = true;
             break;
         }
-        actor.collect()?;
-        match actor.deliver(stamp.version, stop)? {
-            Delivery::Taken => actor.delivered(stamp),
-            Delivery::Stopped => return Ok(actor.report_now()),
-            Delivery::RunFinished => {
-                actor.report.run_finished = true;
+        // The chunks asked of this actor with these weights, until newer weights (or a new
+        // split of these) come.
+        while actor.owes_chunk() && !stop.load(Ordering::Relaxed) {
+            actor.collect()?;
+            match actor.deliver(stamp.version, stop)? {
+                Delivery::Taken => actor.delivered(stamp),
+                Delivery::Stopped => return Ok(actor.report_now()),
+                Delivery::RunFinished => {
+                    actor.report.run_finished = true;
+                    return Ok(actor.finish());
+                }
+            }
+            if actor.newer_weights_here()? {
                 break;
             }
         }

@@ -5,10 +5,14 @@
 use crate::grpc::{GrpcLink, GrpcLinkError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_transport::{
-    ChunkDims, OutgoingChunk, PolicyCounters, PolicyStamp, PolicySubscriber, PublisherCounters,
-    TrajectoryPublisher, TransportError, TransportNode,
+    ChunkDims, Demand, OutgoingChunk, PolicyCounters, PolicyStamp, PolicySubscriber,
+    PublisherCounters, TrajectoryPublisher, TransportError, TransportNode,
 };
 use std::time::Duration;
+
+/// Weights an actor takes: their stamp, the chunks the learner asks for with them, and the
+/// values.
+pub(crate) type NewWeights<'a> = (PolicyStamp, &'a Demand, &'a [f32]);
 
 /// A publish that failed; [`LinkError::is_retryable`] says whether to send the same chunk again.
 #[derive(Debug, thiserror::Error)]
@@ -79,7 +83,7 @@ impl Link {
         }
         let node = TransportNode::create(
             &config.transport,
-            config.actors.count,
+            config.actors.max_ids(),
             &format!("actor-{actor_id}"),
         )?;
         let subscriber = PolicySubscriber::create(&node, num_params)?;
@@ -102,17 +106,17 @@ impl Link {
     }
 
     /// Blocks until weights newer than `last` ([`PolicyStamp::is_newer_than`]) are here or
-    /// `timeout` passed: their stamp and values.
+    /// `timeout` passed: their stamp, the chunks the learner asks for with them, and values.
     pub fn wait_for_newer(
         &mut self,
         last: Option<&PolicyStamp>,
         timeout: Duration,
-    ) -> Result<Option<(PolicyStamp, &[f32])>, LinkError> {
+    ) -> Result<Option<NewWeights<'_>>, LinkError> {
         match self {
             Link::SharedMemory(shm) => Ok(shm
                 .subscriber
                 .wait_for_newer(last, timeout)?
-                .map(|view| (view.stamp(), view.weights()))),
+                .map(|view| (view.stamp(), &view.header().demand, view.weights()))),
             Link::Grpc(link) => Ok(link.wait_for_newer(last, timeout)?),
         }
     }

@@ -55,8 +55,8 @@ enum Command {
     Plot(cmd::plot::PlotArgs),
     /// Run the learner process on its own (what `train` launches).
     Learner(pegmarl_learner::cli::LearnerArgs),
-    /// Run one actor process on its own (what `train` launches; ids 0..actors.count, one
-    /// started again under its id rejoins).
+    /// Run one actor process on its own (what `train` launches; ids 0..actors.max, one
+    /// started while the learner runs joins it, one started again under its id rejoins).
     Actor(pegmarl_actor::cli::ActorArgs),
     /// Run the discriminator gRPC service on its own (what `train` launches).
     Discriminator(pegmarl_discriminator::cli::DiscriminatorArgs),

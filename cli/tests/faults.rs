@@ -44,6 +44,8 @@ struct Settings {
     iterations: u64,
     actor_timeout_ms: u64,
     checkpoint_every: u64,
+    /// The `[actors]` section's lines after `envs_per_actor` (default: `count = 2`).
+    actors: &'static str,
 }
 
 impl Settings {
@@ -53,18 +55,20 @@ impl Settings {
             iterations,
             actor_timeout_ms: 10_000,
             checkpoint_every: 10,
+            actors: "count = 2",
         }
     }
 }
 
-/// A run configuration for one test: lava-2, 2 actors, small buffers, its own iceoryx2
-/// prefix and run id.
+/// A run configuration for one test: lava-2, 2 actors (unless `settings.actors` says
+/// otherwise), small buffers, its own iceoryx2 prefix and run id.
 fn write_config(dir: &Path, name: &str, settings: &Settings) -> PathBuf {
     let Settings {
         mode,
         iterations,
         actor_timeout_ms,
         checkpoint_every,
+        actors,
     } = settings;
     let steps = iterations * BUFFER_STEPS;
     let path = dir.join(format!("{name}.toml"));
@@ -75,7 +79,7 @@ fn write_config(dir: &Path, name: &str, settings: &Settings) -> PathBuf {
             "scenario = \"lava-2\"\nmode = \"{mode}\"\nseed = 5\ntotal_env_steps = {steps}\n\
              checkpoint_every = {checkpoint_every}\n\
              [ppo]\nbuffer_steps = {BUFFER_STEPS}\n\
-             [actors]\ncount = 2\nenvs_per_actor = {ENVS_PER_ACTOR}\n\
+             [actors]\nenvs_per_actor = {ENVS_PER_ACTOR}\n{actors}\n\
              [transport]\nprefix = \"{prefix}\"\nrun_id = \"{name}\"\n\
              actor_timeout_ms = {actor_timeout_ms}\nlearner_queue_chunks = 2\n"
         ),
@@ -287,6 +291,13 @@ impl LearnerRun {
         }
     }
 
+    /// Stops the learner (SIGINT), reads the remaining rows until it exits successfully;
+    /// returns its report.
+    fn proc_stop_with_report(&mut self) -> Value {
+        self.proc.signal(libc::SIGINT);
+        self.finish()
+    }
+
     /// Reads the remaining rows until the learner exits successfully; returns its report.
     fn finish(&mut self) -> Value {
         while let Some(line) = self.proc.next_line("final report") {
@@ -302,7 +313,7 @@ impl LearnerRun {
     }
 }
 
-/// Ids of the actors whose shares a row trained on.
+/// Ids of the actors whose chunks a row trained on, an id once per chunk.
 fn ids_of(row: &Value) -> Vec<u64> {
     row["actor_ids"]
         .as_array()
@@ -373,8 +384,9 @@ fn ticks_over_window(procs: &[&Proc]) -> u64 {
 }
 
 /// Every chunk the learner received is accepted or rejected, every accepted one used or
-/// counted as unused; every used one is a row's share; the env steps are the shares' steps.
-fn check_accounting(report: &Value, rows: &[Value]) {
+/// counted as unused; every used one is in a row's batch; the env steps are the chunks' steps
+/// (`chunk_steps` each).
+fn check_accounting(report: &Value, rows: &[Value], chunk_steps: u64) {
     let unused: u64 = report["unused"].as_object().unwrap().values().map(u).sum();
     assert_eq!(
         u(&report["chunks_received"]),
@@ -397,8 +409,13 @@ fn check_accounting(report: &Value, rows: &[Value]) {
     assert_eq!(shares, u(&report["chunks_used"]), "{report}");
     let mut steps = 0;
     for r in rows {
-        steps += ids_of(r).len() as u64 * SHARE_STEPS;
+        steps += ids_of(r).len() as u64 * chunk_steps;
         assert_eq!(u(&r["env_steps"]), steps, "row {r}");
+        assert_eq!(
+            u(&r["batch_steps"]),
+            ids_of(r).len() as u64 * chunk_steps,
+            "row {r}"
+        );
         assert_eq!(u(&r["chunks_accepted"]), ids_of(r).len() as u64, "row {r}");
     }
     assert_eq!(u(&report["env_steps"]), steps, "{report}");
@@ -454,14 +471,15 @@ fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
     actor1.child.wait().unwrap();
     actor0.signal(libc::SIGCONT);
 
-    // Training goes on with the survivor: one iteration waits out the timeout and drops the
-    // dead actor, the following ones do not wait for it at all.
+    // Training goes on with the survivor at the full batch: one iteration waits out the
+    // timeout and gives the dead actor's chunk to the survivor, the following ones ask both
+    // chunks of it at once and do not wait for the dead one at all.
     let dropped = learner.row_where("an iteration without the killed actor", |r| {
-        ids_of(r) == [0]
+        ids_of(r) == [0, 0]
     });
     assert_eq!(u(&dropped["actors_missing"]), 1, "{dropped}");
     for _ in 0..3 {
-        learner.row_where("more iterations with the survivor", |r| ids_of(r) == [0]);
+        learner.row_where("more iterations with the survivor", |r| ids_of(r) == [0, 0]);
     }
 
     // With the survivor frozen and the dead actor gone, the learner has nothing to do: it
@@ -474,10 +492,10 @@ fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
     );
 
     // A new process with the same id rejoins; while the survivor is frozen every iteration
-    // can only come from it.
+    // can only come from it (the frozen survivor's chunks go to it after the timeout).
     let actor1b = start_actor(d, "actor-1-restarted", &config, 1);
     learner.row_where("an iteration from the restarted actor", |r| {
-        ids_of(r) == [1]
+        ids_of(r) == [1, 1]
     });
     actor0.signal(libc::SIGCONT);
     learner.row_where("both actors again", |r| ids_of(r) == [0, 1]);
@@ -489,7 +507,7 @@ fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
         learner.rows.len() as u64,
         "{report}"
     );
-    check_accounting(&report, &learner.rows);
+    check_accounting(&report, &learner.rows, SHARE_STEPS);
     let restarted = per_actor(&report, 1);
     assert_eq!(u(&restarted["restarts"]), 1, "{report}");
     // Each silent actor cost one wait for the timeout, not one per iteration it missed.
@@ -520,6 +538,73 @@ fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
         "{report} {r1}"
     );
     drop(disc);
+}
+
+/// Chunks per iteration of [`the_batch_stays_full_as_actors_join_and_leave_a_running_learner`]:
+/// 512 steps as 4 chunks of 4 envs × 32 steps.
+const ELASTIC_CHUNK_STEPS: u64 = BUFFER_STEPS / 4;
+
+#[test]
+fn the_batch_stays_full_as_actors_join_and_leave_a_running_learner() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let settings = Settings {
+        actor_timeout_ms: 1000,
+        // One actor is launched; up to four may join; the batch is four chunks.
+        actors: "count = 1\nmax = 4\nchunks_per_iteration = 4",
+        ..Settings::new("mappo", 1_000_000)
+    };
+    let config = write_config(d, "elastic", &settings);
+    let _release = shared_memory_release("elastic");
+    let mut learner = LearnerRun::start(d, "learner", &config, &d.join("run"), &[]);
+    let actor0 = start_actor(d, "actor-0", &config, 0);
+    learner.row_where("iterations from the one actor", |r| {
+        u(&r["iteration"]) >= 3 && ids_of(r) == [0, 0, 0, 0]
+    });
+
+    // Three more join the running learner, each with a chunk of the current weights, and
+    // are asked for a chunk each from then on.
+    let joined: Vec<Proc> = (1..4)
+        .map(|id| start_actor(d, &format!("actor-{id}"), &config, id))
+        .collect();
+    learner.row_where("an iteration with all four", |r| ids_of(r) == [0, 1, 2, 3]);
+    for _ in 0..3 {
+        learner.row_where("more with all four", |r| ids_of(r) == [0, 1, 2, 3]);
+    }
+
+    // Two leave: after one timeout their chunks go to the two that stay.
+    let [a1, mut a2, mut a3]: [Proc; 3] = joined.try_into().ok().unwrap();
+    for a in [&mut a2, &mut a3] {
+        a.child.kill().unwrap();
+        a.child.wait().unwrap();
+    }
+    learner.row_where("iterations from the two that stay", |r| {
+        ids_of(r) == [0, 0, 1, 1]
+    });
+    for _ in 0..3 {
+        learner.row_where("more from the two", |r| ids_of(r) == [0, 0, 1, 1]);
+    }
+    let report = learner.proc_stop_with_report();
+
+    // Every iteration trained on the full batch, whoever collected it.
+    for r in &learner.rows {
+        assert_eq!(ids_of(r).len(), 4, "row {r}");
+        assert_eq!(u(&r["batch_steps"]), BUFFER_STEPS, "row {r}");
+    }
+    check_accounting(&report, &learner.rows, ELASTIC_CHUNK_STEPS);
+    assert!(u(&report["resplits"]) >= 3, "{report}");
+    assert!(u(&report["timed_out_iterations"]) >= 1, "{report}");
+    // The joiners' first chunks were collected with the current weights: the learner took
+    // them (or, arriving after a full batch, counted them as surplus).
+    for id in 1..4 {
+        assert!(u(&per_actor(&report, id)["accepted"]) >= 1, "{report}");
+    }
+    let r0 = actor0.stop_with_report();
+    let r1 = a1.stop_with_report();
+    assert!(
+        u(&r0["chunks_published"]) > u(&r1["chunks_published"]),
+        "{r0} {r1}"
+    );
 }
 
 /// A chunk as another implementation of the wire format would send it, through iceoryx2
@@ -587,7 +672,7 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
     actor0.signal(libc::SIGSTOP);
     actor1.signal(libc::SIGSTOP);
     let (_, dims) = share_dims();
-    let node = TransportNode::create(&run.transport, run.actors.count, "injector").unwrap();
+    let node = TransportNode::create(&run.transport, run.actors.max_ids(), "injector").unwrap();
     let foreign = publish_wrong_layout_version(&node, &run.transport.run_id, dims);
     // Right wire format, wrong dims, from an id no actor of the run has.
     let wrong = ChunkDims {
@@ -619,7 +704,7 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
     );
     let rejected_in_rows: u64 = learner.rows.iter().map(|r| u(&r["chunks_rejected"])).sum();
     assert_eq!(rejected_in_rows, 2, "the rows count the rejections too");
-    check_accounting(&report, &learner.rows);
+    check_accounting(&report, &learner.rows, SHARE_STEPS);
     assert_eq!(
         u(&report["chunks_used"]),
         2 * iterations,
@@ -725,7 +810,7 @@ fn resumed_run_continues_from_the_checkpoint_of_learner_and_discriminator() {
     );
 
     // The resumed learner publishes exactly the saved weights, as the saved version.
-    let node = TransportNode::create(&run.transport, run.actors.count, "observer").unwrap();
+    let node = TransportNode::create(&run.transport, run.actors.max_ids(), "observer").unwrap();
     let mut observer = PolicySubscriber::create(&node, saved.len()).unwrap();
     let view = observer
         .wait_for_version(k, PATIENCE)
@@ -924,7 +1009,7 @@ fn discriminator_killed_during_a_run_restarts_from_the_learners_last_checkpoint(
     let report = learner.finish();
     assert_eq!(u(&report["iterations"]), iterations, "{report}");
     assert!(u(&report["discriminator_retries"]) >= 1, "{report}");
-    check_accounting(&report, &learner.rows);
+    check_accounting(&report, &learner.rows, SHARE_STEPS);
     // One Update per iteration and no reset: the restored service went on from the checkpoint
     // it wrote with the learner's last one. Killed between an Update and the next checkpoint,
     // it lost that one Update (checkpoint_every = 1), never more.
@@ -963,7 +1048,7 @@ fn an_actor_id_outside_the_configured_range_is_refused_at_start() {
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.contains("actor id 2 is out of range: actors.count = 2"),
+        stderr.contains("actor id 2 is out of range: ids are 0..actors.max = 2"),
         "{stderr}"
     );
 }
@@ -1213,7 +1298,7 @@ fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resum
     // Once the learner waits (idle), the weights it last published are the version it takes.
     assert!(ticks_over_window(&[&learner.proc]) <= IDLE_TICKS);
     let (spec, dims) = share_dims();
-    let node = TransportNode::create(&run.transport, run.actors.count, "injector").unwrap();
+    let node = TransportNode::create(&run.transport, run.actors.max_ids(), "injector").unwrap();
     let num_params = spec.num_agents
         * run
             .ppo

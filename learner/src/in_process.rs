@@ -39,7 +39,9 @@ pub async fn train_local(
 ) -> Result<(), LocalRunError> {
     let config = trainer.config().clone();
     let spec = trainer.spec().clone();
-    let (workers, envs) = (config.actors.count, config.actors.envs_per_actor);
+    // One worker per chunk of the batch (`actors.chunks_per_iteration`, default
+    // `actors.count`), as many envs each as an actor steps.
+    let (workers, envs) = (config.actors.chunks(), config.actors.envs_per_actor);
     let steps = config.share_steps_per_env();
     let mut pool: Vec<(RolloutWorker, Rollout)> = (0..workers)
         .map(|w| {
@@ -71,6 +73,7 @@ pub async fn train_local(
         let rollouts: Vec<&Rollout> = pool.iter().map(|(_, r)| r).collect();
         let mut row = trainer.iterate(&rollouts, &episodes, timings).await?;
         row.actor_ids = (0..workers).collect();
+        row.batch_steps = rollouts.iter().map(|r| r.rows() as u64).sum();
         if let Some(m) = metrics.as_mut() {
             m.append(&row)?;
         }

@@ -18,7 +18,7 @@ use pegmarl_proto::learner::v1 as pb;
 use pegmarl_proto::prost::bytes::Bytes;
 use pegmarl_proto::tls::TlsError;
 use pegmarl_transport::{
-    CHUNK_HEADER_BYTES, ChunkHeader, PolicyHeader, RemoteChunk, RemoteChunkSender,
+    CHUNK_HEADER_BYTES, ChunkHeader, Demand, PolicyHeader, RemoteChunk, RemoteChunkSender,
     payload_from_le_bytes, payload_to_le_bytes,
 };
 use std::pin::Pin;
@@ -94,16 +94,33 @@ pub struct PolicyBroadcast {
 }
 
 impl PolicyBroadcast {
-    /// Publishes weights `version` to every current and future subscriber; `last`: a
-    /// finished run's last weights ([`PolicyHeader::new_final`]).
-    pub fn publish(&self, version: u64, weights: &[f32], last: bool) {
-        let header = PolicyHeader::for_version(self.run_id_hash, version, weights.len(), last);
+    /// Publishes weights `version` with `demand` to every current and future subscriber;
+    /// `last`: a finished run's last weights ([`PolicyHeader::new_final`]).
+    pub fn publish(&self, version: u64, weights: &[f32], last: bool, demand: &Demand) {
+        let header =
+            PolicyHeader::for_version(self.run_id_hash, version, weights.len(), last, demand);
         let mut bytes = Vec::with_capacity(weights.len() * 4);
         payload_to_le_bytes(weights, &mut bytes);
         self.tx.send_replace(Some(pb::PolicyWeights {
             header: Bytes::copy_from_slice(&header.to_le_bytes()),
             weights: Bytes::from(bytes),
         }));
+    }
+
+    /// Publishes the last weights again with `demand` (the same weights bytes, a new
+    /// header); nothing before any weights were published.
+    pub fn revise(&self, demand: &Demand) {
+        self.tx.send_if_modified(|current| {
+            let Some(message) = current.as_mut() else {
+                return false;
+            };
+            let Some(mut header) = PolicyHeader::from_le_bytes(&message.header) else {
+                return false;
+            };
+            header.demand = *demand;
+            message.header = Bytes::copy_from_slice(&header.to_le_bytes());
+            true
+        });
     }
 
     /// Subscribers connected right now.
@@ -213,7 +230,7 @@ impl Inner {
                 "remote actor stream refused: the ingest's chunk streams are all open"
             );
             Status::resource_exhausted(format!(
-                "at most {} chunk streams at once (actors.count + 1); this one is refused",
+                "at most {} chunk streams at once (actors.max + 1); this one is refused",
                 self.max_chunk_streams
             ))
         })
@@ -380,19 +397,19 @@ pub struct IngestOptions {
     /// TLS of the ingest (`transport.grpc_tls`): served with TLS only when it has a
     /// certificate and key.
     pub tls: TlsConfig,
-    /// Most `PushChunks` streams open at once: `actors.count + 1` (every actor one, plus one
+    /// Most `PushChunks` streams open at once: `actors.max + 1` (every actor one, plus one
     /// for an actor that reconnects before the server has seen its old stream end). A stream
     /// beyond it is refused with RESOURCE_EXHAUSTED before any of its messages is read, so the
     /// messages being decoded at once are bounded by it.
     pub max_chunk_streams: usize,
-    /// Most connections open at once: `actors.count + 4` (an actor holds one; the rest for
+    /// Most connections open at once: `actors.max + 4` (an actor holds one; the rest for
     /// health checks, reflection and an actor whose old connection is still being torn
     /// down). A connection beyond it is closed as it is accepted.
     pub max_connections: usize,
 }
 
 impl IngestOptions {
-    /// The options of `transport` for a run of `actors` actors.
+    /// The options of `transport` for a run of at most `actors` actors at once (`actors.max`).
     pub fn from_transport(transport: &TransportConfig, actors: u32) -> Self {
         IngestOptions {
             max_message_bytes: transport.grpc_max_message_bytes,
@@ -684,13 +701,19 @@ impl IngestServer {
     }
 
     /// Publishes weights to the remote actors.
-    pub fn publish_policy(&self, version: u64, weights: &[f32]) {
-        self.broadcast.publish(version, weights, false);
+    pub fn publish_policy(&self, version: u64, weights: &[f32], demand: &Demand) {
+        self.broadcast.publish(version, weights, false, demand);
+    }
+
+    /// Publishes the last weights again to the remote actors with `demand`.
+    pub fn revise_demand(&self, demand: &Demand) {
+        self.broadcast.revise(demand);
     }
 
     /// Publishes a finished run's last weights: remote actors exit on them.
     pub fn publish_final_policy(&self, version: u64, weights: &[f32]) {
-        self.broadcast.publish(version, weights, true);
+        self.broadcast
+            .publish(version, weights, true, &Demand::default());
     }
 
     /// The service's counters.
@@ -1361,8 +1384,10 @@ mod tests {
     fn policy_subscribers_get_the_latest_weights_then_every_new_version() {
         let f = Fixture::new("policy");
         let run_hash = pegmarl_transport::run_id_hash("ingest-test");
-        f.server().publish_policy(0, &[0.5; NUM_PARAMS]);
-        f.server().publish_policy(1, &[1.5; NUM_PARAMS]);
+        f.server()
+            .publish_policy(0, &[0.5; NUM_PARAMS], &Demand::default());
+        f.server()
+            .publish_policy(1, &[1.5; NUM_PARAMS], &Demand::default());
         let mut client = f.client();
         let mut stream = f
             .runtime
@@ -1383,9 +1408,11 @@ mod tests {
             (header.policy_version, weights[0])
         };
         assert_eq!(next(), (1, 1.5), "the latest version first");
-        f.server().publish_policy(2, &[2.5; NUM_PARAMS]);
+        f.server()
+            .publish_policy(2, &[2.5; NUM_PARAMS], &Demand::default());
         assert_eq!(next(), (2, 2.5));
-        f.server().publish_policy(3, &[3.5; NUM_PARAMS]);
+        f.server()
+            .publish_policy(3, &[3.5; NUM_PARAMS], &Demand::default());
         assert_eq!(next(), (3, 3.5));
     }
 }

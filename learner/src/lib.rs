@@ -33,6 +33,7 @@ pub mod error;
 pub mod in_process;
 pub mod ingest;
 pub mod ingest_token;
+pub mod links;
 pub mod mappo;
 pub mod metrics;
 pub mod permdp;

@@ -183,14 +183,19 @@ metrics_columns! {
     chunks_accepted: u64 = U,
     /// Chunks rejected in this iteration (any reason).
     chunks_rejected: u64 = U,
-    /// Configured actors whose share is not in this iteration (killed, hung, not started, or
-    /// silent past `transport.actor_timeout_ms`).
+    /// Of the `actors.count` launched actors, how many fewer delivered chunks to this
+    /// iteration (killed, hung, not started, or silent past `transport.actor_timeout_ms`);
+    /// their chunks were collected by the others.
     #[serde(default)]
     actors_missing: u64 = U,
-    /// Ids of the actors whose shares this iteration trained on, ascending; one CSV cell with
-    /// the ids separated by spaces (`0 1`).
+    /// Ids of the actors whose chunks this iteration trained on, ascending, an id once per
+    /// chunk; one CSV cell with the ids separated by spaces (`0 0 1`).
     #[serde(default)]
     actor_ids: Vec<u32> = Ids,
+    /// Environment steps in this iteration's batch (`ppo.buffer_steps` rounded to whole chunks,
+    /// however many actors collected them).
+    #[serde(default)]
+    batch_steps: u64 = U,
     /// Discriminator model version the shaped rewards came from (after this iteration's
     /// Update); empty in mappo. Continues across a restart of the service from its checkpoint.
     #[serde(default)]

@@ -23,7 +23,7 @@ pub struct LearnerReport {
     pub chunks_rejected: u64,
     /// Accepted chunks per actor id.
     pub accepted_per_actor: Vec<(u32, u64)>,
-    /// Accepted chunks trained on (one per actor and iteration).
+    /// Accepted chunks trained on (`actors.chunks_per_iteration` per iteration).
     pub chunks_used: u64,
     /// Accepted chunks not trained on, by reason; with `chunks_used` they add up to
     /// `chunks_accepted`.
@@ -31,14 +31,16 @@ pub struct LearnerReport {
     /// Rejected chunks by reason (`RejectKind::name`), only reasons that occurred.
     pub rejected_by_reason: BTreeMap<&'static str, u64>,
     /// What the learner saw from each actor id of the run (ids of chunks whose header
-    /// identified them), at most `actors.count` entries.
+    /// identified them), at most `actors.max` entries.
     pub per_actor: Vec<ActorSummary>,
-    /// Chunks of this run stamped with ids outside `0..actors.count`, all together (their
-    /// `actor_id` is `actors.count`).
+    /// Chunks of this run stamped with ids outside `0..actors.max`, all together (their
+    /// `actor_id` is `actors.max`).
     pub other_actor_ids: ActorSummary,
-    /// Iterations that waited out `transport.actor_timeout_ms` for a silent actor (which is
-    /// then absent: later iterations do not wait for it until it sends again).
+    /// Times actors that owed chunks stayed silent past `transport.actor_timeout_ms` and were
+    /// dropped (their chunks went to the others; they count again once they send).
     pub timed_out_iterations: u64,
+    /// Times an iteration's chunks were re-split because actors came or went within it.
+    pub resplits: u64,
     /// Discriminator-service calls repeated because the service was unreachable.
     pub discriminator_retries: u64,
     /// The gRPC ingest's counters (streams, refusals, messages that never became a chunk),
@@ -49,12 +51,12 @@ pub struct LearnerReport {
 /// Accepted chunks the learner did not train on, by reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct UnusedChunks {
-    /// A second share of one actor for one policy version (an actor restarted right after
-    /// its predecessor delivered).
-    pub duplicate_share: u64,
-    /// The header's actor id is not below `actors.count`.
+    /// Chunks of the previous policy version that came after its batch was full (an actor's
+    /// join chunk, or one collected just before a re-split).
+    pub surplus: u64,
+    /// The header's actor id is not below `actors.max`.
     pub unknown_actor: u64,
-    /// Shares taken when the learner stopped (a stop signal, or the step budget spent): the
+    /// Chunks taken when the learner stopped (a stop signal, or the step budget spent): the
     /// iteration in progress and whatever was still queued. A resumed learner collects the
     /// unfinished iteration again.
     pub left_at_stop: u64,
@@ -88,8 +90,10 @@ pub struct LoopCounts {
     pub chunks_used: u64,
     /// Accepted chunks not trained on.
     pub unused: UnusedChunks,
-    /// Iterations that waited out the actor timeout.
+    /// Times actors were dropped after the actor timeout.
     pub timed_out_iterations: u64,
+    /// Times an iteration's chunks were re-split.
+    pub resplits: u64,
     /// Repeated discriminator-service calls.
     pub discriminator_retries: u64,
 }
@@ -131,6 +135,7 @@ impl LearnerReport {
                 ..ActorSummary::default()
             },
             timed_out_iterations: counts.timed_out_iterations,
+            resplits: counts.resplits,
             discriminator_retries: counts.discriminator_retries,
             grpc_ingest: None,
         }
@@ -145,6 +150,7 @@ impl LearnerReport {
             chunks_used = self.chunks_used,
             chunks_rejected = self.chunks_rejected,
             timed_out_iterations = self.timed_out_iterations,
+            resplits = self.resplits,
             discriminator_retries = self.discriminator_retries,
             "learner stopped"
         );

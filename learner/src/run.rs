@@ -1,22 +1,19 @@
 //! The learner process: iterations assembled from actor chunks received over iceoryx2 (and
 //! gRPC), read top to bottom like cleanrl's loop — prepare the run directory, open the links,
-//! then per iteration collect shares → shaped rewards and update (the [`Trainer`]) → record →
+//! then per iteration collect a batch of chunks → shaped rewards and update (the [`Trainer`]) → record →
 //! publish → checkpoint.
 
-use crate::collect::{ShareCollector, Shares};
+use crate::collect::{Batch, ChunkCollector};
 use crate::discriminator_client::{DiscriminatorClient, ShapingError};
 use crate::error::LearnerError;
-use crate::ingest::{IngestOptions, IngestServer, IngestSummary};
+use crate::links::Links;
 use crate::metrics::{IterationMetrics, MetricsWriter};
 use crate::report::{LearnerReport, LoopCounts};
 use crate::run_dir::RunDir;
 use crate::trainer::{Trainer, TrainerError};
 use pegmarl_core::config::{RunConfig, ValidConfig};
 use pegmarl_core::env::scenario_spec_with;
-use pegmarl_core::rollout::Rollout;
-use pegmarl_transport::{
-    ChunkLayout, LearnerEndpoint, ReceiverCounters, TransportError, TransportNode, rollout_chunk,
-};
+use pegmarl_transport::ReceiverCounters;
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -126,42 +123,44 @@ fn run_blocking(
         run_dir.resume(&mut trainer)?;
     }
     let config = trainer.config().clone();
-    let mut collector = ShareCollector::new(
-        trainer.spec(),
-        config.actors.count as usize,
-        config.actors.envs_per_actor as usize,
-        config.share_steps_per_env(),
-        Duration::from_millis(config.transport.actor_timeout_ms),
-    );
+    let mut collector = ChunkCollector::for_run(trainer.spec(), &config);
     let mut links = Links::open(&trainer, collector.template(), grpc, run_dir.path(), handle)?;
     if let (Some(addr), true) = (links.grpc_addr(), options.progress_json) {
         println!("{}", serde_json::json!({ "grpc_addr": addr.to_string() }));
     }
-    links.publish(trainer.iteration(), trainer.policy_weights())?;
+    links.publish(
+        trainer.iteration(),
+        trainer.policy_weights(),
+        &collector.next_demand(),
+    )?;
     let mut metrics = MetricsWriter::open(run_dir.path(), trainer.config().tensorboard)?;
     log_start(&trainer);
 
     while !trainer.finished() {
         let version = trainer.iteration();
-        let Some(shares) = collector.collect(&mut links.endpoint, version, stop)? else {
+        let Some(batch) = collector.collect(&mut links, version, stop)? else {
             break;
         };
-        let Some(mut row) = iterate(&mut trainer, &collector, &shares, handle)? else {
-            collector.left_at_stop(&shares);
+        let Some(mut row) = iterate(&mut trainer, &collector, &batch, handle)? else {
+            collector.left_at_stop(&batch);
             break;
         };
-        collector.used(&shares);
+        collector.used(&batch);
         record(
             &mut metrics,
             &mut row,
-            &shares,
+            &batch,
             &config,
             options.progress_json,
         )?;
         // After the last iteration no actor needs new weights: publishing them would only make
-        // actors collect a share nobody trains on.
+        // actors collect a chunk nobody trains on.
         if !trainer.finished() {
-            links.publish(trainer.iteration(), trainer.policy_weights())?;
+            links.publish(
+                trainer.iteration(),
+                trainer.policy_weights(),
+                &collector.next_demand(),
+            )?;
         }
         if trainer.iteration().is_multiple_of(config.checkpoint_every) {
             run_dir.checkpoint_all(&mut trainer, handle)?;
@@ -188,7 +187,7 @@ fn run_blocking(
 /// The learner's report at the end: the receiver's counters and the loop's.
 fn final_report(
     trainer: &Trainer,
-    collector: &ShareCollector,
+    collector: &ChunkCollector,
     counters: &ReceiverCounters,
 ) -> LearnerReport {
     LearnerReport::new(
@@ -199,35 +198,38 @@ fn final_report(
             chunks_used: collector.chunks_used,
             unused: collector.unused,
             timed_out_iterations: collector.timed_out_iterations,
+            resplits: collector.resplits,
             discriminator_retries: trainer.discriminator_retries(),
         },
     )
 }
 
-/// The learner's start line: scenario, mode, actors, share size and the version it starts at.
+/// The learner's start line: scenario, mode, actors, chunk size and the version it starts at.
 fn log_start(trainer: &Trainer) {
     let config = trainer.config();
     tracing::info!(
         scenario = %config.scenario,
         mode = %config.mode,
         actors = config.actors.count,
+        actors_max = config.actors.max_ids(),
+        chunks_per_iteration = config.actors.chunks(),
         steps_per_env = config.share_steps_per_env(),
         policy_version = trainer.iteration(),
         "learner started"
     );
 }
 
-/// Shaped rewards and the MAPPO update of one iteration's shares. `None` when the learner was
+/// Shaped rewards and the MAPPO update of one iteration's batch. `None` when the learner was
 /// stopped while the discriminator service was unreachable: the iteration changed nothing, so
 /// it is left for the resumed learner like any other.
 fn iterate(
     trainer: &mut Trainer,
-    collector: &ShareCollector,
-    shares: &Shares,
+    collector: &ChunkCollector,
+    batch: &Batch,
     handle: &tokio::runtime::Handle,
 ) -> Result<Option<IterationMetrics>, LearnerError> {
-    let rollouts = collector.rollouts(shares);
-    match handle.block_on(trainer.iterate(&rollouts, &shares.episodes, shares.timings)) {
+    let rollouts = collector.rollouts(batch);
+    match handle.block_on(trainer.iterate(&rollouts, &batch.episodes, batch.timings)) {
         Ok(row) => Ok(Some(row)),
         Err(TrainerError::Shaping(ShapingError::Stopped)) => Ok(None),
         Err(e) => Err(e.into()),
@@ -239,12 +241,14 @@ fn iterate(
 fn record(
     metrics: &mut MetricsWriter,
     row: &mut IterationMetrics,
-    shares: &Shares,
+    batch: &Batch,
     config: &RunConfig,
     progress_json: bool,
 ) -> Result<(), LearnerError> {
-    row.actors_missing = u64::from(config.actors.count) - shares.actors.len() as u64;
-    row.actor_ids = shares.actors.iter().copied().collect();
+    row.actors_missing =
+        u64::from(config.actors.count).saturating_sub(batch.distinct_actors() as u64);
+    row.actor_ids = batch.actor_ids();
+    row.batch_steps = batch.env_steps;
     metrics.append(row)?;
     if progress_json {
         println!(
@@ -253,99 +257,4 @@ fn record(
         );
     }
     Ok(())
-}
-
-/// The learner's links to its actors: the iceoryx2 endpoint (chunks in, weights out) and, when
-/// served, the gRPC ingest of actors on other hosts.
-struct Links {
-    endpoint: LearnerEndpoint,
-    remote: Option<IngestServer>,
-    // Dropped last: the endpoint's ports belong to this node.
-    _node: TransportNode,
-}
-
-impl Links {
-    /// Opens the run's iceoryx2 services for chunks laid out like `template` and, with a
-    /// listener, starts the gRPC ingest feeding the same receiver, requiring the run's token
-    /// ([`crate::ingest_token`], under `run_dir`).
-    fn open(
-        trainer: &Trainer,
-        template: &Rollout,
-        grpc: Option<TcpListener>,
-        run_dir: &std::path::Path,
-        handle: &tokio::runtime::Handle,
-    ) -> Result<Links, LearnerError> {
-        let config = trainer.config();
-        let token = match grpc {
-            Some(_) => crate::ingest_token::ingest_token(&config.transport, run_dir)?,
-            None => None,
-        };
-        let max_dims = rollout_chunk::dims_of(template);
-        let node = TransportNode::create(&config.transport, config.actors.count, "learner")?;
-        let version = trainer.iteration();
-        let weights_len = trainer.policy_weights().len();
-        // Chunks whose rewards, states or episode summaries no env of the scenario could have
-        // produced are rejected (and counted) like malformed ones.
-        let values = trainer.spec().value_bounds;
-        let mut endpoint =
-            LearnerEndpoint::create(&node, max_dims, version..=version, weights_len, values)?;
-        let remote = match grpc {
-            Some(listener) => Some(IngestServer::start(
-                handle,
-                listener,
-                endpoint.open_remote_inbox(config.transport.learner_queue_chunks)?,
-                node.run_id_hash(),
-                ChunkLayout::new(max_dims)
-                    .map_err(TransportError::from)?
-                    .total_len(),
-                weights_len,
-                IngestOptions {
-                    token,
-                    ..IngestOptions::from_transport(&config.transport, config.actors.count)
-                },
-            )?),
-            None => None,
-        };
-        Ok(Links {
-            endpoint,
-            remote,
-            _node: node,
-        })
-    }
-
-    /// Where the gRPC ingest listens, when served.
-    fn grpc_addr(&self) -> Option<std::net::SocketAddr> {
-        self.remote.as_ref().map(IngestServer::local_addr)
-    }
-
-    /// Publishes weights to the same-host actors (iceoryx2) and, if served, the remote ones.
-    fn publish(&mut self, version: u64, weights: &[f32]) -> Result<(), LearnerError> {
-        self.endpoint.publish_policy(version, weights)?;
-        if let Some(server) = &self.remote {
-            server.publish_policy(version, weights);
-        }
-        Ok(())
-    }
-
-    /// Publishes the finished run's last weights to every actor of both routes: they exit.
-    fn publish_final(&mut self, version: u64, weights: &[f32]) -> Result<(), LearnerError> {
-        self.endpoint.publish_final_policy(version, weights)?;
-        if let Some(server) = &self.remote {
-            server.publish_final_policy(version, weights);
-        }
-        Ok(())
-    }
-
-    /// Stops the gRPC ingest; returns the receiver's final counters and, if it was served,
-    /// the ingest's.
-    fn shutdown(
-        self,
-        handle: &tokio::runtime::Handle,
-    ) -> Result<(ReceiverCounters, Option<IngestSummary>), LearnerError> {
-        let ingest = match self.remote {
-            Some(server) => Some(server.shutdown_blocking(handle)?),
-            None => None,
-        };
-        Ok((self.endpoint.trajectories().counters().clone(), ingest))
-    }
 }

@@ -3,6 +3,7 @@
 //! for chunks).
 
 use super::chunk::ChunkDims;
+use super::demand::Demand;
 use super::error::TransportError;
 use super::node::TransportNode;
 use super::remote::RemoteChunkSender;
@@ -36,13 +37,19 @@ impl LearnerEndpoint {
         })
     }
 
-    /// Publishes weights `version` (see [`PolicyPublisher::publish`]).
+    /// Publishes weights `version` with `demand` (see [`PolicyPublisher::publish`]).
     pub fn publish_policy(
         &mut self,
         version: u64,
         weights: &[f32],
+        demand: &Demand,
     ) -> Result<usize, TransportError> {
-        self.policy.publish(version, weights)
+        self.policy.publish(version, weights, demand)
+    }
+
+    /// Publishes the last weights again with `demand` ([`PolicyPublisher::revise`]).
+    pub fn revise_demand(&mut self, demand: &Demand) -> Result<Option<usize>, TransportError> {
+        self.policy.revise(demand)
     }
 
     /// Publishes a finished run's last weights ([`PolicyPublisher::publish_final`]): every

@@ -22,6 +22,7 @@
 
 mod chunk;
 mod counters;
+mod demand;
 mod domain;
 mod error;
 mod learner;
@@ -39,6 +40,7 @@ pub use chunk::{
     Section, payload_from_le_bytes, payload_to_le_bytes, run_id_hash,
 };
 pub use counters::{ActorCounters, PublisherCounters, ReceiverCounters};
+pub use demand::{ChunkQuota, DEMAND_BYTES, Demand, MAX_DEMAND_IDS, QUOTA_JOIN};
 pub use domain::{DomainCleanup, DomainRelease, release_if_last, remove_unused_domain};
 pub use error::TransportError;
 pub use learner::LearnerEndpoint;

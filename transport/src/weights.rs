@@ -10,6 +10,7 @@
 //! [`PolicyPublisher::update_connections`].
 
 use super::Ipc;
+use super::demand::{DEMAND_BYTES, Demand};
 use super::error::TransportError;
 use super::node::{TransportNode, service_name};
 use super::wake::{
@@ -35,12 +36,12 @@ pub const POLICY_MAGIC: u32 = u32::from_le_bytes(*b"PMPW");
 /// collecting a share nobody trains on. Same layout as [`POLICY_MAGIC`]'s header.
 pub const POLICY_FINAL_MAGIC: u32 = u32::from_le_bytes(*b"PMFW");
 
-/// Version of the policy header layout.
-pub const POLICY_LAYOUT_VERSION: u32 = 1;
+/// Version of the policy header layout (2: the [`Demand`] after the first 32 bytes).
+pub const POLICY_LAYOUT_VERSION: u32 = 2;
 
-/// The header next to every published weight vector. 32 bytes, no padding.
+/// The header next to every published weight vector. 552 bytes, no padding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("pegmarl.PolicyHeader.v1")]
+#[type_name("pegmarl.PolicyHeader.v2")]
 #[repr(C)]
 pub struct PolicyHeader {
     /// [`POLICY_MAGIC`], or [`POLICY_FINAL_MAGIC`] for a finished run's last weights.
@@ -53,13 +54,16 @@ pub struct PolicyHeader {
     pub policy_version: u64,
     /// Number of `f32` weights in the payload.
     pub num_params: u64,
+    /// The chunks each actor is to collect with these weights.
+    pub demand: Demand,
 }
 
 /// Size of a [`PolicyHeader`] on the wire.
-pub const POLICY_HEADER_BYTES: usize = 32;
+pub const POLICY_HEADER_BYTES: usize = 32 + DEMAND_BYTES;
 
 impl PolicyHeader {
-    /// The header of weights `policy_version` of a run, `num_params` values long.
+    /// The header of weights `policy_version` of a run, `num_params` values long, asking
+    /// nothing of anyone ([`Demand::default`]: every actor joins with one chunk).
     pub fn new(run_id_hash: u64, policy_version: u64, num_params: usize) -> PolicyHeader {
         PolicyHeader {
             magic: POLICY_MAGIC,
@@ -67,6 +71,7 @@ impl PolicyHeader {
             run_id_hash,
             policy_version,
             num_params: num_params as u64,
+            demand: Demand::default(),
         }
     }
 
@@ -78,17 +83,22 @@ impl PolicyHeader {
         }
     }
 
-    /// The header of weights `policy_version`, final ones when `last`.
+    /// The header of weights `policy_version` with `demand`, final ones when `last`.
     pub fn for_version(
         run_id_hash: u64,
         policy_version: u64,
         num_params: usize,
         last: bool,
+        demand: &Demand,
     ) -> Self {
-        if last {
+        let header = if last {
             PolicyHeader::new_final(run_id_hash, policy_version, num_params)
         } else {
             PolicyHeader::new(run_id_hash, policy_version, num_params)
+        };
+        PolicyHeader {
+            demand: *demand,
+            ..header
         }
     }
 
@@ -97,7 +107,7 @@ impl PolicyHeader {
         self.magic == POLICY_FINAL_MAGIC
     }
 
-    /// The header's 32 bytes, little-endian, in field order (as in shared memory).
+    /// The header's bytes, little-endian, in field order (as in shared memory).
     pub fn to_le_bytes(&self) -> [u8; POLICY_HEADER_BYTES] {
         let mut out = [0u8; POLICY_HEADER_BYTES];
         out[0..4].copy_from_slice(&self.magic.to_le_bytes());
@@ -105,6 +115,7 @@ impl PolicyHeader {
         out[8..16].copy_from_slice(&self.run_id_hash.to_le_bytes());
         out[16..24].copy_from_slice(&self.policy_version.to_le_bytes());
         out[24..32].copy_from_slice(&self.num_params.to_le_bytes());
+        out[32..].copy_from_slice(&self.demand.to_le_bytes());
         out
     }
 
@@ -120,6 +131,7 @@ impl PolicyHeader {
             run_id_hash: le64(8),
             policy_version: le64(16),
             num_params: le64(24),
+            demand: Demand::from_le_bytes(bytes[32..].try_into().expect("demand bytes")),
         })
     }
 }
@@ -277,6 +289,8 @@ pub struct PolicyPublisher {
     run_id_hash: u64,
     num_params: usize,
     published: u64,
+    /// The last weights published (version, values), for [`Self::revise`].
+    last_sent: Option<(u64, Vec<f32>)>,
 }
 
 impl PolicyPublisher {
@@ -314,6 +328,7 @@ impl PolicyPublisher {
             run_id_hash: node.run_id_hash(),
             num_params,
             published: 0,
+            last_sent: None,
         })
     }
 
@@ -332,10 +347,36 @@ impl PolicyPublisher {
         self.published
     }
 
-    /// Publishes `weights` as `version` and wakes the actors; returns how many subscribers
-    /// got it. Zero is not an error: the history keeps the weights for actors that join later.
-    pub fn publish(&mut self, version: u64, weights: &[f32]) -> Result<usize, TransportError> {
-        self.send(version, weights, false)
+    /// Publishes `weights` as `version` with the chunks each actor is to collect with them,
+    /// and wakes the actors; returns how many subscribers got it. Zero is not an error: the
+    /// history keeps the weights for actors that join later.
+    pub fn publish(
+        &mut self,
+        version: u64,
+        weights: &[f32],
+        demand: &Demand,
+    ) -> Result<usize, TransportError> {
+        let receivers = self.send(version, weights, false, demand)?;
+        match &mut self.last_sent {
+            Some((v, w)) => {
+                *v = version;
+                w.clear();
+                w.extend_from_slice(weights);
+            }
+            None => self.last_sent = Some((version, weights.to_vec())),
+        }
+        Ok(receivers)
+    }
+
+    /// Publishes the last weights again with a new split of their chunks (actors came or went
+    /// within the iteration); `None` before any weights were published.
+    pub fn revise(&mut self, demand: &Demand) -> Result<Option<usize>, TransportError> {
+        let Some((version, weights)) = self.last_sent.take() else {
+            return Ok(None);
+        };
+        let sent = self.send(version, &weights, false, demand);
+        self.last_sent = Some((version, weights));
+        sent.map(Some)
     }
 
     /// Publishes a finished run's last weights ([`POLICY_FINAL_MAGIC`]): actors exit on them,
@@ -345,10 +386,16 @@ impl PolicyPublisher {
         version: u64,
         weights: &[f32],
     ) -> Result<usize, TransportError> {
-        self.send(version, weights, true)
+        self.send(version, weights, true, &Demand::default())
     }
 
-    fn send(&mut self, version: u64, weights: &[f32], last: bool) -> Result<usize, TransportError> {
+    fn send(
+        &mut self,
+        version: u64,
+        weights: &[f32],
+        last: bool,
+        demand: &Demand,
+    ) -> Result<usize, TransportError> {
         if weights.len() != self.num_params {
             return Err(TransportError::WeightsLength {
                 expected: self.num_params,
@@ -370,7 +417,7 @@ impl PolicyPublisher {
             })?
             .write_from_slice(weights);
         *sample.user_header_mut() =
-            PolicyHeader::for_version(self.run_id_hash, version, weights.len(), last);
+            PolicyHeader::for_version(self.run_id_hash, version, weights.len(), last, demand);
         let receivers = sample.send().map_err(|e| TransportError::Send {
             service: self.service.clone(),
             reason: e.to_string(),
@@ -417,6 +464,9 @@ pub struct PolicyStamp {
     source: u128,
     /// A finished run's last weights ([`PolicyHeader::is_final`]).
     last: bool,
+    /// [`Demand::revision`]: the same weights published again with a new split of their
+    /// chunks.
+    pub revision: u32,
 }
 
 impl PolicyStamp {
@@ -428,6 +478,7 @@ impl PolicyStamp {
             version,
             source,
             last: false,
+            revision: 0,
         }
     }
 
@@ -435,6 +486,7 @@ impl PolicyStamp {
     pub fn of(header: &PolicyHeader, source: u128) -> Self {
         Self {
             last: header.is_final(),
+            revision: header.demand.revision,
             ..Self::new(header.policy_version, source)
         }
     }
@@ -445,9 +497,20 @@ impl PolicyStamp {
     }
 
     /// Whether weights stamped `self` are newer for an actor than the ones it last used
-    /// (`last`): a higher version from the same learner, or any version from another learner.
+    /// (`last`): a higher version (or the same one with a later revision of its demand) from
+    /// the same learner, or any version from another learner.
     pub fn is_newer_than(&self, last: Option<&PolicyStamp>) -> bool {
-        last.is_none_or(|l| self.source != l.source || self.version > l.version)
+        last.is_none_or(|l| {
+            self.source != l.source
+                || self.version > l.version
+                || (self.version == l.version && self.revision > l.revision)
+        })
+    }
+
+    /// Whether `self` and `other` are the same weights (version and learner), whatever the
+    /// revision of their demand.
+    pub fn same_weights(&self, other: &PolicyStamp) -> bool {
+        self.source == other.source && self.version == other.version
     }
 }
 
@@ -625,10 +688,7 @@ impl PolicySubscriber {
         timeout: Duration,
     ) -> Result<Option<PolicyView<'_>>, TransportError> {
         self.wait_until(
-            |s| {
-                PolicyStamp::new(s.user_header().policy_version, s.origin().value())
-                    .is_newer_than(last)
-            },
+            |s| PolicyStamp::of(s.user_header(), s.origin().value()).is_newer_than(last),
             timeout,
         )
     }
@@ -692,7 +752,35 @@ mod tests {
         assert!(stamp.is_final());
         assert!(stamp.is_newer_than(Some(&PolicyStamp::new(4, 1))));
         assert!(!PolicyStamp::of(&PolicyHeader::new(7, 5, 3), 1).is_final());
-        assert_eq!(PolicyHeader::for_version(7, 5, 3, true), last);
+        assert_eq!(
+            PolicyHeader::for_version(7, 5, 3, true, &Demand::default()),
+            last
+        );
+    }
+
+    #[test]
+    fn a_revised_demand_makes_the_same_weights_newer() {
+        let demand = |revision| Demand {
+            revision,
+            ..Demand::split(0, 4, &[0, 1], &[])
+        };
+        let h =
+            |version, revision| PolicyHeader::for_version(7, version, 3, false, &demand(revision));
+        assert_eq!(offset_of!(PolicyHeader, demand), 32);
+        assert_eq!(
+            PolicyHeader::from_le_bytes(&h(5, 2).to_le_bytes()),
+            Some(h(5, 2))
+        );
+        let used = PolicyStamp::of(&h(5, 0), 1);
+        let revised = PolicyStamp::of(&h(5, 1), 1);
+        assert!(revised.is_newer_than(Some(&used)));
+        assert!(revised.same_weights(&used));
+        assert!(!used.is_newer_than(Some(&revised)));
+        // A newer version is newer whatever the revisions; another learner's always is.
+        assert!(PolicyStamp::of(&h(6, 0), 1).is_newer_than(Some(&revised)));
+        assert!(!PolicyStamp::of(&h(4, 9), 1).is_newer_than(Some(&revised)));
+        assert!(PolicyStamp::of(&h(4, 0), 2).is_newer_than(Some(&revised)));
+        assert!(!PolicyStamp::of(&h(5, 0), 2).same_weights(&used));
     }
 
     #[test]
@@ -719,10 +807,10 @@ mod tests {
             Err(PolicyRejected::NonFinite { index: 1, value }) if value.is_nan()
         ));
         let mut bad = h;
-        bad.layout_version = 2;
+        bad.layout_version = 1;
         assert!(matches!(
             check_policy(&bad, &[0.0; 3], 7, 3),
-            Err(PolicyRejected::WrongLayoutVersion { got: 2, .. })
+            Err(PolicyRejected::WrongLayoutVersion { got: 1, .. })
         ));
     }
 }

@@ -4,7 +4,7 @@
 use pegmarl_core::config::TransportConfig;
 use pegmarl_transport::{
     CHUNK_LAYOUT_VERSION, ChunkDims, ChunkFlags, ChunkHeader, ChunkLayout, ChunkRejected,
-    ChunkRoute, DomainRelease, Done, EpisodeSummary, LearnerEndpoint, OutgoingChunk,
+    ChunkRoute, Demand, DomainRelease, Done, EpisodeSummary, LearnerEndpoint, OutgoingChunk,
     PolicySubscriber, RejectKind, RemoteChunk, Section, TrajectoryPublisher, TrajectoryReceiver,
     TransportError, TransportNode, run_id_hash,
 };
@@ -521,12 +521,14 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     for version in 1..=3 {
         // Nobody listens yet: not an error, the history keeps the last one.
         assert_eq!(
-            learner.publish_policy(version, &weights(version)).unwrap(),
+            learner
+                .publish_policy(version, &weights(version), &Demand::default())
+                .unwrap(),
             0
         );
     }
     assert!(matches!(
-        learner.publish_policy(4, &[1.0; 3]),
+        learner.publish_policy(4, &[1.0; 3], &Demand::default()),
         Err(TransportError::WeightsLength {
             expected: PARAMS,
             got: 3
@@ -535,7 +537,7 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     let mut nan = weights(4);
     nan[7] = f32::NAN;
     assert!(matches!(
-        learner.publish_policy(4, &nan),
+        learner.publish_policy(4, &nan, &Demand::default()),
         Err(TransportError::NonFiniteWeights { index: 7, .. })
     ));
 
@@ -567,7 +569,12 @@ fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     assert!(learner.trajectories().counters().policy_joins >= 1);
     drop(chunk);
     learner.trajectories_mut().set_policy_versions(4..=4);
-    assert_eq!(learner.publish_policy(4, &weights(4)).unwrap(), 1);
+    assert_eq!(
+        learner
+            .publish_policy(4, &weights(4), &Demand::default())
+            .unwrap(),
+        1
+    );
     let counters = actor.join().unwrap();
     assert_eq!((counters.accepted, counters.rejected), (2, 0));
 }
@@ -582,12 +589,16 @@ fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
     let stamp = {
         let learner_node = node(&cfg, "learner");
         let mut learner = learner_endpoint(&learner_node, dims(2), 5..=5, PARAMS);
-        learner.publish_policy(5, &[1.0; PARAMS]).unwrap();
+        learner
+            .publish_policy(5, &[1.0; PARAMS], &Demand::default())
+            .unwrap();
         let used = policy.wait_for_newer(None, PATIENCE).unwrap().unwrap();
         assert_eq!(used.version(), 5);
         let stamp = used.stamp();
         // The same weights again (a re-subscription's history) are not new.
-        learner.publish_policy(5, &[1.0; PARAMS]).unwrap();
+        learner
+            .publish_policy(5, &[1.0; PARAMS], &Demand::default())
+            .unwrap();
         let wait = Duration::from_millis(50);
         assert!(policy.wait_for_newer(Some(&stamp), wait).unwrap().is_none());
         stamp
@@ -602,7 +613,9 @@ fn weights_of_a_restarted_learner_count_as_new_even_for_a_used_version() {
     // actor must collect for it (the new learner waits for exactly that version).
     let learner_node = node(&cfg, "learner-resumed");
     let mut learner = learner_endpoint(&learner_node, dims(2), 5..=5, PARAMS);
-    learner.publish_policy(5, &[2.0; PARAMS]).unwrap();
+    learner
+        .publish_policy(5, &[2.0; PARAMS], &Demand::default())
+        .unwrap();
     let resumed = policy
         .wait_for_newer(Some(&stamp), PATIENCE)
         .unwrap()

@@ -5,7 +5,7 @@
 
 use pegmarl_core::config::TransportConfig;
 use pegmarl_transport::{
-    ChunkDims, ChunkFlags, ChunkLayout, DomainRelease, LearnerEndpoint, PolicySubscriber,
+    ChunkDims, ChunkFlags, ChunkLayout, Demand, DomainRelease, LearnerEndpoint, PolicySubscriber,
     TrajectoryPublisher, TransportNode,
 };
 use std::process::{Child, Command, ExitCode};
@@ -124,7 +124,9 @@ fn learner() {
         pegmarl_core::env::ValueBounds::ANY,
     )
     .unwrap();
-    learner.publish_policy(1, &weights(1)).unwrap();
+    learner
+        .publish_policy(1, &weights(1), &Demand::default())
+        .unwrap();
 
     let mut doomed = spawn_actor(&prefix, true);
     receive_share(&mut learner, CHUNKS_BEFORE_KILL);
@@ -133,7 +135,9 @@ fn learner() {
 
     let mut replacement = spawn_actor(&prefix, false);
     receive_share(&mut learner, CHUNKS);
-    learner.publish_policy(2, &weights(2)).unwrap();
+    learner
+        .publish_policy(2, &weights(2), &Demand::default())
+        .unwrap();
     let status = replacement.wait().unwrap();
     assert!(status.success(), "actor process failed: {status}");
 

@@ -20,7 +20,7 @@ mod tls;
 mod transport;
 mod valid;
 
-pub use actor::ActorConfig;
+pub use actor::{ActorConfig, MAX_ACTOR_IDS};
 pub use demos::{DemosConfig, SolveConfig, SuboptimalConfig};
 pub use diff::{FieldDifference, ResumeMismatch};
 pub use discriminator::{
@@ -253,11 +253,12 @@ impl RunConfig {
         config
     }
 
-    /// Steps per env of one actor's share of an iteration's buffer: `ppo.buffer_steps` split
-    /// over `actors.count × actors.envs_per_actor` envs (at least 1). Actors collect it and the
-    /// learner sizes its chunks by it, so both must take it from here.
+    /// Steps per env of one chunk of an iteration's buffer: `ppo.buffer_steps` split over
+    /// `actors.chunks_per_iteration × actors.envs_per_actor` envs (at least 1; the chunk count
+    /// defaults to `actors.count`). Actors collect it and the learner sizes its chunks by it,
+    /// so both must take it from here.
     pub fn share_steps_per_env(&self) -> usize {
-        let envs = u64::from(self.actors.count) * u64::from(self.actors.envs_per_actor);
+        let envs = u64::from(self.actors.chunks()) * u64::from(self.actors.envs_per_actor);
         (self.ppo.buffer_steps / envs.max(1)).max(1) as usize
     }
 
