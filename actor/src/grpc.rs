@@ -17,8 +17,9 @@ use pegmarl_proto::learner::v1 as pb;
 use pegmarl_proto::learner::v1::trajectory_ingest_client::TrajectoryIngestClient;
 use pegmarl_proto::prost::bytes::Bytes;
 use pegmarl_transport::{
-    ChunkDims, ChunkHeader, ChunkLayout, LayoutError, OutgoingChunk, PolicyCounters, PolicyHeader,
-    PolicyRejected, PolicyStamp, check_policy, payload_from_le_bytes, payload_to_le_bytes,
+    ChunkDims, ChunkHeader, ChunkLayout, Demand, LayoutError, OutgoingChunk, PolicyCounters,
+    PolicyHeader, PolicyRejected, PolicyStamp, check_policy, payload_from_le_bytes,
+    payload_to_le_bytes,
 };
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -141,6 +142,10 @@ impl GrpcLinkError {
         )
     }
 }
+
+/// Weights an actor takes (on either route): their stamp, the chunks the learner asks for
+/// with them, and the values.
+pub(crate) type NewWeights<'a> = (PolicyStamp, &'a Demand, &'a [f32]);
 
 /// Weights received and validated.
 #[derive(Debug)]
@@ -293,7 +298,7 @@ impl GrpcLink {
         &mut self,
         last: Option<&PolicyStamp>,
         timeout: Duration,
-    ) -> Result<Option<crate::link::NewWeights<'_>>, GrpcLinkError> {
+    ) -> Result<Option<NewWeights<'_>>, GrpcLinkError> {
         self.check_refused()?;
         let mut policy = self.policy.clone();
         let last = last.copied();

@@ -165,7 +165,7 @@ fn run_loop(
             actor.collect()?;
             match actor.deliver(stamp.version, stop)? {
                 Delivery::Taken => actor.delivered(stamp),
-                Delivery::Stopped => return Ok(actor.report_now()),
+                Delivery::Stopped => break,
                 Delivery::RunFinished => {
                     actor.report.run_finished = true;
                     return Ok(actor.finish());

@@ -5,14 +5,10 @@
 use crate::grpc::{GrpcLink, GrpcLinkError};
 use pegmarl_core::config::RunConfig;
 use pegmarl_transport::{
-    ChunkDims, Demand, OutgoingChunk, PolicyCounters, PolicyStamp, PolicySubscriber,
-    PublisherCounters, TrajectoryPublisher, TransportError, TransportNode,
+    ChunkDims, OutgoingChunk, PolicyCounters, PolicyStamp, PolicySubscriber, PublisherCounters,
+    TrajectoryPublisher, TransportError, TransportNode,
 };
 use std::time::Duration;
-
-/// Weights an actor takes: their stamp, the chunks the learner asks for with them, and the
-/// values.
-pub(crate) type NewWeights<'a> = (PolicyStamp, &'a Demand, &'a [f32]);
 
 /// A publish that failed; [`LinkError::is_retryable`] says whether to send the same chunk again.
 #[derive(Debug, thiserror::Error)]
@@ -111,7 +107,7 @@ impl Link {
         &mut self,
         last: Option<&PolicyStamp>,
         timeout: Duration,
-    ) -> Result<Option<NewWeights<'_>>, LinkError> {
+    ) -> Result<Option<crate::grpc::NewWeights<'_>>, LinkError> {
         match self {
             Link::SharedMemory(shm) => Ok(shm
                 .subscriber
@@ -191,10 +187,14 @@ impl Link {
         }
     }
 
-    /// Closes the link; a gRPC push stream is ended cleanly so the learner has every chunk.
+    /// Closes the link: on shared memory the learner is told this actor leaves (it asks no
+    /// more chunks of it); a gRPC push stream is ended cleanly so the learner has every chunk.
     pub fn close(self) {
-        if let Link::Grpc(link) = self {
-            link.close();
+        match self {
+            Link::SharedMemory(shm) => shm.publisher.announce_leaving(),
+            Link::Grpc(link) => {
+                link.close();
+            }
         }
     }
 }

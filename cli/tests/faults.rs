@@ -549,7 +549,8 @@ fn the_batch_stays_full_as_actors_join_and_leave_a_running_learner() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let settings = Settings {
-        actor_timeout_ms: 1000,
+        // Long enough that only the killed actor times out, even on a busy machine.
+        actor_timeout_ms: 3000,
         // One actor is launched; up to four may join; the batch is four chunks.
         actors: "count = 1\nmax = 4\nchunks_per_iteration = 4",
         ..Settings::new("mappo", 1_000_000)
@@ -572,12 +573,15 @@ fn the_batch_stays_full_as_actors_join_and_leave_a_running_learner() {
         learner.row_where("more with all four", |r| ids_of(r) == [0, 1, 2, 3]);
     }
 
-    // Two leave: after one timeout their chunks go to the two that stay.
-    let [a1, mut a2, mut a3]: [Proc; 3] = joined.try_into().ok().unwrap();
-    for a in [&mut a2, &mut a3] {
-        a.child.kill().unwrap();
-        a.child.wait().unwrap();
-    }
+    // One stops on a signal and says so: its chunks go to the others at once.
+    let [a1, mut a2, a3]: [Proc; 3] = joined.try_into().ok().unwrap();
+    a3.stop_with_report();
+    learner.row_where("iterations from the three that stay", |r| {
+        ids_of(r) == [0, 0, 1, 2]
+    });
+    // One is killed: after one timeout its chunks go to the two that stay.
+    a2.child.kill().unwrap();
+    a2.child.wait().unwrap();
     learner.row_where("iterations from the two that stay", |r| {
         ids_of(r) == [0, 0, 1, 1]
     });
@@ -592,8 +596,9 @@ fn the_batch_stays_full_as_actors_join_and_leave_a_running_learner() {
         assert_eq!(u(&r["batch_steps"]), BUFFER_STEPS, "row {r}");
     }
     check_accounting(&report, &learner.rows, ELASTIC_CHUNK_STEPS);
-    assert!(u(&report["resplits"]) >= 3, "{report}");
-    assert!(u(&report["timed_out_iterations"]) >= 1, "{report}");
+    assert!(u(&report["resplits"]) >= 5, "{report}");
+    // Only the killed actor was waited for; the one that said it leaves was not.
+    assert_eq!(u(&report["timed_out_iterations"]), 1, "{report}");
     // The joiners' first chunks were collected with the current weights: the learner took
     // them (or, arriving after a full batch, counted them as surplus).
     for id in 1..4 {

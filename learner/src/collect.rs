@@ -13,7 +13,7 @@ use crate::trainer::RolloutTimings;
 use pegmarl_core::config::RunConfig;
 use pegmarl_core::env::ScenarioSpec;
 use pegmarl_core::rollout::{EpisodeStats, Rollout};
-use pegmarl_transport::{Demand, LearnerEndpoint, ReceivedChunk, rollout_chunk};
+use pegmarl_transport::{Demand, LearnerEndpoint, ReceivedChunk, ReceiverCounters, rollout_chunk};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -180,6 +180,7 @@ impl ChunkCollector {
                 Some(chunk) => self.receive(links, &chunk, version, &mut batch, &mut progress)?,
                 None => self.drop_silent(links, version, &mut progress)?,
             }
+            self.take_leaves(links, version, &batch, &mut progress)?;
         }
         batch.chunks.sort();
         batch.timings.rollout_s = start.elapsed().as_secs_f64() - batch.timings.transport_s;
@@ -255,7 +256,10 @@ impl ChunkCollector {
             );
             return Ok(());
         }
-        let joined = self.presence.admit(actor);
+        let joined = self.presence.admit(
+            actor,
+            restarts_of(links.endpoint.trajectories().counters(), actor),
+        );
         if header.policy_version != version {
             self.unused.surplus += 1;
         } else {
@@ -287,6 +291,41 @@ impl ChunkCollector {
         progress.heard[header.actor_id as usize] = Some(now);
         progress.first.get_or_insert(now);
         batch.timings.transport_s += t0.elapsed().as_secs_f64();
+    }
+
+    /// Stops counting the actors that announced they leave; their chunks not taken go to the
+    /// others at once.
+    fn take_leaves(
+        &mut self,
+        links: &mut Links,
+        version: u64,
+        batch: &Batch,
+        progress: &mut Progress,
+    ) -> Result<(), LearnerError> {
+        let departed = links.endpoint.trajectories_mut().take_departed();
+        let counters = links.endpoint.trajectories().counters();
+        let mut left = Vec::new();
+        for id in departed {
+            let sent = counters
+                .per_actor
+                .get(&id)
+                .filter(|c| c.last_sequence.is_some());
+            if self.presence.leave(id, sent.map(|c| c.restarts)) {
+                left.push(id);
+            }
+        }
+        if left.is_empty() {
+            return Ok(());
+        }
+        tracing::info!(
+            policy_version = version,
+            ?left,
+            "actors left: chunks are no longer asked of them"
+        );
+        if batch.chunks.len() < self.pool.len() {
+            self.resplit(links, version, progress)?;
+        }
+        Ok(())
     }
 
     /// After a wait with no chunk: stops counting the present actors that owe chunks and were
@@ -349,4 +388,9 @@ impl ChunkCollector {
         );
         links.revise(&self.demand)
     }
+}
+
+/// The receiver's count of new processes (publisher ports, streams) under `actor`.
+fn restarts_of(counters: &ReceiverCounters, actor: u32) -> u64 {
+    counters.per_actor.get(&actor).map_or(0, |c| c.restarts)
 }

@@ -531,6 +531,10 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
             inner.counters.forwarded.fetch_add(1, Ordering::Relaxed);
         }
         tracing::info!(stream_id, forwarded, "remote actor stream closed");
+        // Ended by the actor (it stops): the learner asks no more chunks of it.
+        if let Some(actor_id) = claim.actor_id {
+            inner.chunks.announce_leaving(actor_id);
+        }
         Ok(Response::new(pb::PushChunksResponse {
             chunks_forwarded: forwarded,
         }))
@@ -970,6 +974,8 @@ mod tests {
         let c = f.endpoint.trajectories().counters();
         assert_eq!((c.received, c.remote, c.accepted), (2, 1, 2));
         assert_eq!(c.per_actor[&0].restarts, 1, "a new stream for actor 0");
+        // The stream ended cleanly (the actor stopped): its leave notice came with it.
+        assert_eq!(f.endpoint.trajectories_mut().take_departed(), vec![0]);
     }
 
     /// Health and reflection are served on the ingest's port (without the token, like on the

@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Elastic actors with a fixed batch (docs/BENCHMARKS.md, "Elastic actors"): one lava-4 pegmarl
 # run started by hand (discriminator service, learner, actors) that goes 1 -> 4 -> 2 actors.
-# Actor 0 runs alone for PHASE_S seconds, actors 1-3 join for PHASE_S, actors 2 and 3 are killed
-# (SIGKILL) and the two left run for PHASE_S; then the learner is stopped. The run's metrics.csv
+# Actor 0 runs alone for PHASE_S seconds, actors 1-3 join for PHASE_S, actors 2 and 3 are stopped
+# (SIGINT, as Ctrl-C does; KILL=1 kills them with SIGKILL instead) and the two left run for
+# PHASE_S; then the learner is stopped. The run's metrics.csv
 # then says, per phase (iterations whose chunks came from exactly those actors), how many
 # iterations ran, the steps in each batch (batch_steps: always ppo.buffer_steps = 4096) and the
 # env steps per second; iterations with chunks of another mix of actors are the transitions.
-# Usage: [PEGMARL=path/to/pegmarl] scripts/bench/elastic.sh OUT_DIR [PHASE_S]
+# Usage: [PEGMARL=path/to/pegmarl] [KILL=1] scripts/bench/elastic.sh OUT_DIR [PHASE_S]
 set -euo pipefail
 out=${1:?usage: elastic.sh OUT_DIR [PHASE_S]}
 phase_s=${2:-20}
@@ -49,8 +50,10 @@ sleep "$phase_s"
 echo "4 actors" >&2
 actor 1; actor 2; actor 3
 sleep "$phase_s"
-echo "2 actors (2 and 3 killed)" >&2
-kill -KILL "${actor_pid[2]}" "${actor_pid[3]}"
+signal=INT
+[[ "${KILL:-0}" == 1 ]] && signal=KILL
+echo "2 actors (2 and 3 stopped with SIG$signal)" >&2
+kill "-$signal" "${actor_pid[2]}" "${actor_pid[3]}"
 sleep "$phase_s"
 kill -INT "$learner"
 wait "$learner"
@@ -59,8 +62,9 @@ python3 - "$out/run/metrics.csv" <<'EOF'
 import csv, sys
 rows = list(csv.DictReader(open(sys.argv[1])))
 # The phases in order, by the set of actors whose chunks an iteration trained on; an iteration
-# of any other set (actors joining, the timeout after the kill) is a transition, and so is the
-# first (it includes the start of the processes).
+# of any other set (actors joining), and the first of each new set (its wait includes the
+# change: the joins, or the timeout after the kill), is a transition, and so is the run's first
+# (it includes the start of the processes).
 phases = [("1 actor", {"0"}), ("4 actors", {"0", "1", "2", "3"}), ("2 actors", {"0", "1"})]
 transitions = ["1 -> 4", "4 -> 2", "after"]
 stats = {}
@@ -73,8 +77,10 @@ for i, r in enumerate(rows):
     elif ids == phases[k][1]:
         name = phases[k][0]
     elif k + 1 < len(phases) and ids == phases[k + 1][1]:
+        # The first iteration of the next set: its wait includes the change (joins, or the
+        # timeout after the kill).
+        name = transitions[k]
         k += 1
-        name = phases[k][0]
     else:
         name = transitions[k]
     s = stats.setdefault(name, {"iterations": 0, "steps": 0, "seconds": 0.0, "batch": set()})

@@ -66,26 +66,33 @@ impl RemoteChunkSender {
         Ok(())
     }
 
+    /// Tells the receiver that remote actor `actor_id` leaves (its stream ended cleanly), like
+    /// a shared-memory actor's leave notice; chunks it queued before are still taken.
+    pub fn announce_leaving(&self, actor_id: u32) {
+        self.notify(learner_events::ACTOR_LEFT_BASE + actor_id as usize);
+    }
+
     /// Chunks the queue can take right now without waiting.
     pub fn capacity(&self) -> usize {
         self.tx.capacity()
     }
 
     fn wake(&self) {
+        self.notify(learner_events::CHUNK_PUBLISHED);
+    }
+
+    fn notify(&self, event: usize) {
         let result = match self.notifier.lock() {
-            Ok(notifier) => notify(
-                &notifier,
-                learner_events::CHUNK_PUBLISHED,
-                &self.event_service,
-            ),
+            Ok(notifier) => notify(&notifier, event, &self.event_service),
             Err(_) => Err(TransportError::Notify {
                 service: self.event_service.clone(),
                 reason: "notifier lock poisoned".to_owned(),
             }),
         };
-        // The chunk is queued; a lost wake-up only delays the learner until its next wake.
+        // The chunk is queued; a lost wake-up only delays the learner until its next wake (a
+        // lost leave notice, until the actor's timeout).
         if let Err(e) = result {
-            tracing::warn!("remote chunk wake-up lost: {e}");
+            tracing::warn!(event, "remote actor wake-up lost: {e}");
         }
     }
 }

@@ -94,6 +94,16 @@ pub struct TrajectoryPublisher {
 }
 
 impl TrajectoryPublisher {
+    /// Tells the learner that this actor stops on purpose, so it asks no more chunks of it
+    /// (instead of waiting `transport.actor_timeout_ms` for them). A lost notice only costs
+    /// that wait.
+    pub fn announce_leaving(&self) {
+        let event = learner_events::ACTOR_LEFT_BASE + self.actor_id as usize;
+        if let Err(e) = notify(&self.notifier, event, &self.event_service) {
+            tracing::warn!(actor = self.actor_id, "leave notice lost: {e}");
+        }
+    }
+
     /// Creates the publisher for `actor_id`; `max_dims.steps_per_env` is the largest chunk it
     /// will ever send, and its shared memory is sized for exactly that.
     pub fn create(
@@ -377,6 +387,8 @@ pub struct TrajectoryReceiver {
     /// Rejections are logged at most [`RejectionLog::PER_SECOND`] a second; every one is counted.
     rejection_log: RejectionLog,
     remote: Option<mpsc::Receiver<RemoteChunk>>,
+    /// Actor ids whose leave notice came since [`Self::take_departed`] was last called.
+    departed: Vec<u32>,
 }
 
 /// A budget for rejection log lines: a flood of bad chunks (one stream can send thousands a
@@ -474,6 +486,7 @@ impl TrajectoryReceiver {
             last_rejection: None,
             rejection_log: RejectionLog::default(),
             remote: None,
+            departed: Vec::new(),
         })
     }
 
@@ -591,8 +604,9 @@ impl TrajectoryReceiver {
         }
     }
 
-    /// Blocks (on a WaitSet, without polling) until a chunk is accepted or `timeout` passed;
-    /// `Ok(None)` on timeout. Notifications that an actor joined the policy stream are
+    /// Blocks (on a WaitSet, without polling) until a chunk is accepted, an actor's leave
+    /// notice came ([`Self::take_departed`]) or `timeout` passed; `Ok(None)` but for a chunk.
+    /// Notifications that an actor joined the policy stream are
     /// counted and otherwise ignored here; [`super::LearnerEndpoint::recv_timeout`] answers
     /// them with the latest weights.
     pub fn recv_timeout(
@@ -600,6 +614,12 @@ impl TrajectoryReceiver {
         timeout: Duration,
     ) -> Result<Option<ReceivedChunk>, TransportError> {
         self.recv_timeout_with(timeout, &mut || Ok(()))
+    }
+
+    /// The actor ids that announced they stop ([`TrajectoryPublisher::announce_leaving`])
+    /// since the last call, as the waits drained them.
+    pub fn take_departed(&mut self) -> Vec<u32> {
+        std::mem::take(&mut self.departed)
     }
 
     /// [`Self::recv_timeout`], calling `on_join` whenever a policy subscriber announced itself.
@@ -611,9 +631,12 @@ impl TrajectoryReceiver {
         let deadline = deadline_after(timeout);
         loop {
             let mut joins = 0u64;
+            let departed = &mut self.departed;
             self.waker.drain(|event| {
                 if event == learner_events::POLICY_SUBSCRIBER_JOINED {
                     joins += 1;
+                } else if let Some(id) = event.checked_sub(learner_events::ACTOR_LEFT_BASE) {
+                    departed.push(id as u32);
                 }
             })?;
             if joins > 0 {
@@ -622,6 +645,10 @@ impl TrajectoryReceiver {
             }
             if let Some(chunk) = self.try_recv()? {
                 return Ok(Some(chunk));
+            }
+            if !self.departed.is_empty() {
+                // A leave notice ends the wait: the caller re-splits the chunks now.
+                return Ok(None);
             }
             let left = remaining(deadline);
             if left.is_zero() {

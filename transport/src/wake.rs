@@ -24,6 +24,10 @@ pub mod learner_events {
     /// (iceoryx2 hands a late subscriber its history only when the publisher updates its
     /// connections).
     pub const POLICY_SUBSCRIBER_JOINED: usize = 2;
+    /// Actor `i` stops on purpose (a signal, or the end of the run): event id
+    /// `ACTOR_LEFT_BASE + i`. The learner stops asking chunks of it at once instead of after
+    /// `transport.actor_timeout_ms`.
+    pub const ACTOR_LEFT_BASE: usize = 8;
 }
 
 /// Event ids on `pegmarl/<run-id>/policy/event`.
@@ -32,8 +36,9 @@ pub mod actor_events {
     pub const POLICY_PUBLISHED: usize = 1;
 }
 
-/// Largest event id either service uses; keeps the listeners' bit sets small.
-const EVENT_ID_MAX: usize = 4;
+/// Largest event id either service uses (an actor's leave notice for the highest id); keeps
+/// the listeners' bit sets small.
+const EVENT_ID_MAX: usize = learner_events::ACTOR_LEFT_BASE + crate::demand::MAX_DEMAND_IDS;
 
 /// Which of the two event services.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -511,6 +511,26 @@ fn recv_timeout_returns_none_when_nothing_is_sent() {
 }
 
 #[test]
+fn an_actors_leave_notice_wakes_the_learner_and_names_the_actor() {
+    let cfg = config("leave_notice");
+    let _release = DomainRelease::new(&cfg);
+    let n = node(&cfg, "both");
+    let mut learner = learner_endpoint(&n, dims(2), 0..=0, 4);
+    let publisher = TrajectoryPublisher::create(&n, 7, dims(2)).unwrap();
+    assert!(learner.trajectories_mut().take_departed().is_empty());
+    publisher.announce_leaving();
+    // The notice ends the wait (with no chunk), long before the timeout.
+    let start = Instant::now();
+    assert!(learner.recv_timeout(PATIENCE).unwrap().is_none());
+    assert!(start.elapsed() < PATIENCE);
+    assert_eq!(learner.trajectories_mut().take_departed(), vec![7]);
+    assert!(
+        learner.trajectories_mut().take_departed().is_empty(),
+        "taken once"
+    );
+}
+
+#[test]
 fn late_policy_subscriber_gets_the_latest_weights_then_follows_updates() {
     const PARAMS: usize = 32;
     let weights = |version: u64| vec![version as f32 * 0.5; PARAMS];
