@@ -350,6 +350,10 @@ fn a_resumed_run_keeps_its_own_config_and_only_steps_may_extend_it() {
         (vec!["--set", "ppo.lr=0.5"], "`ppo.lr` would change"),
         (vec!["--scenario", "lava-3"], "`scenario` would change"),
         (vec!["--steps", "4096"], "would shorten the run"),
+        (
+            vec!["--set", "actors.chunks_per_iteration=4"],
+            "`actors.chunks_per_iteration` would change from 2 to 4",
+        ),
     ] {
         let mut args = vec!["train", "--run-dir", run, "--resume", "--no-progress"];
         args.extend(flags.iter());
@@ -400,4 +404,39 @@ fn a_resumed_run_keeps_its_own_config_and_only_steps_may_extend_it() {
         last_steps >= 16384,
         "the run went on to the new budget: {last_steps}"
     );
+
+    // `--actors` changes how many actors collect the batch, not the batch: one actor now
+    // collects both chunks of every iteration.
+    let out = common::pegmarl([
+        "train",
+        "--run-dir",
+        run,
+        "--resume",
+        "--actors",
+        "1",
+        "--steps",
+        "24576",
+        "--no-progress",
+    ]);
+    common::ok(&out);
+    let one = std::fs::read_to_string(run_dir.join("config.toml")).unwrap();
+    assert!(
+        one.contains("count = 1\n") && one.contains("chunks_per_iteration = 2\n"),
+        "{one}"
+    );
+    let metrics = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = metrics
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 6, "{metrics}");
+    for r in &rows {
+        assert_eq!(r[col("batch_steps")], "4096", "{r:?}");
+    }
+    for r in &rows[4..] {
+        assert_eq!(r[col("actor_ids")], "0 0", "{r:?}");
+    }
 }

@@ -66,7 +66,7 @@ fn check_same_run(path: &Path, config: &RunConfig) -> Result<(), LearnerError> {
     let reason = match own.resume_mismatch(config, &[]) {
         None => return Ok(()),
         Some(ResumeMismatch::Field(d)) => format!(
-            "`{}` would change from {} to {}; resume with the run's own config.toml (only total_env_steps may grow)",
+            "`{}` would change from {} to {}; resume with the run's own config.toml (only total_env_steps may grow, and actors.count and actors.max change; the batch's chunks stay)",
             d.field, d.left, d.right
         ),
         Some(ResumeMismatch::Shorter { own, requested }) => {

@@ -27,13 +27,22 @@ pub enum ResumeMismatch {
     },
 }
 
-/// Settings a resumed run may change freely: how many threads do the same work.
-pub const RESUME_FREE: [&str; 2] = ["ppo.threads", "service.threads"];
+/// Settings a resumed run may change freely: how many threads do the same work, and how many
+/// actors collect the batch (`actors.count`, `actors.max`) as long as the batch keeps its
+/// chunks ([`crate::config::ActorConfig::chunks`], compared on its own).
+pub const RESUME_FREE: [&str; 5] = [
+    "ppo.threads",
+    "service.threads",
+    "actors.count",
+    "actors.max",
+    "actors.chunks_per_iteration",
+];
 
 impl RunConfig {
     /// Whether `requested` may continue the run whose own config is `self`: the same in every
-    /// field but `total_env_steps`, the thread counts (which never change a result:
-    /// [`RESUME_FREE`]) and the dotted keys in `ignore`, with a budget no smaller.
+    /// field but `total_env_steps`, the thread and actor counts (which never change a result:
+    /// [`RESUME_FREE`]; the batch's chunks must stay) and the dotted keys in `ignore`, with a
+    /// budget no smaller.
     pub fn resume_mismatch(
         &self,
         requested: &RunConfig,
@@ -47,6 +56,14 @@ impl RunConfig {
             .collect();
         if let Some(d) = self.first_difference(requested, &ignore) {
             return Some(ResumeMismatch::Field(d));
+        }
+        let (own_chunks, chunks) = (self.actors.chunks(), requested.actors.chunks());
+        if own_chunks != chunks {
+            return Some(ResumeMismatch::Field(FieldDifference {
+                field: "actors.chunks_per_iteration".to_owned(),
+                left: own_chunks.to_string(),
+                right: chunks.to_string(),
+            }));
         }
         (requested.total_env_steps < self.total_env_steps).then_some(ResumeMismatch::Shorter {
             own: self.total_env_steps,
@@ -128,6 +145,28 @@ mod tests {
         b.demos = Some("demos/x".into());
         let d = a.first_difference(&b, &["total_env_steps", "ppo"]).unwrap();
         assert_eq!((d.field.as_str(), d.left.as_str()), ("demos", "absent"));
+    }
+
+    #[test]
+    fn a_resume_may_change_the_actors_but_not_the_batchs_chunks() {
+        let own = RunConfig::preset("lava-2", Mode::Pegmarl);
+        assert_eq!(own.actors.chunks(), 2);
+        // Four actors collecting the same two chunks: the same run.
+        let mut more = own.clone();
+        more.actors.count = 4;
+        more.actors.chunks_per_iteration = 2;
+        assert_eq!(own.resume_mismatch(&more, &[]), None);
+        more.actors.max = 8;
+        assert_eq!(own.resume_mismatch(&more, &[]), None);
+        // Four actors with the default chunk count would make the batch four chunks.
+        more.actors.chunks_per_iteration = 0;
+        let Some(ResumeMismatch::Field(d)) = own.resume_mismatch(&more, &[]) else {
+            panic!("the batch changed")
+        };
+        assert_eq!(
+            (d.field.as_str(), d.left.as_str(), d.right.as_str()),
+            ("actors.chunks_per_iteration", "2", "4")
+        );
     }
 
     #[test]

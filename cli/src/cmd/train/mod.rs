@@ -28,7 +28,9 @@ pub struct TrainArgs {
     /// Run configuration (TOML); the flags below override it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Number of actor processes.
+    /// Number of actor processes (`actors.count`). Each iteration's batch is
+    /// `actors.chunks_per_iteration` chunks, by default one per actor; on a resume the batch
+    /// keeps the run's chunks and this changes only how many actors collect them.
     #[arg(long)]
     actors: Option<u32>,
     /// Demonstration directory; without it gridworld scenarios use BFS-expert demonstrations
@@ -52,8 +54,9 @@ pub struct TrainArgs {
     #[arg(long)]
     run_dir: PathBuf,
     /// Continue a run from its checkpoints (same run directory), with the run's own
-    /// config.toml: `--steps` may extend `total_env_steps`; any other flag that would change
-    /// the config is refused, naming the field.
+    /// config.toml: `--steps` may extend `total_env_steps` and `--actors` change how many
+    /// actors collect the same batch; any other flag that would change the config is refused,
+    /// naming the field.
     #[arg(long)]
     resume: bool,
     /// No progress bar (e.g. in scripts); progress is still logged.
@@ -118,12 +121,13 @@ fn apply_flags(args: &TrainArgs, config: &mut RunConfig) -> Result<(), ConfigErr
 
 /// A resumed run's config: its own `config.toml` (`stored`), with the command line applied on
 /// top only to check it. A resumed run is the same run: `--steps` may extend
-/// `total_env_steps`, and anything else that differs (`--config`, `--scenario`, `--mode`,
-/// `--actors`, `--seed`, `--demos`, `--set`) is refused, naming the field.
+/// `total_env_steps`, `--actors` may change how many actors collect the same batch, and
+/// anything else that differs (`--config`, `--scenario`, `--mode`, `--seed`, `--demos`,
+/// `--set`) is refused, naming the field.
 fn resolve_resumed(args: &TrainArgs, stored: &std::path::Path) -> anyhow::Result<ValidConfig> {
     let own = RunConfig::load(stored)
         .with_context(|| format!("reading the run's own config {}", stored.display()))?;
-    let requested = ValidConfig::resolve(
+    let mut requested = ValidConfig::resolve(
         args.config.as_deref(),
         || own.clone(),
         |config| {
@@ -138,11 +142,18 @@ fn resolve_resumed(args: &TrainArgs, stored: &std::path::Path) -> anyhow::Result
     )
     .context("resolved run configuration")?
     .into_inner();
+    // `--actors` on a resume changes how many actors collect the batch, not the batch: its
+    // chunk count stays the run's unless `actors.chunks_per_iteration` is set (and refused).
+    if requested.actors.chunks_per_iteration == 0
+        && requested.actors.chunks() != own.actors.chunks()
+    {
+        requested.actors.chunks_per_iteration = own.actors.chunks();
+    }
     // The run's identity stays its own whatever a --config file says.
     match own.resume_mismatch(&requested, &["transport.run_id", "transport.prefix"]) {
         None => {}
         Some(ResumeMismatch::Field(d)) => bail!(
-            "--resume continues the run in {} with its own config.toml: `{}` would change from {} to {}; only --steps may change (to extend total_env_steps). Start a new run directory for another config",
+            "--resume continues the run in {} with its own config.toml: `{}` would change from {} to {}; only --steps (to extend total_env_steps) and --actors may change. Start a new run directory for another config",
             args.run_dir.display(),
             d.field,
             d.left,
@@ -155,6 +166,7 @@ fn resolve_resumed(args: &TrainArgs, stored: &std::path::Path) -> anyhow::Result
     }
     let config = RunConfig {
         total_env_steps: requested.total_env_steps,
+        actors: requested.actors,
         ..own
     };
     Ok(ValidConfig::new(config)?)
