@@ -53,7 +53,7 @@ impl TransportNode {
     /// Creates the node under the config's `prefix`, then removes what dead nodes of the same
     /// prefix left behind (a killed actor's ports and shared memory).
     ///
-    /// `actor_count` is the run's `actors.count`; services are sized for it plus
+    /// `actor_count` is the run's number of actor ids (`actors.max`); services are sized for it plus
     /// `publisher_headroom` so restarted actors can join while their predecessor is cleaned up.
     /// `node_name` shows up in iceoryx2's tooling, e.g. `learner` or `actor-3`.
     pub fn create(
@@ -124,12 +124,12 @@ impl TransportNode {
         self.run_id_hash
     }
 
-    /// The run's `actors.count`: actor ids are `0..actor_count`.
+    /// The run's number of actor ids (`actors.max`): ids are `0..actor_count`.
     pub fn actor_count(&self) -> u32 {
         self.actor_count
     }
 
-    /// Actor slots every service is sized for: `actors.count + publisher_headroom`.
+    /// Actor slots every service is sized for: `actors.max + publisher_headroom`.
     pub fn max_actors(&self) -> usize {
         self.max_actors
     }
@@ -152,6 +152,8 @@ pub(crate) fn service_name(name: &str) -> Result<ServiceName, TransportError> {
 /// The iceoryx2 config of the domain `config.prefix` names (every file of a run's services and
 /// nodes starts with the prefix).
 pub(crate) fn iceoryx_config(config: &TransportConfig) -> Result<Config, TransportError> {
+    // Every use of iceoryx2 in the project starts here: its log goes into `tracing` first.
+    super::iceoryx_log::route_iceoryx2_log();
     let mut iox_config = Config::default();
     iox_config.global.prefix =
         FileName::new(config.prefix.as_bytes()).map_err(|e| TransportError::InvalidName {
