@@ -596,7 +596,9 @@ fn the_batch_stays_full_as_actors_join_and_leave_a_running_learner() {
         assert_eq!(u(&r["batch_steps"]), BUFFER_STEPS, "row {r}");
     }
     check_accounting(&report, &learner.rows, ELASTIC_CHUNK_STEPS);
-    assert!(u(&report["resplits"]) >= 5, "{report}");
+    // The kill re-split the chunks (the dead actor owed one); joins and the leave re-split
+    // only when they came while a batch was still being collected.
+    assert!(u(&report["resplits"]) >= 1, "{report}");
     // Only the killed actor was waited for; the one that said it leaves was not.
     assert_eq!(u(&report["timed_out_iterations"]), 1, "{report}");
     // The joiners' first chunks were collected with the current weights: the learner took
