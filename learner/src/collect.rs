@@ -67,6 +67,15 @@ struct Progress {
     first: Option<Instant>,
 }
 
+impl Progress {
+    /// When `actor` counts as silent after `timeout`: timed from its last chunk or the last
+    /// re-split, else from the iteration's first chunk; `None` before that first chunk.
+    fn silent_at(&self, actor: u32, timeout: Duration) -> Option<Instant> {
+        let first = self.first?;
+        Some(self.heard[actor as usize].unwrap_or(first) + timeout)
+    }
+}
+
 /// Gathers iterations' chunks into a pool of `chunks_per_iteration` rollout slots.
 #[derive(Debug)]
 pub struct ChunkCollector {
@@ -94,14 +103,13 @@ impl ChunkCollector {
         (envs, steps): (usize, usize),
         timeout: Duration,
     ) -> Self {
-        let presence = ActorPresence::new(max, initial);
-        let demand = Demand::split(0, chunks as u32, &presence.present_ids(), &[]);
         ChunkCollector {
             pool: (0..chunks)
                 .map(|_| Rollout::new(spec, envs, steps))
                 .collect(),
-            presence,
-            demand,
+            presence: ActorPresence::new(max, initial),
+            // Replaced by `next_demand` before the first weights go out.
+            demand: Demand::default(),
             timeout,
             unused: UnusedChunks::default(),
             timed_out_iterations: 0,
@@ -130,14 +138,19 @@ impl ChunkCollector {
 
     /// The split the next weights go out with: the chunks over the actors present now.
     pub fn next_demand(&mut self) -> Demand {
-        let revision = self.demand.revision.wrapping_add(1);
-        self.demand = Demand::split(
-            revision,
-            self.pool.len() as u32,
-            &self.presence.present_ids(),
-            &[],
-        );
+        self.split(&self.presence.present_ids(), &[]);
         self.demand
+    }
+
+    /// Splits the iteration's chunks over `present`, after `taken` per actor id, as the next
+    /// revision of the demand.
+    fn split(&mut self, present: &[u32], taken: &[u32]) {
+        self.demand = Demand::split(
+            self.demand.revision.wrapping_add(1),
+            self.pool.len() as u32,
+            present,
+            taken,
+        );
     }
 
     /// The batch's chunks as rollouts, in (actor id, sequence) order, so that an iteration's
@@ -221,9 +234,8 @@ impl ChunkCollector {
     /// When the earliest present actor that still owes chunks times out; `None` before the
     /// iteration's first chunk or when nobody owes any.
     fn silent_deadline(&self, progress: &Progress) -> Option<Instant> {
-        let first = progress.first?;
         self.owing(progress)
-            .map(|id| progress.heard[id as usize].unwrap_or(first) + self.timeout)
+            .filter_map(|id| progress.silent_at(id, self.timeout))
             .min()
     }
 
@@ -336,12 +348,14 @@ impl ChunkCollector {
         version: u64,
         progress: &mut Progress,
     ) -> Result<(), LearnerError> {
-        let (Some(first), now) = (progress.first, Instant::now()) else {
-            return Ok(());
-        };
+        let now = Instant::now();
         let silent: Vec<u32> = self
             .owing(progress)
-            .filter(|&id| now >= progress.heard[id as usize].unwrap_or(first) + self.timeout)
+            .filter(|&id| {
+                progress
+                    .silent_at(id, self.timeout)
+                    .is_some_and(|t| now >= t)
+            })
             .collect();
         if silent.is_empty() {
             return Ok(());
@@ -367,23 +381,19 @@ impl ChunkCollector {
         version: u64,
         progress: &mut Progress,
     ) -> Result<(), LearnerError> {
-        self.demand = Demand::split(
-            self.demand.revision.wrapping_add(1),
-            self.pool.len() as u32,
-            &self.presence.present_ids(),
-            &progress.taken,
-        );
+        let present = self.presence.present_ids();
+        self.split(&present, &progress.taken);
         // Each present actor is timed afresh for what it is asked now: one that had delivered
         // everything it owed is not silent for not having sent more.
         let now = Instant::now();
-        for id in self.presence.present_ids() {
+        for &id in &present {
             progress.heard[id as usize] = Some(now);
         }
         self.resplits += 1;
         tracing::info!(
             policy_version = version,
             revision = self.demand.revision,
-            present = ?self.presence.present_ids(),
+            ?present,
             "chunks re-split over the present actors"
         );
         links.revise(&self.demand)
