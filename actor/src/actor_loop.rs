@@ -133,9 +133,11 @@ impl<'a> ActorLoop<'a> {
             self.resubscribe_if_waited_too_long()?;
             return Ok(None);
         };
-        let same_weights = self.last_seen.is_some_and(|l| l.same_weights(&stamp));
+        // The loaded weights again with a new split of their chunks, or weights to load.
+        let new_weights =
+            self.policies.is_none() || !self.last_seen.is_some_and(|l| l.same_weights(&stamp));
         self.last_seen = Some(stamp);
-        if !same_weights || self.policies.is_none() {
+        if new_weights {
             self.delivered_with_these = 0;
         }
         self.quota = match demand.quota_of(self.actor_id) {
@@ -144,17 +146,16 @@ impl<'a> ActorLoop<'a> {
             // chunk more makes it count again.
             ChunkQuota::Join => self.delivered_with_these + 1,
         };
-        if same_weights && self.policies.is_some() {
-            return Ok(Some(stamp));
-        }
-        match self.policies.as_mut() {
-            Some(p) => p.set_weights(weights)?,
-            None => {
-                self.policies = Some(PolicySet::from_weights(
-                    &self.mlp,
-                    self.spec.num_agents,
-                    weights,
-                )?)
+        if new_weights {
+            match self.policies.as_mut() {
+                Some(p) => p.set_weights(weights)?,
+                None => {
+                    self.policies = Some(PolicySet::from_weights(
+                        &self.mlp,
+                        self.spec.num_agents,
+                        weights,
+                    )?)
+                }
             }
         }
         Ok(Some(stamp))
