@@ -29,7 +29,7 @@ pub(crate) const MAX_REJECTED_BEFORE_FIT: u64 = 10;
 /// Shortest wait for weights after which an actor subscribes again.
 const RESUBSCRIBE_MIN: Duration = Duration::from_secs(1);
 
-/// How a share's delivery ended.
+/// How a chunk's delivery ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Delivery {
     /// A learner took the chunk.
@@ -86,7 +86,7 @@ impl<'a> ActorLoop<'a> {
         let id = ActorIdLock::acquire(&config.transport, actor_id)?;
         let spec = scenario_spec_with(&config.scenario, &config.env)?;
         let envs = config.actors.envs_per_actor as usize;
-        let steps = config.share_steps_per_env();
+        let steps = config.chunk_steps_per_env();
         // Every actor explores differently; a restarted actor continues with fresh episodes.
         let seed = config
             .seed

@@ -1,10 +1,11 @@
 //! PegMARL rollout actor process.
 //!
 //! An actor steps `actors.envs_per_actor` environments with the latest policy it received over
-//! iceoryx2 (or, from another host, over the learner's gRPC stream: [`grpc`]), and publishes its share of each iteration's buffer as one trajectory chunk tagged
-//! with the policy version that produced it (DESIGN §4, on-policy sync). It blocks on iceoryx2
-//! WaitSets — never polls — and may join (or rejoin after a crash) a running learner at any
-//! time: the policy service keeps the latest weights for late subscribers.
+//! iceoryx2 (or, from another host, over the learner's gRPC stream: [`grpc`]), and publishes
+//! the chunks the learner asks of it for each policy version (the weights' `Demand`), each a
+//! trajectory chunk tagged with the version that produced it (DESIGN §4, on-policy sync). It
+//! blocks on iceoryx2 WaitSets — never polls — and may join (or rejoin after a crash) a running
+//! learner at any time: the policy service keeps the latest weights for late subscribers.
 //!
 //! `src/main.rs` only parses the command line, sets up tracing and signals, and calls [`run`].
 #![deny(missing_docs)]

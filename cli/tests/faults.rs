@@ -678,7 +678,7 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
     // Freeze the actors so the run cannot end before the bad chunks are in.
     actor0.signal(libc::SIGSTOP);
     actor1.signal(libc::SIGSTOP);
-    let (_, dims) = share_dims();
+    let (_, dims) = chunk_dims();
     let node = TransportNode::create(&run.transport, run.actors.max_ids(), "injector").unwrap();
     let foreign = publish_wrong_layout_version(&node, &run.transport.run_id, dims);
     // Right wire format, wrong dims, from an id no actor of the run has.
@@ -726,7 +726,7 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
 }
 
 /// lava-2's spec and the dims of one actor's share in these tests' runs.
-fn share_dims() -> (pegmarl_core::env::ScenarioSpec, ChunkDims) {
+fn chunk_dims() -> (pegmarl_core::env::ScenarioSpec, ChunkDims) {
     let spec = scenario_spec("lava-2").unwrap();
     let dims = ChunkDims {
         num_envs: ENVS_PER_ACTOR as u32,
@@ -1304,7 +1304,7 @@ fn a_chunk_of_huge_finite_rewards_is_rejected_and_the_run_stays_finite_and_resum
     actor1.signal(libc::SIGSTOP);
     // Once the learner waits (idle), the weights it last published are the version it takes.
     assert!(ticks_over_window(&[&learner.proc]) <= IDLE_TICKS);
-    let (spec, dims) = share_dims();
+    let (spec, dims) = chunk_dims();
     let node = TransportNode::create(&run.transport, run.actors.max_ids(), "injector").unwrap();
     let num_params = spec.num_agents
         * run
@@ -1420,7 +1420,7 @@ fn concurrent_chunk_sized_messages_leave_the_learners_peak_memory_within_twice_i
     let run = RunConfig::load(&config).unwrap();
     let spec = scenario_spec("lava-2").unwrap();
     let layout =
-        ChunkLayout::new(pegmarl_transport::rollout_chunk::share_dims(&spec, &run)).unwrap();
+        ChunkLayout::new(pegmarl_transport::rollout_chunk::chunk_dims(&spec, &run)).unwrap();
     let run_dir = d.join("run");
     let mut learner = LearnerRun::start(
         d,

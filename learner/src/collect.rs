@@ -126,7 +126,7 @@ impl ChunkCollector {
             spec,
             actors.chunks() as usize,
             (actors.max_ids() as usize, actors.count as usize),
-            (actors.envs_per_actor as usize, config.share_steps_per_env()),
+            (actors.envs_per_actor as usize, config.chunk_steps_per_env()),
             Duration::from_millis(config.transport.actor_timeout_ms),
         )
     }

@@ -27,7 +27,7 @@ pub enum LocalRunError {
 }
 
 /// Trains until the step budget is spent, `stop(trainer)` says so, or an error. Each iteration
-/// every worker collects its share with the current policy; `on_iteration` sees every metrics
+/// every worker collects its chunk with the current policy; `on_iteration` sees every metrics
 /// row (progress bars, logs) after it was written to `run_dir`'s metrics files (if given).
 /// `stop` is asked before every iteration and sees the trainer with its current weights, so it
 /// can evaluate them (a success criterion).
@@ -42,7 +42,7 @@ pub async fn train_local(
     // One worker per chunk of the batch (`actors.chunks_per_iteration`, default
     // `actors.count`), as many envs each as an actor steps.
     let (workers, envs) = (config.actors.chunks(), config.actors.envs_per_actor);
-    let steps = config.share_steps_per_env();
+    let steps = config.chunk_steps_per_env();
     let mut pool: Vec<(RolloutWorker, Rollout)> = (0..workers)
         .map(|w| {
             let seed = config.seed.wrapping_mul(1000).wrapping_add(u64::from(w));

@@ -213,7 +213,7 @@ fn log_start(trainer: &Trainer) {
         actors = config.actors.count,
         actors_max = config.actors.max_ids(),
         chunks_per_iteration = config.actors.chunks(),
-        steps_per_env = config.share_steps_per_env(),
+        steps_per_env = config.chunk_steps_per_env(),
         policy_version = trainer.iteration(),
         "learner started"
     );

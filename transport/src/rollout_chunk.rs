@@ -47,13 +47,13 @@ pub fn dims_of(rollout: &Rollout) -> ChunkDims {
     }
 }
 
-/// The chunk dims of one actor's share in a run of `config` on the scenario `spec` describes:
-/// `actors.envs_per_actor` envs × the run's share steps per env (what an actor of the run
-/// publishes per iteration, and the largest chunk the learner takes).
-pub fn share_dims(spec: &ScenarioSpec, config: &RunConfig) -> ChunkDims {
+/// The dims of one chunk of a run of `config` on the scenario `spec` describes:
+/// `actors.envs_per_actor` envs × the run's chunk steps per env (what an actor of the run
+/// publishes, one or more per iteration, and the largest chunk the learner takes).
+pub fn chunk_dims(spec: &ScenarioSpec, config: &RunConfig) -> ChunkDims {
     ChunkDims {
         num_envs: config.actors.envs_per_actor,
-        steps_per_env: config.share_steps_per_env() as u32,
+        steps_per_env: config.chunk_steps_per_env() as u32,
         num_agents: spec.num_agents as u32,
         global_state_dim: spec.global_state_dim as u32,
         obs_dim: spec.obs_dim as u32,

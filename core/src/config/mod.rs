@@ -257,7 +257,7 @@ impl RunConfig {
     /// `actors.chunks_per_iteration × actors.envs_per_actor` envs (at least 1; the chunk count
     /// defaults to `actors.count`). Actors collect it and the learner sizes its chunks by it,
     /// so both must take it from here.
-    pub fn share_steps_per_env(&self) -> usize {
+    pub fn chunk_steps_per_env(&self) -> usize {
         let envs = u64::from(self.actors.chunks()) * u64::from(self.actors.envs_per_actor);
         (self.ppo.buffer_steps / envs.max(1)).max(1) as usize
     }
@@ -315,7 +315,7 @@ mod tests {
         assert_eq!(c.discriminator.hidden, vec![64, 64]);
         assert_eq!(c.discriminator.lr, 1e-4);
         // 4096 steps over 2 actors × 16 envs.
-        assert_eq!(c.share_steps_per_env(), 128);
+        assert_eq!(c.chunk_steps_per_env(), 128);
         c.validate().unwrap();
     }
 

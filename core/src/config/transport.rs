@@ -17,11 +17,12 @@ pub struct TransportConfig {
     pub run_id: String,
     /// Extra publisher slots beyond the actor count, so restarted actors can join. Default `4`.
     pub publisher_headroom: usize,
-    /// Milliseconds the learner waits for an actor's share before dropping it from the
-    /// iteration. Default `10000`.
+    /// Milliseconds an actor may owe chunks without sending any before the learner stops
+    /// counting it and gives its chunks to the others. Default `10000`.
     pub actor_timeout_ms: u64,
-    /// Not used: an actor publishes each share as one chunk. Configs written before it was
-    /// removed carry `chunk_steps = 1024`; the key is still read (and ignored) so their runs
+    /// Not used: a chunk is `ppo.buffer_steps / (actors.chunks_per_iteration ×
+    /// actors.envs_per_actor)` steps per env. Configs written before it was removed carry
+    /// `chunk_steps = 1024`; the key is still read (and ignored) so their runs
     /// load and resume, and it is no longer written.
     #[serde(rename = "chunk_steps", skip_serializing)]
     pub legacy_chunk_steps: Option<u32>,

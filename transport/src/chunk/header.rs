@@ -236,7 +236,8 @@ pub struct ChunkFlags(pub(super) u32);
 impl ChunkFlags {
     /// No flag set.
     pub const NONE: ChunkFlags = ChunkFlags(0);
-    /// The actor has published its whole share of the iteration for this policy version.
+    /// The chunk is whole: one of the iteration's `actors.chunks_per_iteration` chunks (every
+    /// chunk an actor publishes carries it; the learner does not depend on it).
     pub const END_OF_SHARE: ChunkFlags = ChunkFlags(1);
     /// Every bit this layout version defines; any other bit gets the chunk rejected.
     pub const KNOWN: u32 = 1;

@@ -14,8 +14,8 @@
 //!   included, and `env_steps_per_processes_cpu_s`: env steps per such second — on a shared
 //!   machine the wall-clock rate includes time spent waiting for a core, this one does not.
 //!
-//! Then, in this process, the same lava chunk (the run's share size: `envs_per_actor` envs ×
-//! `share_steps_per_env` steps) is delivered `--deliveries` times over each route, and the
+//! Then, in this process, the same lava chunk (the run's chunk size: `envs_per_actor` envs ×
+//! `chunk_steps_per_env` steps) is delivered `--deliveries` times over each route, and the
 //! median of each is reported:
 //!
 //! - `iceoryx2_chunk_us`: publish into shared memory (copy, send, wake-up), receive and
@@ -215,7 +215,7 @@ fn chunk_figures(
     runtime: &tokio::runtime::Runtime,
     tag: &str,
 ) -> anyhow::Result<ChunkFigures> {
-    let dims = pegmarl_transport::rollout_chunk::share_dims(spec, config);
+    let dims = pegmarl_transport::rollout_chunk::chunk_dims(spec, config);
     let layout = ChunkLayout::new(dims)?;
     let bytes = CHUNK_HEADER_BYTES + layout.total_len() * 4;
     if args.deliveries == 0 {
