@@ -140,7 +140,7 @@ fn a_killed_actor_and_a_killed_service_are_started_again_and_the_run_finishes_at
         ITERATIONS * STEPS_PER_ITERATION,
         "{summary}"
     );
-    // Every iteration trained on both actors' shares: the full batch.
+    // Every iteration trained on the full batch (both chunks).
     let csv = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
     let mut rows = csv.lines();
     let header: Vec<&str> = rows.next().unwrap().split(',').collect();

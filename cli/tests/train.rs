@@ -328,7 +328,9 @@ fn without_colour(text: &str) -> String {
 
 /// `pegmarl train --resume` without the original flags continues the same run with its own
 /// config.toml (scenario, mode, seed, run id), and `--steps` extends it; a flag that would
-/// change the config, or shorten the run, is refused naming the field, and nothing is written.
+/// change the config, or shorten the run, is refused naming the field, and nothing is written;
+/// `--actors` changes only who collects the batch. Logs are appended per launch and
+/// summary.json holds every launch and the whole run's totals.
 #[test]
 fn a_resumed_run_keeps_its_own_config_and_only_steps_may_extend_it() {
     let dir = tempfile::tempdir().unwrap();
@@ -439,4 +441,27 @@ fn a_resumed_run_keeps_its_own_config_and_only_steps_may_extend_it() {
     for r in &rows[4..] {
         assert_eq!(r[col("actor_ids")], "0 0", "{r:?}");
     }
+
+    // Each launch appended its part to the logs (the refused resumes started nothing), and
+    // summary.json keeps every launch's reports with the whole run's totals.
+    let log = std::fs::read_to_string(run_dir.join("logs/learner.log")).unwrap();
+    assert_eq!(
+        log.matches("=== pegmarl train: learner started").count(),
+        3,
+        "{log}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        summary["segments"].as_array().unwrap().len(),
+        3,
+        "{summary}"
+    );
+    let whole = &summary["whole_run"];
+    assert_eq!(whole["segments"], 3, "{summary}");
+    assert_eq!(whole["iterations"], 6, "{summary}");
+    assert_eq!(whole["env_steps"], 24576, "{summary}");
+    // Two chunks in each of the six iterations, whichever actors collected them.
+    assert_eq!(whole["chunks_used"], 12, "{summary}");
 }
