@@ -21,7 +21,8 @@ working tree. What the checks bound, and how:
   build would add minutes to CI for the same source); any other cargo command fails the block;
 - PATH: README.md starts without `pegmarl` on PATH (its quick start puts it there); every other
   page starts where the quick start leaves a reader, `target/release` on PATH;
-- processes: a block's `&` job that exits non-zero fails the block that started it; jobs still
+- processes: a block's `&` job that exits non-zero fails the block that started it, at once
+  (not when the block ends: a block may be waiting for what the job would write); jobs still
   running at the end of the file (a service, actors of a run started by hand) are stopped, and
   the whole process group is killed after the file, so no process outlives the check.
 
@@ -167,11 +168,27 @@ __jobs_of() {
     local p
     for p in $(jobs -p); do [[ -n "${__job_block[$p]:-}" ]] || __job_block[$p]="$1"; done
 }
+# A background job that exits non-zero fails the page at once, while a block still runs: a
+# block waiting for what that job would have written (`until [ -s addr ]`) would otherwise
+# wait until the page's timeout. `jobs -l` is a builtin (no child, so no recursion).
+__jobs_file="$__status.jobs"
+__watch_jobs() {
+    jobs -l > "$__jobs_file"
+    local line
+    while IFS= read -r line; do
+        if [[ "$line" =~ ^\[[0-9]+\][+-]?\ +([0-9]+)\ +Exit\ ([0-9]+)\ +(.*)$ ]]; then
+            local pid="${BASH_REMATCH[1]}"
+            echo "fail ${__job_block[$pid]:-$__block} a background job exited ${BASH_REMATCH[2]}: ${BASH_REMATCH[3]:0:120}" >> "$__status"
+            exit 1
+        fi
+    done < "$__jobs_file"
+}
+trap __watch_jobs CHLD
 '''
 
 DRIVER_TAIL = r'''
 __block=""
-trap - ERR
+trap - ERR CHLD
 set +e
 for p in "${!__job_block[@]}"; do
     # A job that has exited but is not yet reaped (a zombie) is an exited job.
@@ -308,7 +325,8 @@ def check_facts(bin_dir: Path) -> list[str]:
 
 def self_test(bin_dir: Path, packages: Path) -> list[str]:
     """The checker on pages made to fail: it must name the failing block and line, the block
-    whose background job failed, a hung block (by timeout) and an unmarked root block."""
+    whose background job failed (also while the block still waits on it), a hung block (by
+    timeout) and an unmarked root block."""
     global FILE_TIMEOUT_S
     problems = []
     with tempfile.TemporaryDirectory(prefix="check-docs-self-") as tmp:
@@ -319,6 +337,10 @@ def self_test(bin_dir: Path, packages: Path) -> list[str]:
             "job.md": ("```sh\nsh -c 'exit 3' &\n```\n\n```sh\nsleep 0.2\n```\n",
                        r"job\.md:1 a background job exited 3"),
             "hangs.md": ("```sh\nsleep 60\n```\n", r"hangs\.md: timed out"),
+            # A block waiting for a file its failed job never writes fails at once, not at the
+            # page's timeout (3 s here).
+            "waits.md": ("```sh\nsh -c 'exit 4' &\nuntil [ -s never ]; do sleep 0.1; done\n```\n",
+                         r"waits\.md:1 a background job exited 4"),
         }
         saved, FILE_TIMEOUT_S = FILE_TIMEOUT_S, 3
         try:
@@ -363,7 +385,8 @@ def main() -> int:
     packages.write_text(json.dumps(workspace_binaries()))
     failures = self_test(bin_dir, packages)
     print(f"check_docs: self-test {'FAIL' if failures else 'ok'} (a failing block, a failing "
-          "background job, a hung page and an unmarked root block are each reported)")
+          "background job, one while a block waits on it, a hung page and an unmarked root block are "
+          "each reported)")
     try:
         for page, blocks in all_blocks.items():
             if not any(b.skip is None for b in blocks):

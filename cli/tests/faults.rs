@@ -1071,15 +1071,28 @@ fn an_actor_with_the_wrong_ingest_token_is_refused_and_exits_with_the_reason() {
     let wrong = d.join("wrong.toml");
     std::fs::write(&wrong, format!("{text}grpc_token = \"wrong-token\"\n")).unwrap();
 
+    let addr_file = d.join("grpc.addr");
     let mut learner = LearnerRun::start(
         d,
         "learner",
         &right,
         &d.join("run"),
-        &["--grpc-bind", "127.0.0.1:0"],
+        &[
+            "--grpc-bind",
+            "127.0.0.1:0",
+            "--grpc-addr-file",
+            addr_file.to_str().unwrap(),
+        ],
     );
     let addr = learner.row_where("the grpc address", |v| v.get("grpc_addr").is_some());
     let url = format!("http://{}", addr["grpc_addr"].as_str().unwrap());
+    // The file a script reads holds the same bound address (port 0 made a real one).
+    let written = std::fs::read_to_string(&addr_file).unwrap();
+    assert_eq!(
+        written,
+        format!("{}\n", addr["grpc_addr"].as_str().unwrap())
+    );
+    assert!(!written.ends_with(":0\n"), "{written}");
     let mut actor = Command::new(env!("CARGO_BIN_EXE_pegmarl"))
         .args(["actor", "--config"])
         .arg(&wrong)
@@ -1107,6 +1120,33 @@ fn an_actor_with_the_wrong_ingest_token_is_refused_and_exits_with_the_reason() {
         stderr.contains("the learner refused the actor") && stderr.contains("transport.grpc_token"),
         "{stderr}"
     );
+}
+
+/// `--grpc-addr-file` without an ingest to hold the address of is refused before the learner
+/// touches its run directory.
+#[test]
+fn a_grpc_address_file_without_a_grpc_ingest_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = write_config(d, "noingest", &Settings::new("mappo", 1));
+    let run_dir = d.join("run");
+    let addr_file = d.join("learner.addr");
+    let (status, stderr) = run_to_end(&[
+        "learner",
+        "--config",
+        config.to_str().unwrap(),
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--grpc-addr-file",
+        addr_file.to_str().unwrap(),
+    ]);
+    assert!(!status.success(), "{stderr}");
+    assert!(
+        stderr.contains("learner.addr")
+            && stderr.contains("no gRPC ingest is served (set --grpc-bind"),
+        "{stderr}"
+    );
+    assert!(!run_dir.exists() && !addr_file.exists());
 }
 
 /// Runs `pegmarl ARGS` to completion; its exit status and stderr.

@@ -33,6 +33,10 @@ pub struct LearnerArgs {
     /// --grpc-allow-insecure-bind is given).
     #[arg(long)]
     pub grpc_bind: Option<String>,
+    /// Write the gRPC ingest's bound address (`ip:port`, one line) to this file once it serves:
+    /// with `--grpc-bind 127.0.0.1:0` the system picks a free port and actors read it here.
+    #[arg(long)]
+    pub grpc_addr_file: Option<PathBuf>,
     /// Allow a non-loopback --grpc-bind without TLS (trusted networks only).
     #[arg(long)]
     pub grpc_allow_insecure_bind: bool,
@@ -67,6 +71,7 @@ pub async fn run_cli(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> a
         resume: args.resume,
         progress_json: args.progress_json,
         run_dir_locked: args.run_dir_locked_by_launcher,
+        grpc_addr_file: args.grpc_addr_file,
     };
     let report = crate::run(config, options, shutdown).await?;
     if args.report_json {

@@ -78,6 +78,14 @@ pub enum LearnerError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// `--grpc-addr-file` could not be written, or there is no ingest whose address it could hold.
+    #[error("cannot write the gRPC ingest's address to {}: {reason}", path.display())]
+    GrpcAddrFile {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// The gRPC ingest cannot start: its message limit cannot carry this run's chunks or
     /// weights, or its TLS files cannot be used.
     #[error(transparent)]

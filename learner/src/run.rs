@@ -36,6 +36,9 @@ pub struct LearnerOptions {
     /// The process that started this learner holds the run directory's lock
     /// ([`crate::run_lock`]); otherwise the learner takes it itself.
     pub run_dir_locked: bool,
+    /// When serving gRPC, write the ingest's bound address (`ip:port`, one line) to this file
+    /// once it serves, so that a script can bind port 0 and read the port.
+    pub grpc_addr_file: Option<PathBuf>,
 }
 
 /// Runs the learner until the step budget is spent or `shutdown` resolves; writes a final
@@ -70,6 +73,12 @@ pub async fn run_with_listener(
     grpc: Option<TcpListener>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<LearnerReport, LearnerError> {
+    if let (Some(path), None) = (&options.grpc_addr_file, &grpc) {
+        return Err(LearnerError::GrpcAddrFile {
+            path: path.clone(),
+            reason: "no gRPC ingest is served (set --grpc-bind or transport.grpc_bind)".into(),
+        });
+    }
     // An unknown scenario is reported as the trainer reports it (one error path per cause).
     let spec = scenario_spec_with(&config.scenario, &config.env).map_err(TrainerError::from)?;
     let stop = Arc::new(AtomicBool::new(false));
@@ -106,6 +115,26 @@ pub async fn run_with_listener(
     }
 }
 
+/// Tells where the gRPC ingest listens: the `--grpc-addr-file` (written atomically, so a reader
+/// polling for it never sees half a line), then the `{"grpc_addr"}` line for the launcher.
+fn announce_grpc_addr(links: &Links, options: &LearnerOptions) -> Result<(), LearnerError> {
+    let Some(addr) = links.grpc_addr() else {
+        return Ok(());
+    };
+    if let Some(path) = &options.grpc_addr_file {
+        pegmarl_core::atomic_file::write_atomic(path, format!("{addr}\n").as_bytes()).map_err(
+            |e| LearnerError::GrpcAddrFile {
+                path: path.clone(),
+                reason: e.to_string(),
+            },
+        )?;
+    }
+    if options.progress_json {
+        println!("{}", serde_json::json!({ "grpc_addr": addr.to_string() }));
+    }
+    Ok(())
+}
+
 fn run_blocking(
     mut trainer: Trainer,
     options: &LearnerOptions,
@@ -125,9 +154,7 @@ fn run_blocking(
     let config = trainer.config().clone();
     let mut collector = ChunkCollector::for_run(trainer.spec(), &config);
     let mut links = Links::open(&trainer, collector.template(), grpc, run_dir.path(), handle)?;
-    if let (Some(addr), true) = (links.grpc_addr(), options.progress_json) {
-        println!("{}", serde_json::json!({ "grpc_addr": addr.to_string() }));
-    }
+    announce_grpc_addr(&links, options)?;
     links.publish(
         trainer.iteration(),
         trainer.policy_weights(),

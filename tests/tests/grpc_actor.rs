@@ -81,6 +81,7 @@ async fn train_over_both_routes(
         resume: false,
         progress_json: false,
         run_dir_locked: false,
+        grpc_addr_file: None,
     };
     let learner = tokio::spawn(run_with_listener(
         ValidConfig::new(config.clone()).unwrap(),
@@ -159,6 +160,7 @@ async fn subscribe_policy_without_the_runs_token_is_unauthenticated_by_default()
             resume: false,
             progress_json: false,
             run_dir_locked: false,
+            grpc_addr_file: None,
         },
         Some(listener),
         async {
