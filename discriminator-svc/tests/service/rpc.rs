@@ -1,11 +1,9 @@
 //! Every RPC of the service against an in-process server on loopback, and the rejection of bad
 //! input with INVALID_ARGUMENT naming field and row while the service keeps answering.
 
-mod support;
-
+use crate::support::{Harness, bits, demos, settings, shaped_request, update_request};
 use pegmarl_discriminator::ServiceSettings;
 use pegmarl_proto::discriminator::v1 as pb;
-use support::{Harness, bits, demos, settings, shaped_request, update_request};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -115,7 +113,7 @@ async fn every_rpc_answers() {
     assert_eq!(k, 3);
 
     // LoadDemonstrations from inline rows and from a directory.
-    let inline = support::batch(0, 40, 9);
+    let inline = crate::support::batch(0, 40, 9);
     let l = c
         .load_demonstrations(pb::LoadDemonstrationsRequest {
             agent: 0,
@@ -353,7 +351,7 @@ async fn bad_input_is_rejected_naming_field_and_row_and_the_service_keeps_answer
         .await,
         "agent: unknown agent 5",
     );
-    let mut rows = support::batch(1, 4, 0);
+    let mut rows = crate::support::batch(1, 4, 0);
     rows.states[0] = f32::NAN;
     expect_invalid(
         c.load_demonstrations(pb::LoadDemonstrationsRequest {

@@ -1,11 +1,9 @@
 //! Model state across requests and restarts: readers never see a half-updated model, every
 //! answer names its version, and a restart from checkpoint answers (and trains) bit-identically.
 
-mod support;
-
+use crate::support::{Harness, bits, demos, settings, shaped_request, update_request};
 use pegmarl_proto::discriminator::v1 as pb;
 use std::collections::HashMap;
-use support::{Harness, bits, demos, settings, shaped_request, update_request};
 
 #[tokio::test]
 async fn a_restart_from_checkpoint_answers_and_trains_bit_identically() {

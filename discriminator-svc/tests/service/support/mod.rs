@@ -1,6 +1,5 @@
 //! In-process service harness for the integration tests: the real server on `127.0.0.1:0`, a
 //! real tonic client over loopback, and a shutdown handle.
-#![allow(dead_code)]
 
 use pb::discriminator_service_client::DiscriminatorServiceClient;
 use pegmarl_core::config::RunConfig;
@@ -8,13 +7,11 @@ use pegmarl_core::demo::{DemoSet, bfs_demo_set};
 use pegmarl_discriminator::ServiceSettings;
 use pegmarl_discriminator::test_util::LocalService;
 use pegmarl_proto::discriminator::v1 as pb;
-use std::net::SocketAddr;
 use tonic::transport::Channel;
 
 pub type Client = DiscriminatorServiceClient<Channel>;
 
 pub struct Harness {
-    pub addr: SocketAddr,
     pub client: Client,
     pub channel: Channel,
     service: LocalService,
@@ -32,7 +29,6 @@ impl Harness {
             .max_decoding_message_size(64 << 20)
             .max_encoding_message_size(64 << 20);
         Harness {
-            addr: service.addr,
             client,
             channel,
             service,

@@ -2,14 +2,12 @@
 //! exactly what `Update` followed by one `ShapedReward` per agent answers, and an update must not
 //! depend on how many threads the agents are trained on.
 
-mod support;
-
+use crate::support::{Harness, batch, bits, demos, settings};
 use pegmarl_core::config::{EtaSchedule, RunConfig};
 use pegmarl_core::demo::bfs_demo_set;
 use pegmarl_core::mode::Mode;
 use pegmarl_discriminator::ServiceSettings;
 use pegmarl_proto::discriminator::v1 as pb;
-use support::{Harness, batch, bits, demos, settings};
 
 fn team_rewards(rows: usize, salt: u32) -> Vec<f32> {
     (0..rows)

@@ -1,13 +1,11 @@
 //! The real `pegmarl-discriminator` process: it prints its bound address, answers over gRPC,
 //! writes a checkpoint on SIGTERM and restores it on the next start.
 
-mod support;
-
+use crate::support::{bits, shaped_request, update_request};
 use pb::discriminator_service_client::DiscriminatorServiceClient;
 use pegmarl_proto::discriminator::v1 as pb;
 use std::process::Stdio;
 use std::time::Duration;
-use support::{bits, shaped_request, update_request};
 use tokio::io::{AsyncBufReadExt, BufReader};
 
 struct Process {

@@ -1,12 +1,10 @@
 //! The state view of a set (`personal` or `observation`, from its manifest): the service checks
 //! it against the scenario's dims and `discriminator.view`, and reports it in `Info`.
 
-mod support;
-
+use crate::support::settings;
 use pegmarl_core::config::StateViewSetting;
 use pegmarl_core::demo::{AgentDemos, DemoSet, DemoView};
 use pegmarl_discriminator::{Discriminator, ServiceError};
-use support::settings;
 
 /// A lava-2 set of `dim`-number states in `view` (one two-row episode per agent).
 fn set(view: DemoView, dim: usize) -> DemoSet {

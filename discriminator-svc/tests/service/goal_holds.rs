@@ -1,12 +1,10 @@
 //! `discriminator.goal_hold_steps`: the service extends personalized sets with "stay on the
 //! goal" rows when it loads them, and refuses the setting where the scenario has no stay action.
 
-mod support;
-
+use crate::support::{Harness, demos, settings};
 use pegmarl_core::demo::{AgentDemos, DemoSet};
 use pegmarl_discriminator::{Discriminator, ServiceError};
 use pegmarl_proto::discriminator::v1 as pb;
-use support::{Harness, demos, settings};
 
 #[tokio::test]
 async fn loaded_sets_gain_three_stay_rows_per_episode_that_reached_its_goal() {
