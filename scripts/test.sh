@@ -14,18 +14,28 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-cargo test --workspace --locked
+# Each step says how long it took (the build is most of a fresh clone's time).
+step() {
+    local what="$1" started=$SECONDS
+    shift
+    "$@"
+    printf 'test.sh: %s: %d s\n' "$what" $((SECONDS - started)) >&2
+}
+
+step "build" cargo test --workspace --locked --no-run
+step "cargo test" cargo test --workspace --locked
 
 # The binaries the test run above built (the discriminator's and the CLI's tests need them).
 TARGET_DIR="$(cargo metadata --format-version 1 --no-deps |
     python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"
 
 if [[ -x examples/check_clients.sh ]]; then
-    PEGMARL_DISCRIMINATOR_BIN="$TARGET_DIR/debug/pegmarl-discriminator" \
+    step "client examples" env PEGMARL_DISCRIMINATOR_BIN="$TARGET_DIR/debug/pegmarl-discriminator" \
         PEGMARL_BIN="$TARGET_DIR/debug/pegmarl" \
         examples/check_clients.sh
 fi
 
-scripts/deploy_checks.sh "$TARGET_DIR/debug/pegmarl"
+step "deploy files" scripts/deploy_checks.sh "$TARGET_DIR/debug/pegmarl"
 
-PEGMARL_BIN_DIR="$TARGET_DIR/debug" scripts/check_docs.sh
+step "docs" env PEGMARL_BIN_DIR="$TARGET_DIR/debug" scripts/check_docs.sh
+printf 'test.sh: everything passed in %d s\n' $SECONDS >&2
