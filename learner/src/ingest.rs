@@ -520,15 +520,19 @@ impl pb::trajectory_ingest_server::TrajectoryIngest for IngestService {
             if chunk.header.run_id_hash == inner.run_id_hash {
                 claim.claim(chunk.header.actor_id)?;
             }
+            // Counted before the receiver can take it, so the counters never trail the chunks
+            // the learner holds.
+            let count = || {
+                inner.counters.forwarded.fetch_add(1, Ordering::Relaxed);
+            };
             tokio::select! {
-                sent = inner.chunks.send(chunk) => sent
+                sent = inner.chunks.send_then(chunk, count) => sent
                     .map_err(|_| Status::unavailable("the learner no longer receives chunks"))?,
                 _ = stop.wait_for(|stopped| *stopped) => {
                     return Err(Status::unavailable("the learner is stopping"));
                 }
             }
             forwarded += 1;
-            inner.counters.forwarded.fetch_add(1, Ordering::Relaxed);
         }
         tracing::info!(stream_id, forwarded, "remote actor stream closed");
         // Ended by the actor (it stops): the learner asks no more chunks of it.

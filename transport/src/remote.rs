@@ -58,10 +58,22 @@ impl RemoteChunkSender {
 
     /// Queues `chunk` for the receiver (waiting for room) and wakes it.
     pub async fn send(&self, chunk: RemoteChunk) -> Result<(), InboxClosed> {
-        self.tx
-            .send(chunk)
-            .await
-            .map_err(|e| InboxClosed(Box::new(e.0)))?;
+        self.send_then(chunk, || ()).await
+    }
+
+    /// [`send`](Self::send), running `queued` once the queue has room for `chunk` and before
+    /// the receiver can take it: a counter that `queued` bumps is never behind the chunks the
+    /// receiver holds. Nothing runs when the receiver is gone or the wait is cancelled.
+    pub async fn send_then(
+        &self,
+        chunk: RemoteChunk,
+        queued: impl FnOnce(),
+    ) -> Result<(), InboxClosed> {
+        let Ok(permit) = self.tx.reserve().await else {
+            return Err(InboxClosed(Box::new(chunk)));
+        };
+        queued();
+        permit.send(chunk);
         self.wake();
         Ok(())
     }
