@@ -170,7 +170,9 @@ __jobs_of() {
 }
 # A background job that exits non-zero fails the page at once, while a block still runs: a
 # block waiting for what that job would have written (`until [ -s addr ]`) would otherwise
-# wait until the page's timeout. `jobs -l` is a builtin (no child, so no recursion).
+# wait until the page's timeout. `jobs -l` is a builtin (no child, so no recursion). A job
+# killed by a signal is not in it (bash drops it from the table at once); the end of the
+# page reports that one, from its `wait` status.
 __jobs_file="$__status.jobs"
 __watch_jobs() {
     jobs -l > "$__jobs_file"

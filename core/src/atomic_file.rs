@@ -51,6 +51,13 @@ pub fn write_atomic_streamed(
     })
 }
 
+/// Writes a listener's bound address as one line, `ip:port`, atomically (a script polling for
+/// the file never reads half a line): the discriminator's `--addr-file` and the learner's
+/// `--grpc-addr-file`.
+pub fn write_addr_file(path: &Path, addr: std::net::SocketAddr) -> Result<(), WriteError> {
+    write_atomic(path, format!("{addr}\n").as_bytes())
+}
+
 /// [`write_atomic`] for a file that holds a secret: on Unix it is created readable and
 /// writable by its owner only (mode 0600), whatever the umask, and keeps that mode after the
 /// rename.

@@ -81,12 +81,6 @@ fn load(args: &DiscriminatorArgs) -> anyhow::Result<(ServiceSettings, DemoSet)> 
     Ok((ServiceSettings::from_run_config(&config), demos))
 }
 
-fn write_addr_file(path: &std::path::Path, addr: std::net::SocketAddr) -> anyhow::Result<()> {
-    // Atomically, so a reader polling for it never sees half a line.
-    pegmarl_core::atomic_file::write_atomic(path, format!("{addr}\n").as_bytes())?;
-    Ok(())
-}
-
 /// Loads settings and demonstrations, binds and serves until `shutdown` resolves.
 pub async fn run_cli(
     args: DiscriminatorArgs,
@@ -102,7 +96,7 @@ pub async fn run_cli(
         .with_context(|| format!("binding {bind}"))?;
     let addr = listener.local_addr()?;
     if let Some(path) = &args.addr_file {
-        write_addr_file(path, addr)?;
+        pegmarl_core::atomic_file::write_addr_file(path, addr)?;
     }
     if args.print_addr {
         use std::io::Write;

@@ -115,19 +115,19 @@ pub async fn run_with_listener(
     }
 }
 
-/// Tells where the gRPC ingest listens: the `--grpc-addr-file` (written atomically, so a reader
-/// polling for it never sees half a line), then the `{"grpc_addr"}` line for the launcher.
+/// Tells where the gRPC ingest listens: the `--grpc-addr-file`, then the `{"grpc_addr"}` line
+/// for the launcher.
 fn announce_grpc_addr(links: &Links, options: &LearnerOptions) -> Result<(), LearnerError> {
     let Some(addr) = links.grpc_addr() else {
         return Ok(());
     };
     if let Some(path) = &options.grpc_addr_file {
-        pegmarl_core::atomic_file::write_atomic(path, format!("{addr}\n").as_bytes()).map_err(
-            |e| LearnerError::GrpcAddrFile {
+        pegmarl_core::atomic_file::write_addr_file(path, addr).map_err(|e| {
+            LearnerError::GrpcAddrFile {
                 path: path.clone(),
                 reason: e.to_string(),
-            },
-        )?;
+            }
+        })?;
     }
     if options.progress_json {
         println!("{}", serde_json::json!({ "grpc_addr": addr.to_string() }));
