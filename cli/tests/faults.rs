@@ -27,10 +27,10 @@ use std::time::Duration;
 /// system makes a test run into it.
 const PATIENCE: Duration = Duration::from_secs(60);
 
-/// PPO buffer per iteration; with 2 actors × 4 envs one share is 64 steps × 4 envs = 256.
+/// PPO buffer per iteration; in 2 chunks of 4 envs, one chunk is 64 steps × 4 envs = 256.
 const BUFFER_STEPS: u64 = 512;
 const ENVS_PER_ACTOR: u64 = 4;
-const SHARE_STEPS: u64 = BUFFER_STEPS / 2;
+const CHUNK_STEPS: u64 = BUFFER_STEPS / 2;
 
 /// Window over which the CPU time of a process that should be blocked is measured.
 const CPU_WINDOW: Duration = Duration::from_millis(600);
@@ -405,8 +405,8 @@ fn check_accounting(report: &Value, rows: &[Value], chunk_steps: u64) {
         .map(u)
         .sum();
     assert_eq!(by_reason, u(&report["chunks_rejected"]), "{report}");
-    let shares: u64 = rows.iter().map(|r| ids_of(r).len() as u64).sum();
-    assert_eq!(shares, u(&report["chunks_used"]), "{report}");
+    let chunks: u64 = rows.iter().map(|r| ids_of(r).len() as u64).sum();
+    assert_eq!(chunks, u(&report["chunks_used"]), "{report}");
     let mut steps = 0;
     for r in rows {
         steps += ids_of(r).len() as u64 * chunk_steps;
@@ -507,7 +507,7 @@ fn killed_actor_does_not_stop_training_and_a_restarted_actor_rejoins() {
         learner.rows.len() as u64,
         "{report}"
     );
-    check_accounting(&report, &learner.rows, SHARE_STEPS);
+    check_accounting(&report, &learner.rows, CHUNK_STEPS);
     let restarted = per_actor(&report, 1);
     assert_eq!(u(&restarted["restarts"]), 1, "{report}");
     // Each silent actor cost one wait for the timeout, not one per iteration it missed.
@@ -711,11 +711,11 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
     );
     let rejected_in_rows: u64 = learner.rows.iter().map(|r| u(&r["chunks_rejected"])).sum();
     assert_eq!(rejected_in_rows, 2, "the rows count the rejections too");
-    check_accounting(&report, &learner.rows, SHARE_STEPS);
+    check_accounting(&report, &learner.rows, CHUNK_STEPS);
     assert_eq!(
         u(&report["chunks_used"]),
         2 * iterations,
-        "every iteration had both shares: {report}"
+        "every iteration had both chunks: {report}"
     );
     let published: u64 = [actor0, actor1]
         .into_iter()
@@ -725,12 +725,12 @@ fn bad_chunks_injected_into_a_running_learner_are_rejected_and_counted() {
     assert_eq!(u(&report["chunks_accepted"]), published, "{report}");
 }
 
-/// lava-2's spec and the dims of one actor's share in these tests' runs.
+/// lava-2's spec and the dims of one chunk in these tests' runs.
 fn chunk_dims() -> (pegmarl_core::env::ScenarioSpec, ChunkDims) {
     let spec = scenario_spec("lava-2").unwrap();
     let dims = ChunkDims {
         num_envs: ENVS_PER_ACTOR as u32,
-        steps_per_env: (SHARE_STEPS / ENVS_PER_ACTOR) as u32,
+        steps_per_env: (CHUNK_STEPS / ENVS_PER_ACTOR) as u32,
         num_agents: spec.num_agents as u32,
         global_state_dim: spec.global_state_dim as u32,
         obs_dim: spec.obs_dim as u32,
@@ -1016,7 +1016,7 @@ fn discriminator_killed_during_a_run_restarts_from_the_learners_last_checkpoint(
     let report = learner.finish();
     assert_eq!(u(&report["iterations"]), iterations, "{report}");
     assert!(u(&report["discriminator_retries"]) >= 1, "{report}");
-    check_accounting(&report, &learner.rows, SHARE_STEPS);
+    check_accounting(&report, &learner.rows, CHUNK_STEPS);
     // One Update per iteration and no reset: the restored service went on from the checkpoint
     // it wrote with the learner's last one. Killed between an Update and the next checkpoint,
     // it lost that one Update (checkpoint_every = 1), never more.
@@ -1209,7 +1209,7 @@ fn a_second_learner_or_launcher_on_a_live_run_directory_is_refused() {
             "{args:?}: {stderr}"
         );
     }
-    // The live learner may still finish the iteration whose shares arrived before the stop:
+    // The live learner may still finish the iteration whose chunks arrived before the stop:
     // its metrics may grow, never shrink; its config and checkpoint are its own.
     let (metrics, config_toml, ckpt) = before;
     let metrics_after = snapshot("metrics.csv").unwrap();
@@ -1257,7 +1257,7 @@ fn a_second_learner_or_launcher_on_a_live_run_directory_is_refused() {
 }
 
 /// A second actor started with a live actor's id is refused at once, naming the id and the
-/// holder; the first keeps its id (no restart counted) and the run finishes with both shares in
+/// holder; the first keeps its id (no restart counted) and the run finishes with both chunks in
 /// every iteration.
 #[test]
 fn a_duplicate_actor_id_is_refused_while_the_first_runs() {
